@@ -1,0 +1,527 @@
+"""Incremental netCDF-4 result-set writer (the result-set contract of interfaces.md).
+
+The file is written in place as the run goes: static arrays when the writer opens, one
+frame per :meth:`ResultWriter.append`, with ``sync()`` after each frame, so that a run
+that dies leaves a readable file holding the frames so far. The global attribute
+``status`` is ``"running"`` while the writer is open, then ``"complete"`` or
+``"failed: <diagnosis>"``.
+
+Layout
+------
+Dimensions ``time`` (unlimited), ``particle``, ``component`` (2 or 3), ``i``, ``j`` and
+``axis`` (3 each). Per-particle time-dependent fields are chunked one frame per chunk and
+compressed (zlib + shuffle); every floating-point variable is float64, ``crack`` is int8,
+``step`` int64 and ``body`` int32. Variables are created from the keys of the frames, so a
+field the scene does not compute is absent from the file.
+
+Examples
+--------
+>>> with ResultWriter("out.nc", preset="cube", parameters=P, static=static,
+...                   dim=3) as w:                                  # doctest: +SKIP
+...     w.append({"time": 0.0, "step": 0, "x": x, "v": v})
+"""
+
+from __future__ import annotations
+
+import datetime as _dt
+import json
+import os
+from collections.abc import Iterable, Mapping
+from typing import Any
+
+import netCDF4
+import numpy as np
+
+__all__ = [
+    "FIELDS",
+    "STATIC",
+    "ResultWriter",
+    "check_schema",
+    "open_result",
+    "read_parameters",
+]
+
+# Shape classes of time-dependent fields -> netCDF dimensions.
+_DIMS = {
+    "scalar": ("time",),
+    "particle": ("time", "particle"),
+    "vector": ("time", "particle", "component"),
+    "tensor": ("time", "particle", "i", "j"),
+    "component": ("time", "component"),
+    "axis": ("time", "axis"),
+}
+
+#: Time-dependent fields: name -> (shape class, dtype, units in 3-D, units in 2-D,
+#: long_name, per unit thickness in 2-D).
+FIELDS: dict[str, tuple[str, str, str, str, str, bool]] = {
+    "time": ("scalar", "f8", "s", "s", "simulated time", False),
+    "step": ("scalar", "i8", "1", "1", "time step count", False),
+    "dt": ("scalar", "f8", "s", "s", "time step in use", False),
+    "x": ("vector", "f8", "m", "m", "current position", False),
+    "v": ("vector", "f8", "m s-1", "m s-1", "velocity", False),
+    "sigma": ("tensor", "f8", "Pa", "Pa", "Cauchy stress", False),
+    "F": ("tensor", "f8", "1", "1", "deformation gradient", False),
+    "J": ("particle", "f8", "1", "1", "Jacobian carried by the scheme", False),
+    "pressure": ("particle", "f8", "Pa", "Pa", "pressure, -trace(sigma)/3", False),
+    "von_mises": ("particle", "f8", "Pa", "Pa", "von Mises equivalent stress", False),
+    "crack": ("particle", "i1", "1", "1", "crack flag", False),
+    "plastic_strain": ("particle", "f8", "1", "1", "equivalent plastic strain", False),
+    "temperature": ("particle", "f8", "K", "K", "temperature", False),
+    "kinetic_energy": ("scalar", "f8", "J", "J m-1", "kinetic energy", True),
+    "strain_energy": ("scalar", "f8", "J", "J m-1", "strain energy", True),
+    "ballistic_energy": ("scalar", "f8", "J", "J m-1",
+                         "energy removed by the stabilisation", True),
+    "external_work": ("scalar", "f8", "J", "J m-1", "work of external forces", True),
+    "linear_momentum": ("component", "f8", "kg m s-1", "kg m s-1", "linear momentum", True),
+    "angular_momentum": ("axis", "f8", "kg m2 s-1", "kg m2 s-1",
+                         "angular momentum about the origin", True),
+}
+
+#: Static (reference) arrays: name -> (dims, dtype, units 3-D, units 2-D, long_name,
+#: per unit thickness in 2-D).
+STATIC: dict[str, tuple[tuple[str, ...], str, str, str, str, bool]] = {
+    "X": (("particle", "component"), "f8", "m", "m", "reference position", False),
+    "volume": (("particle",), "f8", "m3", "m2", "reference volume", True),
+    "mass": (("particle",), "f8", "kg", "kg m-1", "mass", True),
+    "body": (("particle",), "i4", "1", "1", "body index", False),
+}
+
+_THICKNESS_NOTE = "per unit thickness (2-D plane strain)"
+_REQUIRED_ATTRS = ("Conventions", "title", "preset", "parameters", "solver_version",
+                   "created", "status")
+
+
+def _json_default(o: Any) -> Any:
+    if isinstance(o, np.generic):
+        return o.item()
+    if isinstance(o, np.ndarray):
+        return o.tolist()
+    raise TypeError(f"parameter value of type {type(o).__name__} is not JSON-serialisable")
+
+
+def _utc_now() -> str:
+    return _dt.datetime.now(_dt.UTC).strftime("%Y-%m-%dT%H:%M:%SZ")
+
+
+class ResultWriter:
+    """Write a result set frame by frame.
+
+    Parameters
+    ----------
+    path : str or path-like
+        Output file. Its parent directory is created if needed.
+    preset : str
+        Preset name (global attribute ``preset``).
+    parameters : mapping
+        Every parameter value actually used (stored as JSON in ``parameters``).
+    static : mapping
+        ``X`` (N, >=dim) reference positions (only the first `dim` columns are written),
+        ``volume`` (N,), ``mass`` (N,) and optionally ``body`` (N,) int (default 0).
+    dim : {2, 3}
+        Spatial dimension (size of ``component``).
+    fields : set of str, optional
+        Time-dependent fields to write (see :data:`FIELDS`); keys of a frame outside this
+        set are ignored. Default: every key the frames carry.
+    overwrite : bool
+        Replace an existing file. Without it an existing `path` raises before anything
+        is created or changed.
+    title : str, optional
+        Global attribute ``title`` (default ``"solidsph result: <preset>"``).
+    complevel : int
+        zlib level, 0 (no compression) to 9.
+    solver_version : str
+        Global attribute ``solver_version``.
+
+    Raises
+    ------
+    FileExistsError
+        If `path` exists and `overwrite` is false.
+    ValueError
+        For inconsistent static arrays, an unknown field name or a bad `dim`.
+
+    Notes
+    -----
+    Use as a context manager: leaving the block normally closes with status
+    ``complete``, an exception closes with ``failed: <message>`` (and propagates).
+    A writer that is never closed leaves status ``running``.
+    """
+
+    def __init__(self, path: str | os.PathLike, *, preset: str, parameters: Mapping[str, Any],
+                 static: Mapping[str, Any], dim: int, fields: Iterable[str] | None = None,
+                 overwrite: bool = False, title: str | None = None, complevel: int = 1,
+                 solver_version: str = "0.1.0"):
+        self.path = os.fspath(path)
+        if os.path.exists(self.path) and not overwrite:
+            raise FileExistsError(
+                f"output file '{self.path}' already exists; use --overwrite to replace it")
+        if dim not in (2, 3):
+            raise ValueError(f"dim must be 2 or 3, got {dim!r}")
+        if not 0 <= int(complevel) <= 9:
+            raise ValueError(f"complevel must be 0..9, got {complevel!r}")
+        self.dim = int(dim)
+        self.complevel = int(complevel)
+        if fields is not None:
+            fields = set(fields)
+            unknown = sorted(fields - FIELDS.keys())
+            if unknown:
+                raise ValueError(f"unknown result fields {unknown}; known: {sorted(FIELDS)}")
+            fields.add("time")
+        self.fields = fields
+        arrays = self._check_static(static)
+        self.n = arrays["volume"].shape[0]
+        params_json = json.dumps(dict(parameters), sort_keys=True, allow_nan=False,
+                                 default=_json_default)
+
+        parent = os.path.dirname(os.path.abspath(self.path))
+        os.makedirs(parent, exist_ok=True)
+        self._ds = netCDF4.Dataset(self.path, "w", format="NETCDF4", clobber=True)
+        self._closed = False
+        self._frames = 0
+        try:
+            ds = self._ds
+            ds.setncatts({
+                "Conventions": "CF-1.10",
+                "title": title if title is not None else f"solidsph result: {preset}",
+                "preset": str(preset),
+                "parameters": params_json,
+                "solver_version": str(solver_version),
+                "created": _utc_now(),
+                "status": "running",
+                "source": f"solidsph {solver_version}",
+                "spatial_dimension": np.int32(self.dim),
+            })
+            ds.createDimension("time", None)
+            ds.createDimension("particle", self.n)
+            ds.createDimension("component", self.dim)
+            ds.createDimension("i", 3)
+            ds.createDimension("j", 3)
+            ds.createDimension("axis", 3)
+            self._vars: dict[str, netCDF4.Variable] = {}
+            self._create_field("time")
+            t = self._vars["time"]
+            t.standard_name = "time"
+            t.axis = "T"
+            for name, (dims, dtype, u3, u2, long_name, per_thick) in STATIC.items():
+                var = ds.createVariable(name, dtype, dims, **self._compression())
+                self._set_meta(var, u3, u2, long_name, per_thick)
+                var[...] = arrays[name]
+            ds.sync()
+        except BaseException:
+            self._ds.close()
+            self._closed = True
+            raise
+
+    # ------------------------------------------------------------------ helpers
+    def _compression(self) -> dict[str, Any]:
+        if self.complevel == 0:
+            return {}
+        return {"compression": "zlib", "complevel": self.complevel, "shuffle": True}
+
+    def _set_meta(self, var: netCDF4.Variable, u3: str, u2: str, long_name: str,
+                  per_thick: bool) -> None:
+        var.units = u3 if self.dim == 3 else u2
+        var.long_name = long_name
+        if per_thick and self.dim == 2:
+            var.comment = _THICKNESS_NOTE
+
+    def _check_static(self, static: Mapping[str, Any]) -> dict[str, np.ndarray]:
+        unknown = sorted(set(static) - STATIC.keys())
+        if unknown:
+            raise ValueError(f"unknown static arrays {unknown}; known: {sorted(STATIC)}")
+        for key in ("X", "volume", "mass"):
+            if key not in static:
+                raise ValueError(f"static array '{key}' is required")
+        X = np.asarray(static["X"], dtype=np.float64)
+        if X.ndim != 2 or X.shape[1] < self.dim or X.shape[0] == 0:
+            raise ValueError(f"static 'X' must have shape (N>0, >={self.dim}), got {X.shape}")
+        n = X.shape[0]
+        out = {"X": X[:, : self.dim]}
+        for key in ("volume", "mass"):
+            a = np.asarray(static[key], dtype=np.float64)
+            if a.shape != (n,):
+                raise ValueError(f"static '{key}' must have shape ({n},), got {a.shape}")
+            out[key] = a
+        body = static.get("body")
+        if body is None:
+            out["body"] = np.zeros(n, dtype=np.int32)
+        else:
+            b = np.asarray(body)
+            if b.shape != (n,) or not (np.issubdtype(b.dtype, np.integer)
+                                        or b.dtype == np.bool_):
+                raise ValueError(f"static 'body' must be integers of shape ({n},), "
+                                 f"got {b.dtype} {b.shape}")
+            out["body"] = b.astype(np.int32)
+        return out
+
+    def _create_field(self, name: str) -> netCDF4.Variable:
+        cls, dtype, u3, u2, long_name, per_thick = FIELDS[name]
+        dims = _DIMS[cls]
+        if cls == "scalar" or cls in ("component", "axis"):
+            # Tiny per-frame records: uncompressed, many frames per chunk.
+            chunks = (512,) + tuple(self._ds.dimensions[d].size for d in dims[1:])
+            kw: dict[str, Any] = {}
+        else:
+            chunks = (1,) + tuple(self._ds.dimensions[d].size for d in dims[1:])
+            kw = self._compression()
+        # Floats get a NaN fill (a frame lacking a field reads as NaN); integer variables
+        # get none, so that xarray keeps them integer.
+        fill = np.nan if dtype == "f8" else False
+        var = self._ds.createVariable(name, dtype, dims, chunksizes=chunks,
+                                      fill_value=fill, **kw)
+        self._set_meta(var, u3, u2, long_name, per_thick)
+        if name == "crack":
+            var.flag_values = np.array([0, 1], dtype=np.int8)
+            var.flag_meanings = "intact cracked"
+        self._vars[name] = var
+        return var
+
+    def _shape_value(self, name: str, value: Any) -> np.ndarray:
+        cls, dtype = FIELDS[name][0], FIELDS[name][1]
+        a = np.asarray(value)
+        n, d = self.n, self.dim
+        if cls == "scalar":
+            if a.size != 1:
+                raise ValueError(f"frame field '{name}' must be a scalar, got shape {a.shape}")
+            a = a.reshape(())
+        elif cls == "particle":
+            if a.shape != (n,):
+                raise ValueError(f"frame field '{name}' must have shape ({n},), got {a.shape}")
+        elif cls == "vector":
+            if a.ndim != 2 or a.shape[0] != n or a.shape[1] < d:
+                raise ValueError(
+                    f"frame field '{name}' must have shape ({n}, >={d}), got {a.shape}")
+            a = a[:, :d]
+        elif cls == "tensor":
+            if a.shape == (n, 9):
+                a = a.reshape(n, 3, 3)
+            if a.shape != (n, 3, 3):
+                raise ValueError(
+                    f"frame field '{name}' must have shape ({n}, 3, 3), got {a.shape}")
+        elif cls == "component":
+            a = a.reshape(-1)
+            if a.shape[0] < d:
+                raise ValueError(
+                    f"frame field '{name}' must have >= {d} components, got {a.shape}")
+            a = a[:d]
+        else:  # axis
+            a = a.reshape(-1)
+            if a.shape != (3,):
+                raise ValueError(f"frame field '{name}' must have shape (3,), got {a.shape}")
+        if dtype == "i1":
+            return a.astype(np.int8)
+        if dtype == "i8":
+            return a.astype(np.int64)
+        return a.astype(np.float64, copy=False)
+
+    # ------------------------------------------------------------------ public API
+    @property
+    def frames(self) -> int:
+        """Number of frames written so far."""
+        return self._frames
+
+    @property
+    def closed(self) -> bool:
+        """Whether the writer has been closed (or failed)."""
+        return self._closed
+
+    def append(self, frame: Mapping[str, Any]) -> int:
+        """Write one frame and flush it to disk.
+
+        Parameters
+        ----------
+        frame : mapping
+            ``time`` (required) and any of the fields in :data:`FIELDS`: scalars
+            (``step``, ``dt``, energies), (N, 3) vectors ``x``, ``v`` (the first `dim`
+            columns are written), (N, 3, 3) tensors ``sigma``, ``F``, (N,) arrays ``J``,
+            ``pressure``, ``von_mises``, ``crack``, ``plastic_strain``, ``temperature``,
+            (3,) ``linear_momentum`` (first `dim` components) and ``angular_momentum``.
+            The variable for a field is created the first time a frame carries it.
+
+        Returns
+        -------
+        int
+            Index of the frame written.
+
+        Raises
+        ------
+        ValueError
+            For a missing ``time``, an unknown key or a wrongly shaped value (nothing of
+            the frame is written then).
+        RuntimeError
+            If the writer is closed.
+        """
+        if self._closed:
+            raise RuntimeError(f"result writer for '{self.path}' is closed")
+        if "time" not in frame:
+            raise ValueError("frame needs 'time'")
+        unknown = sorted(set(frame) - FIELDS.keys())
+        if unknown:
+            raise ValueError(f"unknown frame fields {unknown}; known: {sorted(FIELDS)}")
+        keys = [k for k in frame if self.fields is None or k in self.fields]
+        values = {k: self._shape_value(k, frame[k]) for k in keys}  # validate all first
+        k = self._frames
+        # time first: it defines the length of the unlimited dimension.
+        for name in ["time"] + [n for n in keys if n != "time"]:
+            var = self._vars.get(name)
+            if var is None:
+                var = self._create_field(name)
+            var[k] = values[name]
+        self._frames += 1
+        self._ds.sync()
+        return k
+
+    def set_attribute(self, name: str, value: Any) -> None:
+        """Set an extra global attribute (e.g. a diagnostic summary).
+
+        Parameters
+        ----------
+        name : str
+        value : str or number
+        """
+        if self._closed:
+            raise RuntimeError(f"result writer for '{self.path}' is closed")
+        self._ds.setncattr(name, value)
+
+    def close(self, status: str = "complete") -> None:
+        """Set ``status`` and close the file. Does nothing if already closed.
+
+        Parameters
+        ----------
+        status : str
+            ``"complete"`` or ``"failed: <diagnosis>"``.
+        """
+        if self._closed:
+            return
+        try:
+            self._ds.setncattr("status", status)
+        finally:
+            self._closed = True
+            self._ds.close()
+
+    def fail(self, diagnosis: str) -> None:
+        """Close with ``status = "failed: <diagnosis>"``; the frames written are kept.
+
+        Parameters
+        ----------
+        diagnosis : str
+            Why the run stopped (e.g. ``"non-finite stress at step 1204 (t = 3.1e-4 s)"``).
+        """
+        text = " ".join(str(diagnosis).split()) or "unknown error"
+        self.close(f"failed: {text}")
+
+    def __enter__(self) -> ResultWriter:
+        return self
+
+    def __exit__(self, exc_type, exc, tb) -> None:
+        if exc_type is None:
+            self.close("complete")
+        else:
+            self.fail(str(exc) or exc_type.__name__)
+
+    def __repr__(self) -> str:
+        state = "closed" if self._closed else "open"
+        return f"<ResultWriter '{self.path}' {state}, {self._frames} frames, dim={self.dim}>"
+
+
+def open_result(path: str | os.PathLike, **kwargs: Any):
+    """Open a result set with xarray.
+
+    Parameters
+    ----------
+    path : str or path-like
+    **kwargs
+        Passed to :func:`xarray.open_dataset`.
+
+    Returns
+    -------
+    xarray.Dataset
+    """
+    import xarray as xr
+
+    return xr.open_dataset(path, **kwargs)
+
+
+def read_parameters(ds) -> dict[str, Any]:
+    """The parameters a result set was computed with.
+
+    Parameters
+    ----------
+    ds : xarray.Dataset
+
+    Returns
+    -------
+    dict
+    """
+    return json.loads(ds.attrs["parameters"])
+
+
+def check_schema(ds, *, required_fields: Iterable[str] = ()) -> list[str]:
+    """Check a result set against the result-set contract.
+
+    Parameters
+    ----------
+    ds : xarray.Dataset
+        E.g. from :func:`open_result`.
+    required_fields : iterable of str
+        Time-dependent fields that must be present besides ``time`` (e.g. ``("x", "v")``).
+
+    Returns
+    -------
+    list of str
+        Problems found; empty if the file conforms.
+    """
+    problems: list[str] = []
+    for name in _REQUIRED_ATTRS:
+        if name not in ds.attrs:
+            problems.append(f"missing global attribute '{name}'")
+    if "parameters" in ds.attrs:
+        try:
+            if not isinstance(json.loads(ds.attrs["parameters"]), dict):
+                problems.append("global attribute 'parameters' is not a JSON object")
+        except ValueError as exc:
+            problems.append(f"global attribute 'parameters' is not valid JSON: {exc}")
+    status = ds.attrs.get("status")
+    if status is not None and not (status in ("complete", "running")
+                                   or str(status).startswith("failed: ")):
+        problems.append(f"status {status!r} is not 'complete', 'running' or 'failed: ...'")
+    if "created" in ds.attrs:
+        try:
+            _dt.datetime.fromisoformat(str(ds.attrs["created"]))
+        except ValueError:
+            problems.append(f"'created' {ds.attrs['created']!r} is not ISO 8601")
+
+    for d in ("time", "particle", "component"):
+        if d not in ds.sizes:
+            problems.append(f"missing dimension '{d}'")
+    dim = ds.sizes.get("component")
+    if dim is not None and dim not in (2, 3):
+        problems.append(f"dimension 'component' has size {dim}, expected 2 or 3")
+    for d in ("i", "j", "axis"):
+        if d in ds.sizes and ds.sizes[d] != 3:
+            problems.append(f"dimension '{d}' has size {ds.sizes[d]}, expected 3")
+
+    required = ["time", *STATIC, *required_fields]
+    for name in required:
+        if name not in ds.variables:
+            problems.append(f"missing variable '{name}'")
+    specs: dict[str, tuple[tuple[str, ...], str, str, str]] = {}
+    for name, (cls, dtype, u3, u2, *_rest) in FIELDS.items():
+        specs[name] = (_DIMS[cls], dtype, u3, u2)
+    for name, (dims, dtype, u3, u2, *_rest) in STATIC.items():
+        specs[name] = (dims, dtype, u3, u2)
+    for name, (dims, dtype, u3, u2) in specs.items():
+        if name not in ds.variables:
+            continue
+        var = ds.variables[name]
+        if tuple(var.dims) != dims:
+            problems.append(f"variable '{name}' has dims {tuple(var.dims)}, expected {dims}")
+        units = var.attrs.get("units", var.encoding.get("units"))
+        want = u2 if dim == 2 else u3
+        if units != want:
+            problems.append(f"variable '{name}' has units {units!r}, expected {want!r}")
+        kind = np.dtype(dtype).kind
+        if var.dtype.kind != kind:
+            problems.append(f"variable '{name}' has dtype {var.dtype}, expected {dtype}")
+        elif kind == "f" and var.dtype != np.float64:
+            problems.append(f"variable '{name}' has dtype {var.dtype}, expected float64")
+    return problems
