@@ -1,0 +1,459 @@
+"""Semi-discrete right-hand side: gather-only pair kernels (method.md §4).
+
+For real particle ``a`` with neighbours ``b`` (real or mirror ghost), per stage:
+
+    G_a = (1/Ω_a) Σ_b (v_b − v_a) ⊗ X_ab                            (velocity gradient)
+    dF_a/dt = G_a,  dH_a/dt = F_a ⨯ G_a,  dJ_a/dt = H_a : G_a,  dx_a/dt = v_a
+    Ω_a dp_a/dt = Σ_b (P_a X_ab − P_b X_ba) + Σ_b D_ab + B_a + Ω_a f0
+    D_ab = ½ ρ0 |C_ab| [c_p n⊗n + c_s (I − n⊗n)] ⟦v⟧_ab
+    ⟦v⟧_ab = [v_b − φ_b G_b d/2] − [v_a + φ_a G_a d/2],   d = X_b − X_a
+
+``n`` is ``N_ab`` (reference normal; small-strain models) or the spatial normal
+``∝ H̄_ab N_ab``; ``φ`` is 1 or the Barth–Jespersen limiter. Decision (method.md **[check]**):
+``F``, ``H``, ``J`` are *not* upwinded (only momentum is); the optional ``J`` dissipation of
+Lee et al. (2019) is a separate kernel run only when enabled.
+
+Features are compile-time: records such as `Upwind`/`NoUpwind`, `Reconstruct`/`Constant`,
+`SpatialNormal`/`ReferenceNormal` select code through constant-returning ``@overload`` flags,
+so an absent feature costs nothing in the pair loop (no run-time flags are tested there).
+All kernels are ``prange`` gathers: each particle writes only its own row.
+"""
+
+from __future__ import annotations
+
+from typing import NamedTuple
+
+import numpy as np
+from numba import njit, prange
+from numba.extending import overload
+
+from solver.materials import MooneyRivlin, NeoHookean, first_piola
+from solver.tensor import cofactor3
+
+# ----------------------------------------------------------------------------- records
+
+
+class Upwind(NamedTuple):
+    """Acoustic-Riemann upwind dissipation with wave speeds ``cp``, ``cs`` (m/s) and ``rho``."""
+
+    rho: float
+    cp: float
+    cs: float
+    scale: float
+
+
+class NoUpwind(NamedTuple):
+    """No dissipation (central scheme, for comparison only: it is not stable long-term)."""
+
+    unused: float
+
+
+class Reconstruct(NamedTuple):
+    """Linear reconstruction of velocities at pair midpoints."""
+
+    unused: float
+
+
+class Constant(NamedTuple):
+    """Piecewise-constant velocities (first order, over-dissipative)."""
+
+    unused: float
+
+
+class SpatialNormal(NamedTuple):
+    """Upwind normal ``n ∝ H̄_ab N_ab`` (large strain)."""
+
+    unused: float
+
+
+class ReferenceNormal(NamedTuple):
+    """Upwind normal ``n = N_ab`` (small strain)."""
+
+    unused: float
+
+
+def _flag(cls_true):
+    """Make a compile-time predicate: True for records of type ``cls_true``."""
+
+    def pred(rec):
+        return isinstance(rec, cls_true)
+
+    @overload(pred, inline="always")
+    def _ov(rec):
+        val = getattr(rec, "instance_class", None) is cls_true
+        if val:
+            return lambda rec: True
+        return lambda rec: False
+
+    return pred
+
+
+is_upwind = _flag(Upwind)
+is_reconstructed = _flag(Reconstruct)
+is_spatial = _flag(SpatialNormal)
+
+
+def _flag_needs_cof(mat):
+    return isinstance(mat, NeoHookean)
+
+
+@overload(_flag_needs_cof, inline="always")
+def _ov_needs_cof(mat):
+    # neo-Hookean reads the cofactor but does not carry it: it is formed from F
+    if getattr(mat, "instance_class", None) is NeoHookean:
+        return lambda mat: True
+    return lambda mat: False
+
+
+def _flag_carries_H(mat):
+    return isinstance(mat, MooneyRivlin)
+
+
+@overload(_flag_carries_H, inline="always")
+def _ov_carries_H(mat):
+    if getattr(mat, "instance_class", None) is MooneyRivlin:
+        return lambda mat: True
+    return lambda mat: False
+
+
+# ----------------------------------------------------------------------------- kernels
+
+
+@njit(parallel=True, nogil=True, cache=True)
+def particle_pass(mat, normal, p, F, H, J, v_ext, P_ext, Hn_ext):
+    """Per particle: ``v = p/ρ0``, ``P(F, H, J)`` and the normal operator (cofactor).
+
+    ``H`` and ``J`` may be one-row dummies when the material does not read them; ``Hn_ext``
+    is a one-row dummy unless ``normal`` is `SpatialNormal`.
+    """
+    n = p.shape[0]
+    rinv = 1.0 / mat.rho
+    hs = 1 if H.shape[0] == n else 0
+    js = 1 if J.shape[0] == n else 0
+    for a in prange(n):
+        for i in range(3):
+            v_ext[a, i] = p[a, i] * rinv
+        first_piola(mat, F[a], H[a * hs], J[a * js], P_ext[a])
+        if is_spatial(normal):
+            if _flag_carries_H(mat):
+                for i in range(3):
+                    for j in range(3):
+                        Hn_ext[a, i, j] = H[a, i, j]
+            else:
+                cofactor3(F[a], Hn_ext[a])
+
+
+@njit(parallel=True, nogil=True, cache=True)
+def ghost_vectors(n_real, src, S, u):
+    """Ghost rows of a vector array: ``u_g = S_g u_src``."""
+    for g in prange(src.shape[0]):
+        s = src[g]
+        for i in range(3):
+            u[n_real + g, i] = S[g, i, 0] * u[s, 0] + S[g, i, 1] * u[s, 1] + S[g, i, 2] * u[s, 2]
+
+
+@njit(parallel=True, nogil=True, cache=True)
+def ghost_tensors(n_real, src, S, T, A):
+    """Ghost rows of a tensor array: ``A_g = S_g A_src T_gᵀ``."""
+    for g in prange(src.shape[0]):
+        s = src[g]
+        for i in range(3):
+            for j in range(3):
+                acc = 0.0
+                for k in range(3):
+                    for m in range(3):
+                        acc += S[g, i, k] * A[s, k, m] * T[g, j, m]
+                A[n_real + g, i, j] = acc
+
+
+@njit(parallel=True, nogil=True, cache=True)
+def ghost_scalars(n_real, src, u):
+    """Ghost rows of a scalar array: ``u_g = u_src``."""
+    for g in prange(src.shape[0]):
+        u[n_real + g] = u[src[g]]
+
+
+@njit(parallel=True, nogil=True, cache=True)
+def gradient_pass(mat, indptr, nbr, Xab, vol, v_ext, F, H, G_ext, dF, dH, dJ):
+    """Velocity gradient ``G_a`` and the geometric rates ``dF = G``, ``dH = F⨯G``, ``dJ = H:G``.
+
+    ``dH``/``dJ`` are written only when the material carries ``H``/``J`` (their arrays are
+    one-row dummies otherwise). For neo-Hookean ``dJ = cof(F) : G``.
+    """
+    n = indptr.shape[0] - 1
+    carry_J = dJ.shape[0] == n
+    for a in prange(n):
+        g00 = g01 = g02 = g10 = g11 = g12 = g20 = g21 = g22 = 0.0
+        va0 = v_ext[a, 0]
+        va1 = v_ext[a, 1]
+        va2 = v_ext[a, 2]
+        for k in range(indptr[a], indptr[a + 1]):
+            b = nbr[k]
+            d0 = v_ext[b, 0] - va0
+            d1 = v_ext[b, 1] - va1
+            d2 = v_ext[b, 2] - va2
+            x0 = Xab[k, 0]
+            x1 = Xab[k, 1]
+            x2 = Xab[k, 2]
+            g00 += d0 * x0
+            g01 += d0 * x1
+            g02 += d0 * x2
+            g10 += d1 * x0
+            g11 += d1 * x1
+            g12 += d1 * x2
+            g20 += d2 * x0
+            g21 += d2 * x1
+            g22 += d2 * x2
+        w = 1.0 / vol[a]
+        G = G_ext[a]
+        G[0, 0] = g00 * w
+        G[0, 1] = g01 * w
+        G[0, 2] = g02 * w
+        G[1, 0] = g10 * w
+        G[1, 1] = g11 * w
+        G[1, 2] = g12 * w
+        G[2, 0] = g20 * w
+        G[2, 1] = g21 * w
+        G[2, 2] = g22 * w
+        for i in range(3):
+            for j in range(3):
+                dF[a, i, j] = G[i, j]
+        if _flag_carries_H(mat):
+            Fa = F[a]
+            for i in range(3):
+                j = (i + 1) % 3
+                k = (i + 2) % 3
+                for I in range(3):
+                    Jc = (I + 1) % 3
+                    K = (I + 2) % 3
+                    dH[a, i, I] = (
+                        Fa[j, Jc] * G[k, K]
+                        - Fa[j, K] * G[k, Jc]
+                        - Fa[k, Jc] * G[j, K]
+                        + Fa[k, K] * G[j, Jc]
+                    )
+            if carry_J:
+                s = 0.0
+                for i in range(3):
+                    for j in range(3):
+                        s += H[a, i, j] * G[i, j]
+                dJ[a] = s
+        elif carry_J:
+            # dJ = cof(F) : G with the cofactor formed from F (H is not carried)
+            Fa = F[a]
+            s = 0.0
+            s += (Fa[1, 1] * Fa[2, 2] - Fa[1, 2] * Fa[2, 1]) * G[0, 0]
+            s += (Fa[1, 2] * Fa[2, 0] - Fa[1, 0] * Fa[2, 2]) * G[0, 1]
+            s += (Fa[1, 0] * Fa[2, 1] - Fa[1, 1] * Fa[2, 0]) * G[0, 2]
+            s += (Fa[0, 2] * Fa[2, 1] - Fa[0, 1] * Fa[2, 2]) * G[1, 0]
+            s += (Fa[0, 0] * Fa[2, 2] - Fa[0, 2] * Fa[2, 0]) * G[1, 1]
+            s += (Fa[0, 1] * Fa[2, 0] - Fa[0, 0] * Fa[2, 1]) * G[1, 2]
+            s += (Fa[0, 1] * Fa[1, 2] - Fa[0, 2] * Fa[1, 1]) * G[2, 0]
+            s += (Fa[0, 2] * Fa[1, 0] - Fa[0, 0] * Fa[1, 2]) * G[2, 1]
+            s += (Fa[0, 0] * Fa[1, 1] - Fa[0, 1] * Fa[1, 0]) * G[2, 2]
+            dJ[a] = s
+
+
+@njit(parallel=True, nogil=True, cache=True)
+def limiter_pass(indptr, nbr, Xall, v_ext, G_ext, phi):
+    """Barth–Jespersen limiter ``φ_a ∈ [0, 1]`` per particle.
+
+    The reconstructed midpoint values ``v_a + φ_a G_a d/2`` are kept within the range of
+    ``v`` over ``a`` and its neighbours, component by component.
+    """
+    n = indptr.shape[0] - 1
+    for a in prange(n):
+        f = 1.0
+        for i in range(3):
+            vmin = v_ext[a, i]
+            vmax = v_ext[a, i]
+            for k in range(indptr[a], indptr[a + 1]):
+                vb = v_ext[nbr[k], i]
+                vmin = min(vmin, vb)
+                vmax = max(vmax, vb)
+            for k in range(indptr[a], indptr[a + 1]):
+                b = nbr[k]
+                dv = 0.5 * (
+                    G_ext[a, i, 0] * (Xall[b, 0] - Xall[a, 0])
+                    + G_ext[a, i, 1] * (Xall[b, 1] - Xall[a, 1])
+                    + G_ext[a, i, 2] * (Xall[b, 2] - Xall[a, 2])
+                )
+                if dv > 1e-300:
+                    f = min(f, (vmax - v_ext[a, i]) / dv)
+                elif dv < -1e-300:
+                    f = min(f, (vmin - v_ext[a, i]) / dv)
+        phi[a] = max(0.0, min(1.0, f))
+
+
+@njit(parallel=True, nogil=True, cache=True)
+def momentum_pass(stab, recon, normal, indptr, nbr, Xab, Xba, Xall, vol, v_ext, P_ext,
+                  G_ext, Hn_ext, phi, fext, force, fdiss):
+    """Pair forces ``Σ_b (P_a X_ab − P_b X_ba) + Σ_b D_ab + fext_a`` into ``force`` (N).
+
+    ``fdiss`` receives the upwind part alone when it has N rows (for the angular-momentum
+    projection); it is a one-row dummy otherwise. ``phi`` is one row of ones when there is
+    no limiter.
+    """
+    n = indptr.shape[0] - 1
+    keep_diss = fdiss.shape[0] == n
+    use_phi = phi.shape[0] > 1
+    for a in prange(n):
+        f0 = fext[a, 0]
+        f1 = fext[a, 1]
+        f2 = fext[a, 2]
+        e0 = e1 = e2 = 0.0
+        Pa = P_ext[a]
+        for k in range(indptr[a], indptr[a + 1]):
+            b = nbr[k]
+            Pb = P_ext[b]
+            xa0 = Xab[k, 0]
+            xa1 = Xab[k, 1]
+            xa2 = Xab[k, 2]
+            xb0 = Xba[k, 0]
+            xb1 = Xba[k, 1]
+            xb2 = Xba[k, 2]
+            f0 += Pa[0, 0] * xa0 + Pa[0, 1] * xa1 + Pa[0, 2] * xa2
+            f0 -= Pb[0, 0] * xb0 + Pb[0, 1] * xb1 + Pb[0, 2] * xb2
+            f1 += Pa[1, 0] * xa0 + Pa[1, 1] * xa1 + Pa[1, 2] * xa2
+            f1 -= Pb[1, 0] * xb0 + Pb[1, 1] * xb1 + Pb[1, 2] * xb2
+            f2 += Pa[2, 0] * xa0 + Pa[2, 1] * xa1 + Pa[2, 2] * xa2
+            f2 -= Pb[2, 0] * xb0 + Pb[2, 1] * xb1 + Pb[2, 2] * xb2
+            if is_upwind(stab):
+                c0 = xa0 - xb0
+                c1 = xa1 - xb1
+                c2 = xa2 - xb2
+                cn = np.sqrt(c0 * c0 + c1 * c1 + c2 * c2)
+                if cn > 0.0:
+                    n0 = c0 / cn
+                    n1 = c1 / cn
+                    n2 = c2 / cn
+                    if is_spatial(normal):
+                        # n ∝ H̄_ab N_ab
+                        m0 = m1 = m2 = 0.0
+                        for j in range(3):
+                            nj = n0 if j == 0 else (n1 if j == 1 else n2)
+                            m0 += 0.5 * (Hn_ext[a, 0, j] + Hn_ext[b, 0, j]) * nj
+                            m1 += 0.5 * (Hn_ext[a, 1, j] + Hn_ext[b, 1, j]) * nj
+                            m2 += 0.5 * (Hn_ext[a, 2, j] + Hn_ext[b, 2, j]) * nj
+                        mn = np.sqrt(m0 * m0 + m1 * m1 + m2 * m2)
+                        n0 = m0 / mn
+                        n1 = m1 / mn
+                        n2 = m2 / mn
+                    j0 = v_ext[b, 0] - v_ext[a, 0]
+                    j1 = v_ext[b, 1] - v_ext[a, 1]
+                    j2 = v_ext[b, 2] - v_ext[a, 2]
+                    if is_reconstructed(recon):
+                        d0 = 0.5 * (Xall[b, 0] - Xall[a, 0])
+                        d1 = 0.5 * (Xall[b, 1] - Xall[a, 1])
+                        d2 = 0.5 * (Xall[b, 2] - Xall[a, 2])
+                        pa = 1.0
+                        pb = 1.0
+                        if use_phi:
+                            pa = phi[a]
+                            pb = phi[b]
+                        Ga = G_ext[a]
+                        Gb = G_ext[b]
+                        j0 -= pb * (Gb[0, 0] * d0 + Gb[0, 1] * d1 + Gb[0, 2] * d2)
+                        j0 -= pa * (Ga[0, 0] * d0 + Ga[0, 1] * d1 + Ga[0, 2] * d2)
+                        j1 -= pb * (Gb[1, 0] * d0 + Gb[1, 1] * d1 + Gb[1, 2] * d2)
+                        j1 -= pa * (Ga[1, 0] * d0 + Ga[1, 1] * d1 + Ga[1, 2] * d2)
+                        j2 -= pb * (Gb[2, 0] * d0 + Gb[2, 1] * d1 + Gb[2, 2] * d2)
+                        j2 -= pa * (Ga[2, 0] * d0 + Ga[2, 1] * d1 + Ga[2, 2] * d2)
+                    jn = j0 * n0 + j1 * n1 + j2 * n2
+                    s = 0.5 * stab.scale * stab.rho * cn
+                    e0 += s * (stab.cs * j0 + (stab.cp - stab.cs) * jn * n0)
+                    e1 += s * (stab.cs * j1 + (stab.cp - stab.cs) * jn * n1)
+                    e2 += s * (stab.cs * j2 + (stab.cp - stab.cs) * jn * n2)
+        force[a, 0] = f0 + e0
+        force[a, 1] = f1 + e1
+        force[a, 2] = f2 + e2
+        if keep_diss:
+            fdiss[a, 0] = e0
+            fdiss[a, 1] = e1
+            fdiss[a, 2] = e2
+
+
+@njit(parallel=True, nogil=True, cache=True)
+def j_dissipation_pass(indptr, nbr, Xab, Xba, vol, sJ_ext, rho, cp, scale, dJ):
+    """Add the ``J`` dissipation ``Ω_a⁻¹ Σ_b S^J_ab (Σ_J^b − Σ_J^a)`` to ``dJ``.
+
+    ``S^J_ab = |C_ab| / (2 ρ0 c_p)`` (the small-strain form of Lee et al. 2019, where
+    ``|H̄ C| ≈ |C|``). It smooths pressure checkerboards in near incompressibility.
+    """
+    n = indptr.shape[0] - 1
+    for a in prange(n):
+        acc = 0.0
+        for k in range(indptr[a], indptr[a + 1]):
+            b = nbr[k]
+            c0 = Xab[k, 0] - Xba[k, 0]
+            c1 = Xab[k, 1] - Xba[k, 1]
+            c2 = Xab[k, 2] - Xba[k, 2]
+            cn = np.sqrt(c0 * c0 + c1 * c1 + c2 * c2)
+            acc += cn * (sJ_ext[b] - sJ_ext[a])
+        dJ[a] += scale * acc / (2.0 * rho * cp * vol[a])
+
+
+@njit(nogil=True, cache=True)
+def angular_projection(x_hat, vol, fdiss, free, force):
+    """Make the upwind forces torque-free about the centroid, keeping their sum.
+
+    Adds ``Ω_a λ × (x̂_a − x̄)`` to ``force`` on free particles, with ``λ`` from
+    ``I λ = −Σ_a x̂_a × fdiss_a`` and ``I = Σ_a Ω_a (|y_a|² I − y_a ⊗ y_a)`` (volume-weighted
+    inertia about the centroid ``x̄``). The central terms conserve angular momentum when
+    ``F`` is the discrete gradient of ``x`` (objectivity of ``P``), so this restores the
+    exact external torque (method.md §4; Lee et al. 2019). Evaluate at ``x̂ = x^n`` in stage
+    1 and ``x̂ = x^n + ½Δt(v^n + v*)`` in stage 2 for exact conservation under RK2.
+    """
+    n = force.shape[0]
+    V = 0.0
+    c0 = c1 = c2 = 0.0
+    for a in range(n):
+        if free[a]:
+            V += vol[a]
+            c0 += vol[a] * x_hat[a, 0]
+            c1 += vol[a] * x_hat[a, 1]
+            c2 += vol[a] * x_hat[a, 2]
+    if V == 0.0:
+        return
+    c0 /= V
+    c1 /= V
+    c2 /= V
+    I = np.zeros((3, 3))
+    t = np.zeros(3)
+    for a in range(n):
+        if free[a]:
+            y0 = x_hat[a, 0] - c0
+            y1 = x_hat[a, 1] - c1
+            y2 = x_hat[a, 2] - c2
+            w = vol[a]
+            yy = y0 * y0 + y1 * y1 + y2 * y2
+            I[0, 0] += w * (yy - y0 * y0)
+            I[1, 1] += w * (yy - y1 * y1)
+            I[2, 2] += w * (yy - y2 * y2)
+            I[0, 1] -= w * y0 * y1
+            I[0, 2] -= w * y0 * y2
+            I[1, 2] -= w * y1 * y2
+            fx = fdiss[a, 0]
+            fy = fdiss[a, 1]
+            fz = fdiss[a, 2]
+            # torque about the origin; the correction has zero sum, so its torque is I λ
+            x0 = x_hat[a, 0]
+            x1 = x_hat[a, 1]
+            x2 = x_hat[a, 2]
+            t[0] -= x1 * fz - x2 * fy
+            t[1] -= x2 * fx - x0 * fz
+            t[2] -= x0 * fy - x1 * fx
+    I[1, 0] = I[0, 1]
+    I[2, 0] = I[0, 2]
+    I[2, 1] = I[1, 2]
+    # planar bodies (2-D): the inertia has a null direction only if all points are colinear
+    lam = np.linalg.solve(I, t)
+    for a in range(n):
+        if free[a]:
+            y0 = x_hat[a, 0] - c0
+            y1 = x_hat[a, 1] - c1
+            y2 = x_hat[a, 2] - c2
+            w = vol[a]
+            force[a, 0] += w * (lam[1] * y2 - lam[2] * y1)
+            force[a, 1] += w * (lam[2] * y0 - lam[0] * y2)
+            force[a, 2] += w * (lam[0] * y1 - lam[1] * y0)

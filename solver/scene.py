@@ -1,0 +1,203 @@
+"""Declarative scene description: particles, material, boundary conditions, initial state.
+
+A preset builds a `Scene`; `solver.simulation.Simulation` lowers it to arrays and kernels.
+Regions are chosen geometrically by callables ``X (N,3) -> bool mask``; time dependence is
+a `TimeFunction` whose amplitude may be edited while a run is paused between two steps.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+from typing import Callable, Sequence
+
+import numpy as np
+
+Region = Callable[[np.ndarray], np.ndarray]
+
+
+@dataclass
+class TimeFunction:
+    """Piecewise-linear time dependence ``f(t)`` (dimensionless), constant beyond the table.
+
+    Use `ramp_hold` for the common ramp-and-hold load, or give a table ``times``/``values``.
+    """
+
+    times: Sequence[float] = (0.0,)
+    values: Sequence[float] = (1.0,)
+
+    def __post_init__(self):
+        t = np.asarray(self.times, float)
+        if t.ndim != 1 or len(t) != len(self.values) or len(t) == 0:
+            raise ValueError("time table: 'times' and 'values' must be 1-D of equal length > 0")
+        if np.any(np.diff(t) < 0) or not np.all(np.isfinite(t)):
+            raise ValueError(f"time table: times must be finite and non-decreasing, got {list(t)}")
+
+    @classmethod
+    def ramp_hold(cls, t_ramp: float = 0.0, t_hold: float = math.inf) -> "TimeFunction":
+        """0 → 1 linearly over ``t_ramp``, held for ``t_hold``, then released to 0."""
+        if t_ramp < 0 or t_hold < 0:
+            raise ValueError(f"ramp_hold: t_ramp={t_ramp}, t_hold={t_hold} must be >= 0")
+        if t_ramp == 0.0:
+            times, values = [0.0], [1.0]
+        else:
+            times, values = [0.0, t_ramp], [0.0, 1.0]
+        if math.isfinite(t_hold):
+            end = t_ramp + t_hold
+            times += [end, end * (1 + 1e-12) + 1e-300]
+            values += [1.0, 0.0]
+        return cls(times, values)
+
+    def __call__(self, t: float) -> float:
+        return float(np.interp(t, self.times, self.values))
+
+
+@dataclass
+class Traction:
+    """Nominal traction ``t̄(t) = value · time(t)`` (Pa) on the face through ``point`` with
+    outward ``normal``.
+
+    Enters particle ``a`` as ``t̄ (N̄·A_a)`` with ``A_a`` the boundary area vector, on the
+    particles within the kernel support ``2h`` inside the face (``A_a`` spreads over about
+    three layers with alternating sign); ``region`` optionally restricts this to part of the
+    face. A uniform stress with ``t̄ = P N̄`` on every face is then in exact equilibrium.
+    """
+
+    point: Sequence[float]
+    normal: Sequence[float]
+    value: Sequence[float]
+    time: TimeFunction = field(default_factory=TimeFunction)
+    region: Region | None = None
+    name: str = "traction"
+
+
+@dataclass
+class Velocity:
+    """Prescribed velocity ``v̄(t) = value · time(t)`` (m/s) on ``region`` (strong, every stage).
+
+    ``components`` selects which components are prescribed (default all); fixed is
+    ``value = 0``.
+    """
+
+    region: Region
+    value: Sequence[float] = (0.0, 0.0, 0.0)
+    time: TimeFunction = field(default_factory=TimeFunction)
+    components: Sequence[int] = (0, 1, 2)
+    name: str = "velocity"
+
+
+@dataclass
+class Symmetry:
+    """Symmetry plane (roller): zero normal velocity and shear traction, by mirror ghosts."""
+
+    point: Sequence[float]
+    normal: Sequence[float]
+    name: str = "symmetry"
+
+
+@dataclass
+class SkewSymmetry:
+    """Skew-symmetry plane: zero tangential velocity and normal traction, by mirror ghosts."""
+
+    point: Sequence[float]
+    normal: Sequence[float]
+    name: str = "skew_symmetry"
+
+
+@dataclass
+class BodyForce:
+    """Body force per unit mass ``b(t) = value · time(t)`` (m s-2), e.g. gravity."""
+
+    value: Sequence[float]
+    time: TimeFunction = field(default_factory=TimeFunction)
+    name: str = "body_force"
+
+
+@dataclass
+class Stabilisation:
+    """Stabilisation options.
+
+    kind : 'upwind' (acoustic Riemann, default) or 'none'
+    reconstruction : linear reconstruction of velocities at pair midpoints (second order)
+    limiter : Barth–Jespersen limiter on the reconstruction (shocks, impact)
+    j_dissipation : the ``J``/pressure dissipation for near incompressibility
+    spatial_normal : upwind normal from the current cofactor; None = automatic (on for
+        finite-strain materials, off for linear elasticity)
+    scale : multiplier of the upwind dissipation (1 = the acoustic Riemann value)
+    """
+
+    kind: str = "upwind"
+    reconstruction: bool = True
+    limiter: bool = False
+    j_dissipation: bool = False
+    spatial_normal: bool | None = None
+    scale: float = 1.0
+
+
+@dataclass
+class Scene:
+    """Everything needed to build a simulation.
+
+    Parameters
+    ----------
+    X : (N, 3) reference positions (m); z = 0 in 2-D.
+    volume : (N,) reference volumes (m³, or m² per unit thickness in 2-D).
+    dx : particle spacing (m), sets ``h = h_factor · dx``.
+    dim : 2 (plane strain) or 3.
+    material : a record from `solver.materials`.
+    boundaries : list of `Traction`, `Velocity`, `Symmetry`, `SkewSymmetry`, `BodyForce`.
+    initial_velocity : callable ``X -> (N,3)`` or array, default zero.
+    initial_displacement : callable ``X -> (N,3)`` or array, default zero. ``F`` then starts
+        as the discrete gradient of ``x`` (so the involution ``F = F̂`` holds exactly).
+    initial_F : optional callable ``X -> (N,3,3)`` overriding that.
+    body : (N,) int body index, default 0.
+    probes : name -> callable(sim) -> float, scalar series a preset wants recorded.
+    """
+
+    X: np.ndarray
+    volume: np.ndarray
+    dx: float
+    dim: int
+    material: object
+    boundaries: list = field(default_factory=list)
+    initial_velocity: Callable | np.ndarray | None = None
+    initial_displacement: Callable | np.ndarray | None = None
+    initial_F: Callable | None = None
+    h_factor: float = 1.3
+    cfl: float = 0.3
+    stabilisation: Stabilisation = field(default_factory=Stabilisation)
+    angular_projection: bool = True
+    integrator: str = "rk2"
+    body: np.ndarray | None = None
+    probes: dict = field(default_factory=dict)
+    name: str = "scene"
+
+
+def region_all(X):
+    """Every particle."""
+    return np.ones(X.shape[0], bool)
+
+
+def region_box(lo, hi):
+    """Particles with ``lo <= X <= hi`` component-wise (use ±inf for open sides)."""
+    lo = np.asarray(lo, float)
+    hi = np.asarray(hi, float)
+
+    def sel(X):
+        d = len(lo)
+        return np.all((X[:, :d] >= lo) & (X[:, :d] <= hi), axis=1)
+
+    return sel
+
+
+def region_band(point, normal, width):
+    """Particles within ``width`` inside a plane (``0 <= (p − X)·n <= width``, n outward)."""
+    p0 = np.asarray(point, float)
+    n = np.asarray(normal, float)
+    n = n / np.linalg.norm(n)
+
+    def sel(X):
+        d = (p0[: len(n)] - X[:, : len(n)]) @ n
+        return (d >= -1e-12) & (d <= width)
+
+    return sel

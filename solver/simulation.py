@@ -1,0 +1,577 @@
+"""Lowering a `Scene` to arrays and kernels, and marching it in time.
+
+State: one flat float64 buffer ``U`` with named, contiguous views (``x``, ``p``, ``F`` and,
+only when the material reads them, ``H`` and ``J``). Runge–Kutta stages are whole-buffer
+operations on ``U``. Time integration (method.md §6): TVD (SSP) Runge–Kutta 2,
+
+    U* = U^n + Δt R(U^n),   U** = U* + Δt R(U*),   U^{n+1} = ½(U^n + U**),
+
+with ``Δt = cfl · h / max_a(c_p / λ_min,a)`` (``λ_min`` the smallest principal stretch);
+forward Euler is kept for tests.
+"""
+
+from __future__ import annotations
+
+import math
+import time as _time
+from dataclasses import dataclass
+from typing import Callable, Sequence
+
+import numpy as np
+from numba import njit, prange
+
+from solver import materials as M
+from solver.reference import MirrorPlane, build_reference
+from solver.rhs import (
+    Constant,
+    NoUpwind,
+    Reconstruct,
+    ReferenceNormal,
+    SpatialNormal,
+    Upwind,
+    angular_projection,
+    ghost_scalars,
+    ghost_tensors,
+    ghost_vectors,
+    gradient_pass,
+    j_dissipation_pass,
+    limiter_pass,
+    momentum_pass,
+    particle_pass,
+)
+from solver.scene import BodyForce, Scene, SkewSymmetry, Symmetry, Traction, Velocity
+from solver.tensor import det3, min_stretch
+
+
+class NumericalFailure(RuntimeError):
+    """A numerical blow-up: NaN/inf, ``J <= 0`` or a collapsing time step.
+
+    Attributes ``field``, ``particle``, ``time``, ``step`` locate it.
+    """
+
+    def __init__(self, message, field=None, particle=None, time=None, step=None):
+        super().__init__(message)
+        self.field = field
+        self.particle = particle
+        self.time = time
+        self.step = step
+
+
+class SceneError(ValueError):
+    """A scene that cannot be built; the message names the parameter and what is allowed."""
+
+
+@dataclass
+class Callback:
+    """A function of the simulation called on a schedule during `Simulation.run`.
+
+    ``times``: simulated times to land on exactly (the step is shortened to reach them);
+    ``every_steps``: every N steps; ``wall_interval``: at most once per this many wall-clock
+    seconds (for live views). A callback returning ``False`` stops the run.
+    """
+
+    fn: Callable
+    times: Sequence[float] | None = None
+    every_steps: int | None = None
+    wall_interval: float | None = None
+
+    def __post_init__(self):
+        self._next = 0
+        self._last_wall = -math.inf
+        if self.times is not None:
+            self.times = np.sort(np.asarray(self.times, float))
+
+
+@njit(parallel=True, nogil=True, cache=True)
+def _scan(F, J, carry_J):
+    """Per-step scan: ``(min J, its particle, min stretch)``; J is det F unless carried."""
+    n = F.shape[0]
+    jv = np.empty(n)
+    sv = np.empty(n)
+    for a in prange(n):
+        jv[a] = J[a] if carry_J else det3(F[a])
+        sv[a] = min_stretch(F[a])
+    k = np.argmin(jv)
+    return jv[k], k, sv.min()
+
+
+@njit(parallel=True, nogil=True, cache=True)
+def _energy_density(mat, F, H, J, out):
+    n = F.shape[0]
+    hs = 1 if H.shape[0] == n else 0
+    js = 1 if J.shape[0] == n else 0
+    for a in prange(n):
+        out[a] = M.strain_energy(mat, F[a], H[a * hs], J[a * js])
+
+
+@njit(parallel=True, nogil=True, cache=True)
+def _discrete_gradient(indptr, nbr, Xab, vol, u_ext, F):
+    """``F_a = I + Ω_a⁻¹ Σ_b (u_b − u_a) ⊗ X_ab`` (the discrete gradient of positions)."""
+    n = indptr.shape[0] - 1
+    for a in prange(n):
+        for i in range(3):
+            for j in range(3):
+                F[a, i, j] = 1.0 if i == j else 0.0
+        for k in range(indptr[a], indptr[a + 1]):
+            b = nbr[k]
+            for i in range(3):
+                du = u_ext[b, i] - u_ext[a, i]
+                for j in range(3):
+                    F[a, i, j] += du * Xab[k, j] / vol[a]
+
+
+def _as_field(value, X, shape, name):
+    if value is None:
+        return np.zeros((X.shape[0],) + shape)
+    arr = np.asarray(value(X) if callable(value) else value, dtype=float)
+    if arr.shape != (X.shape[0],) + shape:
+        raise SceneError(f"{name}: expected shape {(X.shape[0],) + shape}, got {arr.shape}")
+    return arr.copy()
+
+
+class Simulation:
+    """A lowered, runnable scene.
+
+    Attributes
+    ----------
+    t : float, simulated time (s); ``step_count`` : int; ``dt`` : last step (s)
+    x, p, F : views of the state buffer, shapes (N,3), (N,3), (N,3,3); ``H``, ``J`` when carried
+    ref : `solver.reference.Reference`
+    external_work : float, work of tractions, body forces and prescribed velocities (J)
+    """
+
+    def __init__(self, scene: Scene):
+        self.scene = scene
+        self._validate(scene)
+        mat = scene.material
+        self.material = mat
+        self.dim = scene.dim
+        planes = []
+        for bc in scene.boundaries:
+            if isinstance(bc, Symmetry):
+                planes.append(MirrorPlane(np.asarray(bc.point, float), np.asarray(bc.normal, float), "symmetry"))
+            elif isinstance(bc, SkewSymmetry):
+                planes.append(MirrorPlane(np.asarray(bc.point, float), np.asarray(bc.normal, float), "skew"))
+        try:
+            self.ref = build_reference(scene.X, scene.volume, scene.dx, scene.dim, scene.h_factor, planes)
+        except ValueError as e:
+            raise SceneError(str(e)) from None
+        ref = self.ref
+        N = ref.n
+        self.n = N
+        self.body = np.zeros(N, np.int64) if scene.body is None else np.asarray(scene.body, np.int64)
+        self.mass = mat.rho * ref.volume
+        # ---- state layout: only the fields the material reads
+        fields = [("x", (3,)), ("p", (3,)), ("F", (3, 3))]
+        self.carry_H = M.needs_H(mat)
+        self.carry_J = M.needs_J(mat)
+        if self.carry_H:
+            fields.append(("H", (3, 3)))
+        if self.carry_J:
+            fields.append(("J", ()))
+        self.layout = fields
+        size = sum(N * int(np.prod(s)) for _, s in fields)
+        self.U = np.zeros(size)
+        self._dU = np.zeros(size)
+        self._U0 = np.zeros(size)
+        self._Ustage = np.zeros(size)
+        self._views = {}
+        self._rate_views = {}
+        self.views(self.U, self._views)
+        self.views(self._dU, self._rate_views)
+        # dummies for fields the material does not read
+        self._dummy3x3 = np.zeros((1, 3, 3))
+        self._dummy1 = np.ones(1)
+        # ---- feature records (compile-time dispatch)
+        st = scene.stabilisation
+        cp, cs = M.wave_speeds(mat)
+        self.cp, self.cs = cp, cs
+        self._stab = Upwind(mat.rho, cp, cs, float(st.scale)) if st.kind == "upwind" else NoUpwind(0.0)
+        self._recon = Reconstruct(0.0) if st.reconstruction else Constant(0.0)
+        spatial = st.spatial_normal
+        if spatial is None:
+            spatial = not isinstance(mat, M.LinearElastic)
+        self._normal = SpatialNormal(0.0) if (spatial and st.kind == "upwind") else ReferenceNormal(0.0)
+        NG = ref.Xall.shape[0]
+        self._v_ext = np.zeros((NG, 3))
+        self._P_ext = np.zeros((NG, 3, 3))
+        self._G_ext = np.zeros((NG, 3, 3))
+        self._Hn_ext = np.zeros((NG, 3, 3)) if isinstance(self._normal, SpatialNormal) else self._dummy3x3
+        self._phi = np.ones(NG) if (st.limiter and st.reconstruction) else self._dummy1
+        self._sJ = np.zeros(NG) if (st.j_dissipation and self.carry_J) else None
+        self._force = np.zeros((N, 3))
+        self._fext = np.zeros((N, 3))
+        self.angular = bool(scene.angular_projection) and st.kind == "upwind"
+        self._fdiss = np.zeros((N, 3)) if self.angular else np.zeros((1, 3))
+        # ---- boundary conditions
+        self.tractions = []
+        self.velocities = []
+        self.body_forces = []
+        prescribed = np.zeros((N, 3), bool)
+        for bc in scene.boundaries:
+            if isinstance(bc, Traction):
+                n_ = np.asarray(bc.normal, float)
+                n_ = n_ / np.linalg.norm(n_)
+                d = (np.asarray(bc.point, float) - ref.X) @ n_
+                sel = (d >= -1e-9 * ref.dx) & (d <= 2.0 * ref.h)
+                if bc.region is not None:
+                    sel &= np.asarray(bc.region(ref.X), bool)
+                idx = np.nonzero(sel)[0]
+                w = ref.A[idx] @ n_
+                self.tractions.append((bc, idx, w))
+            elif isinstance(bc, Velocity):
+                idx = np.nonzero(np.asarray(bc.region(ref.X), bool))[0]
+                comps = np.asarray(bc.components, np.int64)
+                prescribed[np.ix_(idx, comps)] = True
+                self.velocities.append((bc, idx, comps))
+            elif isinstance(bc, BodyForce):
+                self.body_forces.append(bc)
+        self.prescribed = prescribed
+        self.free = ~prescribed.any(axis=1)
+        self._has_fext = bool(self.tractions or self.body_forces)
+        # ---- initial state
+        X = ref.X
+        u0 = _as_field(scene.initial_displacement, X, (3,), "initial_displacement")
+        v0 = _as_field(scene.initial_velocity, X, (3,), "initial_velocity")
+        if self.dim == 2:
+            u0[:, 2] = 0.0
+            v0[:, 2] = 0.0
+        self.x[:] = X + u0
+        self.p[:] = mat.rho * v0
+        if scene.initial_F is not None:
+            self.F[:] = _as_field(scene.initial_F, X, (3, 3), "initial_F")
+        else:
+            u_ext = np.zeros((ref.Xall.shape[0], 3))
+            u_ext[:N] = u0
+            ghost_vectors(N, ref.ghost_src, ref.ghost_S, u_ext)
+            _discrete_gradient(ref.indptr, ref.nbr, ref.Xab, ref.volume, u_ext, self.F)
+        if self.carry_H:
+            self.H[:] = np.linalg.det(self.F)[:, None, None] * np.linalg.inv(self.F).transpose(0, 2, 1)
+        if self.carry_J:
+            self.J[:] = np.linalg.det(self.F)
+        self.t = 0.0
+        self.step_count = 0
+        self.dt = 0.0
+        self.external_work = 0.0
+        self.wall_time = 0.0
+        self._dt0 = None
+        self.stop_requested = False
+        self._apply_velocity(self.U, 0.0)
+
+    # ------------------------------------------------------------------ layout
+    def views(self, buf, out=None):
+        """Named views of a flat buffer laid out like the state (dict name -> array)."""
+        out = {} if out is None else out
+        off = 0
+        N = self.n
+        for name, shape in self.layout:
+            size = N * int(np.prod(shape))
+            out[name] = buf[off : off + size].reshape((N,) + shape)
+            off += size
+        return out
+
+    @property
+    def x(self):
+        return self._views["x"]
+
+    @property
+    def p(self):
+        return self._views["p"]
+
+    @property
+    def F(self):
+        return self._views["F"]
+
+    @property
+    def H(self):
+        return self._views.get("H")
+
+    @property
+    def J(self):
+        """The Jacobian carried by the scheme (``det F`` when ``J`` is not evolved)."""
+        if self.carry_J:
+            return self._views["J"]
+        return np.linalg.det(self.F)
+
+    @property
+    def v(self):
+        return self.p / self.material.rho
+
+    @property
+    def X(self):
+        return self.ref.X
+
+    @property
+    def volume(self):
+        return self.ref.volume
+
+    # ------------------------------------------------------------------ validation
+    @staticmethod
+    def _validate(scene):
+        def bad(name, value, allowed):
+            raise SceneError(f"parameter '{name}': value {value!r} is not allowed; allowed: {allowed}")
+
+        if scene.dim not in (2, 3):
+            bad("dim", scene.dim, "2 or 3")
+        if not (math.isfinite(scene.cfl) and 0 < scene.cfl <= 1.0):
+            bad("cfl", scene.cfl, "0 < value <= 1")
+        if not (math.isfinite(scene.h_factor) and 1.0 <= scene.h_factor <= 2.5):
+            bad("h_factor", scene.h_factor, "1.0 <= value <= 2.5")
+        if not (math.isfinite(scene.dx) and scene.dx > 0):
+            bad("dx", scene.dx, "value > 0")
+        if scene.integrator not in ("rk2", "euler"):
+            bad("integrator", scene.integrator, "'rk2' or 'euler'")
+        if scene.stabilisation.kind not in ("upwind", "none"):
+            bad("stabilisation.kind", scene.stabilisation.kind, "'upwind' or 'none'")
+        if type(scene.material) not in M.NEEDS_H:
+            bad("material", scene.material, "a record from solver.materials")
+        X = np.asarray(scene.X)
+        if X.ndim != 2 or X.shape[1] != 3 or X.shape[0] < 2:
+            bad("X", X.shape, "an (N, 3) array with N >= 2")
+        if not np.all(np.isfinite(X)):
+            bad("X", "non-finite", "finite positions")
+
+    # ------------------------------------------------------------------ boundary conditions
+    def _apply_velocity(self, U, t):
+        if not self.velocities:
+            return
+        p = self.views(U)["p"]
+        for bc, idx, comps in self.velocities:
+            val = self.material.rho * np.asarray(bc.value, float) * bc.time(t)
+            p[np.ix_(idx, comps)] = val[comps]
+
+    def _external_forces(self, t):
+        fext = self._fext
+        fext[:] = 0.0
+        for bc, idx, w in self.tractions:
+            tv = np.asarray(bc.value, float) * bc.time(t)
+            fext[idx] += w[:, None] * tv[None, :]
+        for bc in self.body_forces:
+            b = np.asarray(bc.value, float) * bc.time(t)
+            fext += self.mass[:, None] * b[None, :]
+        if self.dim == 2:
+            fext[:, 2] = 0.0
+        return fext
+
+    # ------------------------------------------------------------------ right-hand side
+    def rhs(self, U, t, dU, x_hat=None):
+        """Evaluate ``dU/dt`` at state ``U`` and time ``t`` into ``dU``.
+
+        Returns the external power (W) of tractions and body forces at this stage.
+        """
+        ref = self.ref
+        N = self.n
+        S = self.views(U)
+        R = self.views(dU)
+        mat = self.material
+        H = S.get("H", self._dummy3x3)
+        J = S.get("J", self._dummy1)
+        dH = R.get("H", self._dummy3x3)
+        dJ = R.get("J", self._dummy1)
+        src, Sg, Tg = ref.ghost_src, ref.ghost_S, ref.ghost_T
+        has_ghosts = src.shape[0] > 0
+        particle_pass(mat, self._normal, S["p"], S["F"], H, J, self._v_ext, self._P_ext, self._Hn_ext)
+        if has_ghosts:
+            ghost_vectors(N, src, Sg, self._v_ext)
+            ghost_tensors(N, src, Sg, Tg, self._P_ext)
+            if self._Hn_ext.shape[0] > 1:
+                ghost_tensors(N, src, Tg, Tg, self._Hn_ext)
+        gradient_pass(mat, ref.indptr, ref.nbr, ref.Xab, ref.volume, self._v_ext, S["F"], H,
+                      self._G_ext, R["F"], dH, dJ)
+        if has_ghosts and isinstance(self._recon, Reconstruct):
+            ghost_tensors(N, src, Sg, Tg, self._G_ext)
+        if self._phi.shape[0] > 1:
+            limiter_pass(ref.indptr, ref.nbr, ref.Xall, self._v_ext, self._G_ext, self._phi)
+            if has_ghosts:
+                ghost_scalars(N, src, self._phi)
+        if self._has_fext:
+            fext = self._external_forces(t)
+        else:
+            fext = self._fext
+        momentum_pass(self._stab, self._recon, self._normal, ref.indptr, ref.nbr, ref.Xab, ref.Xba,
+                      ref.Xall, ref.volume, self._v_ext, self._P_ext, self._G_ext, self._Hn_ext,
+                      self._phi, fext, self._force, self._fdiss)
+        if self._sJ is not None:
+            self._pressure_like(S, self._sJ)
+            if has_ghosts:
+                ghost_scalars(N, src, self._sJ)
+            j_dissipation_pass(ref.indptr, ref.nbr, ref.Xab, ref.Xba, ref.volume, self._sJ,
+                               mat.rho, self.cp, self.scene.stabilisation.scale, dJ)
+        if self.angular:
+            xh = S["x"] if x_hat is None else x_hat
+            angular_projection(xh, ref.volume, self._fdiss, self.free, self._force)
+        power = 0.0
+        if self._has_fext:
+            power = float(np.einsum("ij,ij->", self._v_ext[:N], fext))
+        if self.velocities:
+            # reaction power of the constraints: v̄ · (Ω ṗ̄ − R_int), with ṗ̄ from the table
+            for bc, idx, comps in self.velocities:
+                vv = np.asarray(bc.value, float)
+                eps = 1e-9 * max(1e-6, abs(t))
+                dv = (bc.time(t + eps) - bc.time(t - eps)) / (2 * eps) if t > eps else (bc.time(t + eps) - bc.time(t)) / eps
+                for c in comps:
+                    fr = self.mass[idx] * vv[c] * dv - self._force[idx, c]
+                    power += float(np.dot(self._v_ext[idx, c], fr))
+            self._force[self.prescribed] = 0.0
+        np.divide(self._force, ref.volume[:, None], out=R["p"])
+        R["x"][:] = self._v_ext[:N]
+        return power
+
+    def _pressure_like(self, S, out):
+        """``Σ_J = ∂W/∂J`` per particle for the J dissipation (neo-Hookean / Mooney–Rivlin)."""
+        mat = self.material
+        F = S["F"]
+        J = S["J"]
+        FF = np.einsum("aij,aij->a", F, F)
+        if isinstance(mat, M.NeoHookean):
+            val = mat.kappa * (J - 1.0) - (mat.mu / 3.0) * J ** (-5.0 / 3.0) * FF
+        else:
+            HH = np.einsum("aij,aij->a", S["H"], S["H"])
+            val = (-2.0 / 3.0) * mat.alpha * J ** (-5.0 / 3.0) * FF - 2.0 * mat.beta * J**-3.0 * HH**1.5
+            val += mat.kappa * (J - 1.0)
+        out[: self.n] = val
+
+    # ------------------------------------------------------------------ time stepping
+    def stable_dt(self):
+        """CFL time step ``cfl · h / max_a(c_p / λ_min,a)`` (s)."""
+        jmin, _, smin = _scan(self.F, self._views.get("J", self._dummy1), self.carry_J)
+        smin = max(smin, 1e-12)
+        return self.scene.cfl * self.ref.h * smin / self.cp
+
+    def step(self, dt=None):
+        """Advance one step of size ``dt`` (default: the CFL step). Returns ``dt``."""
+        t0 = _time.perf_counter()
+        if dt is None:
+            dt = self.stable_dt()
+        if self._dt0 is None:
+            self._dt0 = self.stable_dt()
+        U, U0, dU = self.U, self._U0, self._dU
+        t = self.t
+        rho = self.material.rho
+        if self.scene.integrator == "euler":
+            w1 = self.rhs(U, t, dU)
+            U += dt * dU
+            self._apply_velocity(U, t + dt)
+            work = dt * w1
+        else:
+            U0[:] = U
+            w1 = self.rhs(U, t, dU)
+            U += dt * dU  # U*
+            self._apply_velocity(U, t + dt)
+            x_hat = None
+            if self.angular:
+                V0 = self.views(U0)
+                x_hat = V0["x"] + 0.5 * dt * (V0["p"] + self.p) / rho
+            w2 = self.rhs(U, t + dt, dU, x_hat)
+            U += dt * dU  # U**
+            U += U0
+            U *= 0.5
+            self._apply_velocity(U, t + dt)
+            work = 0.5 * dt * (w1 + w2)
+        self.t = t + dt
+        self.step_count += 1
+        self.dt = dt
+        self.external_work += work
+        self.wall_time += _time.perf_counter() - t0
+        self.check()
+        return dt
+
+    def check(self):
+        """Raise `NumericalFailure` on NaN/inf, ``J <= 0`` or a collapsing time step."""
+        if not np.all(np.isfinite(self.U)):
+            for name, arr in self._views.items():
+                bad = ~np.isfinite(arr.reshape(self.n, -1)).all(axis=1)
+                if bad.any():
+                    a = int(np.argmax(bad))
+                    raise NumericalFailure(
+                        f"non-finite {name} at particle {a} (X = {self.X[a].tolist()}) at t = {self.t:.6g} s, "
+                        f"step {self.step_count}", name, a, self.t, self.step_count)
+        jmin, k, smin = _scan(self.F, self._views.get("J", self._dummy1), self.carry_J)
+        if jmin <= 0.0:
+            raise NumericalFailure(
+                f"J = {jmin:.3g} <= 0 at particle {int(k)} (X = {self.X[int(k)].tolist()}) at t = {self.t:.6g} s, "
+                f"step {self.step_count}", "J", int(k), self.t, self.step_count)
+        if self._dt0 is not None and smin < 1e-3:
+            raise NumericalFailure(
+                f"time step collapsed: smallest principal stretch {smin:.3g} (dt below 1e-3 of the "
+                f"initial {self._dt0:.3g} s) at t = {self.t:.6g} s, step {self.step_count}",
+                "dt", None, self.t, self.step_count)
+
+    def run(self, t_end, callbacks: Sequence[Callback] = ()):
+        """Advance to ``t_end`` (s), calling ``callbacks`` on their schedules.
+
+        Steps are shortened (evenly) to land on every callback time. Stops early when a
+        callback returns ``False`` or ``stop_requested`` is set. Returns the final time.
+        """
+        callbacks = list(callbacks)
+        tol = 1e-9 * max(abs(t_end), 1e-30)
+
+        def fire(force_times=False):
+            stop = False
+            now = _time.perf_counter()
+            for cb in callbacks:
+                due = False
+                if cb.times is not None:
+                    while cb._next < len(cb.times) and cb.times[cb._next] <= self.t + tol:
+                        cb._next += 1
+                        due = True
+                if cb.every_steps and self.step_count % cb.every_steps == 0:
+                    due = True
+                if cb.wall_interval is not None and now - cb._last_wall >= cb.wall_interval:
+                    due = True
+                if due:
+                    cb._last_wall = now
+                    if cb.fn(self) is False:
+                        stop = True
+            return stop
+
+        if fire():
+            return self.t
+        while self.t < t_end - tol and not self.stop_requested:
+            target = t_end
+            for cb in callbacks:
+                if cb.times is not None and cb._next < len(cb.times):
+                    target = min(target, cb.times[cb._next])
+            dt = self.stable_dt()
+            remaining = target - self.t
+            if dt >= remaining - tol:
+                dt = remaining
+            else:
+                nsteps = math.ceil(remaining / dt - 1e-9)
+                if nsteps <= 4:
+                    dt = remaining / nsteps
+            self.step(dt)
+            if abs(self.t - target) < tol:
+                self.t = target
+            if fire():
+                break
+        return self.t
+
+    # ------------------------------------------------------------------ helpers
+    def strain_energy_density(self):
+        """``W_a`` per particle (J m-3)."""
+        out = np.empty(self.n)
+        _energy_density(self.material, self.F, self._views.get("H", self._dummy3x3),
+                        self._views.get("J", self._dummy1), out)
+        return out
+
+    def first_piola(self):
+        """``P_a`` per particle (N,3,3) (Pa)."""
+        P = np.empty((self.n, 3, 3))
+        v = np.empty((self.n, 3))
+        particle_pass(self.material, ReferenceNormal(0.0), self.p, self.F,
+                      self._views.get("H", self._dummy3x3), self._views.get("J", self._dummy1),
+                      v, P, self._dummy3x3)
+        return P
+
+    def velocity_gradient(self):
+        """``G_a = ∇0 v`` per particle (N,3,3) as the scheme computes it (1/s)."""
+        dU = np.zeros_like(self.U)
+        self.rhs(self.U, self.t, dU)
+        return self._G_ext[: self.n].copy()
+
+    def rates(self):
+        """``dU/dt`` at the current state as named views."""
+        dU = np.zeros_like(self.U)
+        self.rhs(self.U.copy(), self.t, dU)
+        return self.views(dU)
