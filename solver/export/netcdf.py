@@ -70,7 +70,7 @@ FIELDS: dict[str, tuple[str, str, str, str, str, bool]] = {
     "kinetic_energy": ("scalar", "f8", "J", "J m-1", "kinetic energy", True),
     "strain_energy": ("scalar", "f8", "J", "J m-1", "strain energy", True),
     "ballistic_energy": ("scalar", "f8", "J", "J m-1",
-                         "energy removed by the stabilisation", True),
+                         "ballistic energy, kinetic plus strain energy", True),
     "external_work": ("scalar", "f8", "J", "J m-1", "work of external forces", True),
     "linear_momentum": ("component", "f8", "kg m s-1", "kg m s-1", "linear momentum", True),
     "angular_momentum": ("axis", "f8", "kg m2 s-1", "kg m2 s-1",
@@ -89,6 +89,19 @@ STATIC: dict[str, tuple[tuple[str, ...], str, str, str, str, bool]] = {
 _THICKNESS_NOTE = "per unit thickness (2-D plane strain)"
 _REQUIRED_ATTRS = ("Conventions", "title", "preset", "parameters", "solver_version",
                    "created", "status")
+
+
+#: Scalar series a preset defines (``PROBES``) are stored as ``probe_<name>`` (time).
+PROBE_PREFIX = "probe_"
+
+
+def field_spec(name: str) -> tuple[str, str, str, str, str, bool]:
+    """Schema entry of a frame field; ``probe_*`` names are preset scalar series."""
+    if name in FIELDS:
+        return FIELDS[name]
+    if name.startswith(PROBE_PREFIX):
+        return ("scalar", "f8", "1", "1", f"preset probe {name[len(PROBE_PREFIX):]}", False)
+    raise KeyError(name)
 
 
 def _json_default(o: Any) -> Any:
@@ -254,7 +267,7 @@ class ResultWriter:
         return out
 
     def _create_field(self, name: str) -> netCDF4.Variable:
-        cls, dtype, u3, u2, long_name, per_thick = FIELDS[name]
+        cls, dtype, u3, u2, long_name, per_thick = field_spec(name)
         dims = _DIMS[cls]
         if cls == "scalar" or cls in ("component", "axis"):
             # Tiny per-frame records: uncompressed, many frames per chunk.
@@ -276,7 +289,7 @@ class ResultWriter:
         return var
 
     def _shape_value(self, name: str, value: Any) -> np.ndarray:
-        cls, dtype = FIELDS[name][0], FIELDS[name][1]
+        cls, dtype = field_spec(name)[0], field_spec(name)[1]
         a = np.asarray(value)
         n, d = self.n, self.dim
         if cls == "scalar":
@@ -354,7 +367,7 @@ class ResultWriter:
             raise RuntimeError(f"result writer for '{self.path}' is closed")
         if "time" not in frame:
             raise ValueError("frame needs 'time'")
-        unknown = sorted(set(frame) - FIELDS.keys())
+        unknown = sorted(k for k in frame if k not in FIELDS and not k.startswith(PROBE_PREFIX))
         if unknown:
             raise ValueError(f"unknown frame fields {unknown}; known: {sorted(FIELDS)}")
         keys = [k for k in frame if self.fields is None or k in self.fields]

@@ -1,0 +1,1 @@
+"""Preset files: one short runnable case per file (see solver/presets.py)."""

@@ -1,0 +1,60 @@
+"""Twisting column: a rubber column fixed at its base, set twisting about its axis.
+
+Purpose: strongly nonlinear large rotations with a fixed base; stability, smooth pressure,
+energy and angular momentum over long runs. Column 1 x 1 x 6 m (Z up), base Z = 0 fixed,
+other faces free, neo-Hookean rubber (try nu = 0.499 and saint_venant_kirchhoff too).
+Initial velocity v0 = w(Z) x (X - X_axis), w = Omega sin(pi Z / (2 H)) e_Z, H = 6 m.
+Expected: first torsional period about 0.36 s, peak top twist of several radians near
+t = 0.1 s; no blow-up to t = 0.3 s and beyond; ballistic energy non-increasing (the fixed
+base does no work). With Saint Venant-Kirchhoff the slides show localised deformation.
+Reference: ../shared/reference/benchmarks.md section 3; Lee et al., CMAME 343 (2019)
+(Omega = 100 rad/s in the slides; the public finite-volume tutorials use 105).
+"""
+
+import numpy as np
+
+from solver.params import Param
+from solver.presets import material_from, material_parameters, scene_options, standard_parameters
+from solver.reference import box_particles
+from solver.scene import Scene, Velocity
+
+PARAMETERS = standard_parameters(
+    resolution=6, resolution_help="particles across the 1 m width of the column (1 m / dx)",
+    t_end=0.3, frames=31, resolution_lo=2, resolution_hi=64, angular_projection=False,
+) + material_parameters(model="neo_hookean", density=1100.0, youngs_modulus=17e6,
+                        poisson_ratio=0.45) + [
+    Param("twist_rate", 100.0, "float", "rad s-1", "peak initial angular velocity Omega (top)",
+          lo=0.0, hi=500.0),
+]
+
+HEIGHT = 6.0
+
+
+def build(P):
+    dx = 1.0 / P["resolution"]
+    X, vol = box_particles([-0.5, -0.5, 0.0], [0.5, 0.5, HEIGHT], dx, 3)
+
+    def v0(X):
+        w = P["twist_rate"] * np.sin(np.pi * X[:, 2] / (2 * HEIGHT))
+        return np.stack([-w * X[:, 1], w * X[:, 0], np.zeros(len(X))], axis=1)
+
+    base = Velocity(region=lambda X: X[:, 2] < dx, value=(0.0, 0.0, 0.0), name="base")
+    return Scene(X, vol, dx, 3, material_from(P), [base], initial_velocity=v0,
+                 **scene_options(P))
+
+
+def top_rotation(sim):
+    """Mean rotation angle (rad) of the top layer about the column axis."""
+    top = sim.X[:, 2] > HEIGHT - sim.ref.dx
+    X, x = sim.X[top], sim.x[top]
+    a0 = np.arctan2(X[:, 1], X[:, 0])
+    a1 = np.arctan2(x[:, 1], x[:, 0])
+    return float(np.mean(np.angle(np.exp(1j * (a1 - a0)))))
+
+
+PROBES = {"top_rotation": top_rotation}
+
+if __name__ == "__main__":
+    from solver.cli import main
+
+    main(["run", __file__])

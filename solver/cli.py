@@ -1,0 +1,254 @@
+"""The ``solidsph`` command line (also ``python -m solver``).
+
+Exit status: 0 success; 2 invalid input (nothing run, nothing written or overwritten);
+3 numerical failure (the run stopped with a diagnosis, the frames so far are kept in a file
+whose ``status`` is ``failed: ...``). See ``../shared/spec/interfaces.md``.
+"""
+
+from __future__ import annotations
+
+import argparse
+import datetime as _dt
+import math
+import os
+import sys
+import time
+from pathlib import Path
+
+EXIT_OK, EXIT_INPUT, EXIT_NUMERICAL = 0, 2, 3
+
+
+class InputError(Exception):
+    """Bad user input: printed as ``error: ...`` with exit status 2."""
+
+
+def _parser():
+    p = argparse.ArgumentParser(prog="solidsph", description="Stabilised total-Lagrangian SPH for solid dynamics.")
+    sub = p.add_subparsers(dest="command", metavar="COMMAND")
+    sub.add_parser("presets", help="list the presets")
+    s = sub.add_parser("show", help="a preset's parameters")
+    s.add_argument("preset")
+    for name, hlp in (("check", "validate parameters and build the scene without running"),
+                      ("run", "run headless and write a result set")):
+        r = sub.add_parser(name, help=hlp)
+        r.add_argument("preset")
+        r.add_argument("--set", dest="sets", action="append", default=[], metavar="NAME=VALUE",
+                       help="override one parameter (repeatable; dotted names)")
+        r.add_argument("--params", metavar="FILE.toml", help="parameters from a TOML file (--set wins)")
+        if name == "run":
+            r.add_argument("--out", metavar="FILE.nc", help="result set (default results/<preset>-<timestamp>.nc)")
+            r.add_argument("--vtk", metavar="DIR", help="also write ParaView files (.vtp per frame + .pvd)")
+            r.add_argument("--overwrite", action="store_true", help="replace existing output")
+            r.add_argument("--quiet", action="store_true", help="no progress bar, no summary")
+            r.add_argument("--complevel", type=int, default=1, choices=range(0, 10), metavar="0-9",
+                           help="zlib level of the result set (default 1)")
+    sv = sub.add_parser("serve", help="the browser workbench")
+    sv.add_argument("preset", nargs="?", default="twisting_column")
+    sv.add_argument("--host", default="127.0.0.1")
+    sv.add_argument("--port", type=int, default=8080)
+    b = sub.add_parser("bench", help="benchmarks")
+    b.add_argument("name", choices=["throughput"], help="which benchmark")
+    b.add_argument("--particles", type=int, default=32768, help="throughput: particles of the 3-D block")
+    b.add_argument("--steps", type=int, default=10, help="throughput: timed RK2 steps")
+    b.add_argument("--threads", type=int, default=None, help="numba threads (default: all cores)")
+    return p
+
+
+def _resolve(args):
+    from solver import presets
+    from solver.params import load_toml, merge_overrides, parse_set_args
+
+    preset = presets.load(args.preset)
+    toml = load_toml(args.params) if args.params else {}
+    overrides = merge_overrides(toml, parse_set_args(args.sets))
+    return preset, preset.resolve(overrides)
+
+
+def _build(preset, P):
+    from solver.materials import MaterialError
+    from solver.params import ParameterError
+    from solver.simulation import SceneError, Simulation
+
+    try:
+        scene = preset.build(P)
+        return Simulation(scene)
+    except (ParameterError, SceneError, MaterialError) as e:
+        raise InputError(str(e)) from None
+
+
+def cmd_presets(args):
+    from solver import presets
+
+    items = presets.available()
+    width = max(len(n) for n in items)
+    for name in items:
+        print(f"{name:<{width}}  {presets.load(name).description}")
+    return EXIT_OK
+
+
+def cmd_show(args):
+    from solver import presets
+
+    pr = presets.load(args.preset)
+    print(pr.doc)
+    print()
+    for line in pr.params.describe():
+        print(line)
+    return EXIT_OK
+
+
+def cmd_check(args):
+    preset, P = _resolve(args)
+    sim = _build(preset, P)
+    print(f"ok: preset {preset.name}: {sim.n} particles, {sim.ref.Xall.shape[0] - sim.n} ghosts, "
+          f"{sim.ref.n_pairs} pairs, dim {sim.dim}, dt {sim.stable_dt():.4g} s, "
+          f"fields {', '.join(n for n, _ in sim.layout)}")
+    return EXIT_OK
+
+
+def _default_out(name):
+    stamp = _dt.datetime.now().strftime("%Y%m%d-%H%M%S")
+    return Path("results") / f"{name}-{stamp}.nc"
+
+
+def cmd_run(args):
+    import numpy as np
+
+    import solver
+    from solver import observers as O
+    from solver.export.netcdf import ResultWriter
+    from solver.export.vtk import VTKWriter
+    from solver.simulation import Callback, NumericalFailure
+
+    preset, P = _resolve(args)
+    out = Path(args.out) if args.out else _default_out(preset.name)
+    if out.suffix != ".nc":
+        raise InputError(f"parameter '--out': value {str(out)!r} is not allowed; allowed: a path ending in .nc")
+    if out.exists() and not args.overwrite:
+        raise InputError(f"parameter '--out': file {str(out)!r} exists; allowed: a new path, or add --overwrite")
+    if args.vtk and Path(args.vtk).exists() and not Path(args.vtk).is_dir():
+        raise InputError(f"parameter '--vtk': {args.vtk!r} is a file; allowed: a directory")
+    sim = _build(preset, P)
+    t_end, nframes = P["t_end"], P["frames"]
+    times = np.linspace(0.0, t_end, nframes)
+    probes = dict(sim.scene.probes)
+    static = {"X": sim.X, "volume": sim.volume, "mass": sim.mass, "body": sim.body}
+    vtk = None
+    if args.vtk:
+        try:
+            vtk = VTKWriter(args.vtk, prefix=preset.name, overwrite=args.overwrite)
+        except FileExistsError as e:
+            raise InputError(f"parameter '--vtk': {e}") from None
+    try:
+        writer = ResultWriter(out, preset=preset.name, parameters=dict(P), static=static, dim=sim.dim,
+                              overwrite=args.overwrite, complevel=args.complevel,
+                              solver_version=solver.__version__,
+                              title=f"solidsph {preset.name}: {preset.description}")
+    except FileExistsError as e:
+        raise InputError(f"parameter '--out': {e}") from None
+
+    bar = None
+    if not args.quiet:
+        from tqdm import tqdm
+
+        bar = tqdm(total=t_end, unit="s", unit_scale=False, disable=None, leave=False,
+                   bar_format="{l_bar}{bar}| t={n:.4g}/{total:.4g} s [{elapsed}<{remaining}{postfix}]")
+    wall0 = time.perf_counter()
+    state = {"last_t": 0.0}
+
+    def on_frame(s):
+        fr = O.frame(s)
+        for name, fn in probes.items():
+            fr[f"probe_{name}"] = float(fn(s))
+        writer.append(fr)
+        if vtk is not None:
+            vtk.append_frame(fr)
+
+    def on_progress(s):
+        if bar is not None:
+            bar.update(s.t - state["last_t"])
+            state["last_t"] = s.t
+            el = time.perf_counter() - wall0
+            bar.set_postfix_str(f"steps={s.step_count}, {s.step_count / max(el, 1e-9):.0f} steps/s")
+
+    cbs = [Callback(on_frame, times=times), Callback(on_progress, wall_interval=0.2)]
+    status = EXIT_OK
+    try:
+        sim.run(t_end, cbs)
+    except NumericalFailure as e:
+        writer.fail(str(e))
+        if vtk is not None:
+            vtk.close()
+        if bar is not None:
+            bar.close()
+        print(f"numerical failure: {e}; frames so far kept in {out} (status 'failed')", file=sys.stderr)
+        return EXIT_NUMERICAL
+    except KeyboardInterrupt:
+        writer.fail("interrupted by the user")
+        if vtk is not None:
+            vtk.close()
+        print(f"interrupted; frames so far kept in {out}", file=sys.stderr)
+        return 130
+    except BaseException as e:
+        writer.fail(f"{type(e).__name__}: {e}")
+        raise
+    if bar is not None:
+        bar.close()
+    writer.close("complete")
+    if vtk is not None:
+        vtk.close()
+    wall = time.perf_counter() - wall0
+    if not args.quiet:
+        print(f"{preset.name}: t = {sim.t:.6g} s in {sim.step_count} steps, {sim.n} particles, "
+              f"{wall:.2f} s wall ({sim.step_count / max(wall, 1e-9):.0f} steps/s), "
+              f"ballistic energy {O.ballistic_energy(sim):.6g}, {nframes} frames -> {out}"
+              + (f" and {args.vtk}" if args.vtk else ""))
+    return status
+
+
+def cmd_serve(args):
+    try:
+        from app.server import serve  # noqa: F401
+    except ImportError:
+        print("error: the browser workbench is not part of this build yet (see issue #4); "
+              "use 'solidsph run' for headless runs", file=sys.stderr)
+        return 1
+    return serve(args.preset, host=args.host, port=args.port)
+
+
+def cmd_bench(args):
+    from solver import bench
+
+    if args.name == "throughput":
+        return bench.throughput(particles=args.particles, steps=args.steps, threads=args.threads)
+    return EXIT_INPUT
+
+
+COMMANDS = {"presets": cmd_presets, "show": cmd_show, "check": cmd_check, "run": cmd_run,
+            "serve": cmd_serve, "bench": cmd_bench}
+
+
+def main(argv=None):
+    from solver.params import ParameterError
+
+    parser = _parser()
+    args = parser.parse_args(argv)
+    if not args.command:
+        parser.print_help()
+        return EXIT_INPUT
+    try:
+        code = COMMANDS[args.command](args)
+    except (ParameterError, InputError) as e:
+        print(f"error: {e}", file=sys.stderr)
+        code = EXIT_INPUT
+    if argv is None or __name__ != "__main__":
+        sys.exit(code)
+    return code
+
+
+def _finite(x):
+    return isinstance(x, float) and math.isfinite(x)
+
+
+if __name__ == "__main__":
+    main()

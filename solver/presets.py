@@ -1,0 +1,156 @@
+"""Preset discovery, the standard parameters every preset shares, and scene helpers.
+
+A preset is one short runnable Python file in ``presets/`` (or anywhere, given by path):
+its module docstring is the header (first line = one-line description; then purpose,
+expected behaviour, reference), ``PARAMETERS`` is a list of `solver.params.Param`, and
+``build(P) -> Scene`` turns resolved parameters into a scene. Optional: ``PROBES`` (name ->
+function of the simulation) for scalar series, and ``exact_solution`` for verification.
+Preset files are Python written by the user or shipped with solidsph; parameter values from
+TOML files, ``--set`` or the browser are only ever validated data, never evaluated.
+"""
+
+from __future__ import annotations
+
+import importlib.util
+import sys
+from dataclasses import dataclass
+from pathlib import Path
+from types import ModuleType
+
+from solver import materials as M
+from solver.params import Param, ParameterError, ParamSet
+from solver.scene import Stabilisation
+
+PRESET_DIR = Path(__file__).resolve().parent.parent / "presets"
+
+
+def standard_parameters(*, resolution, resolution_help, t_end, frames=21, cfl=0.3,
+                        resolution_lo=2, resolution_hi=512, angular_projection=True,
+                        reconstruction=True, limiter=False, j_dissipation=False):
+    """The parameters every preset accepts (``interfaces.md``), with this preset's defaults."""
+    return [
+        Param("resolution", resolution, "int", "", resolution_help, lo=resolution_lo, hi=resolution_hi),
+        Param("t_end", t_end, "float", "s", "simulated end time", lo=0.0, lo_open=True),
+        Param("cfl", cfl, "float", "", "Courant number: dt = cfl h / max(c_p / lambda_min)",
+              lo=0.0, hi=1.0, lo_open=True),
+        Param("frames", frames, "int", "", "output frames, evenly spaced, t = 0 and t_end included",
+              lo=2, hi=100000),
+        Param("h_factor", 1.3, "float", "", "smoothing length over particle spacing h/dx (Wendland C2)",
+              lo=1.0, hi=2.5),
+        Param("stabilisation.kind", "upwind", "choice", "", "upwind (acoustic Riemann) or none",
+              choices=("upwind", "none")),
+        Param("stabilisation.reconstruction", reconstruction, "bool", "",
+              "linear reconstruction of velocities at pair midpoints (second order)"),
+        Param("stabilisation.limiter", limiter, "bool", "", "Barth-Jespersen limiter (shocks, impact)"),
+        Param("stabilisation.j_dissipation", j_dissipation, "bool", "",
+              "J / pressure dissipation for near incompressibility (materials that carry J)"),
+        Param("stabilisation.scale", 1.0, "float", "", "multiplier of the upwind dissipation",
+              lo=0.0, hi=10.0),
+        Param("angular_projection", angular_projection, "bool", "",
+              "global angular-momentum projection at every stage"),
+        Param("integrator", "rk2", "choice", "", "TVD Runge-Kutta 2 or forward Euler (tests only)",
+              choices=("rk2", "euler")),
+    ]
+
+
+def material_parameters(prefix="material", *, model, density, youngs_modulus, poisson_ratio):
+    """The material parameters of one body (``prefix.model``, ``prefix.density``, ...)."""
+    return [
+        Param(f"{prefix}.model", model, "choice", "", "constitutive model", choices=M.MODELS),
+        Param(f"{prefix}.density", density, "float", "kg m-3", "reference density rho0",
+              lo=0.0, lo_open=True),
+        Param(f"{prefix}.youngs_modulus", youngs_modulus, "float", "Pa", "Young's modulus E",
+              lo=0.0, lo_open=True),
+        Param(f"{prefix}.poisson_ratio", poisson_ratio, "float", "", "Poisson's ratio nu",
+              lo=-1.0, hi=0.5, lo_open=True, hi_open=True),
+        Param(f"{prefix}.mooney_beta_fraction", 0.3, "float", "",
+              "Mooney-Rivlin: share of the shear modulus carried by the H term", lo=0.0, hi=1.0),
+    ]
+
+
+def material_from(P, prefix="material"):
+    """Material record from resolved parameters."""
+    try:
+        return M.make_material(
+            P[f"{prefix}.model"], P[f"{prefix}.density"], P[f"{prefix}.youngs_modulus"],
+            P[f"{prefix}.poisson_ratio"], P[f"{prefix}.mooney_beta_fraction"], prefix=prefix)
+    except M.MaterialError as e:
+        raise ParameterError(str(e)) from None
+
+
+def scene_options(P):
+    """Keyword arguments of `solver.scene.Scene` from the standard parameters."""
+    return dict(
+        h_factor=P["h_factor"],
+        cfl=P["cfl"],
+        stabilisation=Stabilisation(
+            kind=P["stabilisation.kind"], reconstruction=P["stabilisation.reconstruction"],
+            limiter=P["stabilisation.limiter"], j_dissipation=P["stabilisation.j_dissipation"],
+            scale=P["stabilisation.scale"]),
+        angular_projection=P["angular_projection"],
+        integrator=P["integrator"],
+    )
+
+
+@dataclass
+class Preset:
+    """A loaded preset file."""
+
+    name: str
+    path: Path
+    module: ModuleType
+    params: ParamSet
+
+    @property
+    def description(self) -> str:
+        doc = (self.module.__doc__ or "").strip()
+        return doc.splitlines()[0] if doc else ""
+
+    @property
+    def doc(self) -> str:
+        return (self.module.__doc__ or "").strip()
+
+    def resolve(self, overrides=None):
+        """Validated parameter values (every parameter), overrides applied."""
+        return self.params.resolve(overrides or {})
+
+    def build(self, P):
+        """The `Scene` for resolved parameters ``P``."""
+        scene = self.module.build(P)
+        scene.name = self.name
+        probes = getattr(self.module, "PROBES", None)
+        if probes and not scene.probes:
+            scene.probes = dict(probes)
+        return scene
+
+
+def available() -> dict[str, Path]:
+    """Preset name -> file, for the presets shipped in ``presets/``."""
+    return {p.stem: p for p in sorted(PRESET_DIR.glob("*.py")) if not p.stem.startswith("_")}
+
+
+def load(name_or_path: str) -> Preset:
+    """Load a preset by name (a file in ``presets/``) or by path to a preset file."""
+    presets = available()
+    if name_or_path in presets:
+        path = presets[name_or_path]
+    else:
+        path = Path(name_or_path)
+        if path.suffix != ".py" or not path.is_file():
+            import difflib
+
+            close = difflib.get_close_matches(name_or_path, list(presets), n=3)
+            hint = f"; did you mean: {', '.join(close)}?" if close else ""
+            raise ParameterError(
+                f"preset {name_or_path!r} not found; allowed: one of {', '.join(presets)} "
+                f"or a path to a preset .py file{hint}", name="PRESET", value=name_or_path)
+    modname = f"solidsph_preset_{path.stem}"
+    spec = importlib.util.spec_from_file_location(modname, path)
+    module = importlib.util.module_from_spec(spec)
+    sys.modules[modname] = module
+    spec.loader.exec_module(module)
+    for attr in ("PARAMETERS", "build"):
+        if not hasattr(module, attr):
+            raise ParameterError(f"preset file {str(path)!r} defines no {attr}", name="PRESET",
+                                 value=str(path))
+    return Preset(path.stem, path, module, ParamSet(module.PARAMETERS))
