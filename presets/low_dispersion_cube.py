@@ -6,7 +6,8 @@ Field (3-D): u = U0 cos(w t) Phi(X), Phi = (A s1 c2 c3, B c1 s2 c3, C c1 c2 s3),
 s_i = sin(k X_i), c_i = cos(k X_i). For A + B + C = 0 the mode is divergence-free and
 w = sqrt(3) k c_s (rubber: period 0.0316 s); other coefficients superpose the pressure mode
 (1, 1, 1) with w_p = sqrt(3) k c_p, and `exact_solution` handles both. 2-D plane strain
-(`dim = 2`): Phi = (A s1 c2, B c1 s2), w = sqrt(2) k c_s for A = -B.
+(`dim = 2`): Phi = (A s1 c2, B c1 s2), w = sqrt(2) k c_s for A = -B (set mode_b = -1;
+the default A = B = 1 is the 2-D pressure mode).
 Expected: with reconstruction the volume-weighted L2 errors of v and sigma fall at second
 order (about 1.9-2.2), without it at about first order.
 Reference: ../shared/reference/benchmarks.md section 1; Lee, Gil, Ghavamian & Bonet,
