@@ -83,14 +83,27 @@ class Callback:
 
 
 @njit(parallel=True, nogil=True, cache=True)
-def _scan(F, J, carry_J):
-    """Per-step scan: ``(min J, its particle, min stretch)``; J is det F unless carried."""
+def _scan(F, J, carry_J, dim):
+    """Per-step scan: ``(min J, its particle, min stretch)``; J is det F unless carried.
+
+    In plane strain the stretches are those of the in-plane 2x2 block of ``C = FᵀF`` and
+    ``F33 = 1`` (closed form, no trigonometry).
+    """
     n = F.shape[0]
     jv = np.empty(n)
     sv = np.empty(n)
     for a in prange(n):
-        jv[a] = J[a] if carry_J else det3(F[a])
-        sv[a] = min_stretch(F[a])
+        Fa = F[a]
+        jv[a] = J[a] if carry_J else det3(Fa)
+        if dim == 2:
+            c00 = Fa[0, 0] ** 2 + Fa[1, 0] ** 2
+            c11 = Fa[0, 1] ** 2 + Fa[1, 1] ** 2
+            c01 = Fa[0, 0] * Fa[0, 1] + Fa[1, 0] * Fa[1, 1]
+            m = 0.5 * (c00 + c11)
+            r = np.sqrt(0.25 * (c00 - c11) ** 2 + c01 * c01)
+            sv[a] = min(np.sqrt(max(m - r, 0.0)), 1.0)
+        else:
+            sv[a] = min_stretch(Fa)
     k = np.argmin(jv)
     return jv[k], k, sv.min()
 
@@ -256,6 +269,7 @@ class Simulation:
         self.wall_time = 0.0
         self._dt0 = None
         self.stop_requested = False
+        self._scan_cache = None
         self._apply_velocity(self.U, 0.0)
 
     # ------------------------------------------------------------------ layout
@@ -434,7 +448,10 @@ class Simulation:
     # ------------------------------------------------------------------ time stepping
     def stable_dt(self):
         """CFL time step ``cfl · h / max_a(c_p / λ_min,a)`` (s)."""
-        jmin, _, smin = _scan(self.F, self._views.get("J", self._dummy1), self.carry_J)
+        if self._scan_cache is not None and self._scan_cache[0] == self.step_count:
+            smin = self._scan_cache[1]
+        else:
+            smin = _scan(self.F, self._views.get("J", self._dummy1), self.carry_J, self.dim)[2]
         smin = max(smin, 1e-12)
         return self.scene.cfl * self.ref.h * smin / self.cp
 
@@ -486,7 +503,8 @@ class Simulation:
                     raise NumericalFailure(
                         f"non-finite {name} at particle {a} (X = {self.X[a].tolist()}) at t = {self.t:.6g} s, "
                         f"step {self.step_count}", name, a, self.t, self.step_count)
-        jmin, k, smin = _scan(self.F, self._views.get("J", self._dummy1), self.carry_J)
+        jmin, k, smin = _scan(self.F, self._views.get("J", self._dummy1), self.carry_J, self.dim)
+        self._scan_cache = (self.step_count, smin)  # reused by the next stable_dt()
         if jmin <= 0.0:
             raise NumericalFailure(
                 f"J = {jmin:.3g} <= 0 at particle {int(k)} (X = {self.X[int(k)].tolist()}) at t = {self.t:.6g} s, "
