@@ -9,7 +9,6 @@ from __future__ import annotations
 
 import argparse
 import datetime as _dt
-import math
 import os
 import sys
 import time
@@ -54,17 +53,89 @@ def _parser():
     return p
 
 
-def _resolve(args):
+def _fmt(value):
+    """A value as the user gave it, for a message: strings quoted, booleans as true/false."""
+    if isinstance(value, bool):
+        return "true" if value else "false"
+    if isinstance(value, str):
+        return repr(value)
+    return str(value)
+
+
+def _load_preset(name):
+    """`solver.presets.load`, with every failure an `InputError` naming PRESET and the value."""
     from solver import presets
-    from solver.params import load_toml, merge_overrides, parse_set_args
+    from solver.params import ParameterError
 
-    preset = presets.load(args.preset)
-    toml = load_toml(args.params) if args.params else {}
-    overrides = merge_overrides(toml, parse_set_args(args.sets))
-    return preset, preset.resolve(overrides)
+    try:
+        return presets.load(name)
+    except ParameterError as e:
+        msg = e.message
+        lead = f"preset {name!r} "
+        if msg.startswith(lead):  # "preset 'x' not found; allowed: ..."
+            msg = msg[len(lead):]
+        if not msg.startswith("not found"):
+            msg = f"cannot be used: {msg}; allowed: a preset name or a preset .py file"
+        raise InputError(f"parameter 'PRESET': value {name!r} {msg}") from None
+    except Exception as e:  # a preset file that does not import (syntax error, ...)
+        raise InputError(f"parameter 'PRESET': value {name!r} cannot be loaded "
+                         f"({type(e).__name__}: {e}); allowed: a preset name or a preset .py file "
+                         f"defining PARAMETERS and build(P)") from None
 
 
-def _build(preset, P):
+def _parse_sets(items):
+    """``--set`` items -> dict, with messages naming '--set' and the item given."""
+    from solver.params import parse_set_args
+
+    for item in items:
+        name = item.partition("=")[0].strip()
+        if "=" not in item or not name:
+            problem = "has no '='" if "=" not in item else "has an empty parameter name"
+            raise InputError(f"parameter '--set': value {item!r} {problem}; allowed: NAME=VALUE "
+                             f"(e.g. --set material.poisson_ratio=0.3)")
+    return parse_set_args(items)
+
+
+def _load_params_file(path):
+    """``--params FILE.toml`` -> dict, with messages naming '--params' and the file."""
+    from solver.params import ParameterError, load_toml
+
+    if not Path(path).is_file():
+        what = "is a directory" if Path(path).is_dir() else "does not exist"
+        raise InputError(f"parameter '--params': value {path!r} {what}; allowed: an existing TOML file")
+    try:
+        return load_toml(path)
+    except ParameterError as e:
+        msg = e.message
+        lead = f"{os.fspath(path)}: "
+        if msg.startswith(lead):  # "FILE: line L, column C: invalid TOML: ...; allowed: ..."
+            msg = msg[len(lead):]
+        raise InputError(f"parameter '--params': value {path!r}: {msg}") from None
+
+
+def _resolve(args):
+    from solver.params import ParameterError, UnknownParameterError, merge_overrides
+
+    preset = _load_preset(args.preset)
+    sets = _parse_sets(args.sets)
+    toml = _load_params_file(args.params) if args.params else {}
+    overrides = merge_overrides(toml, sets)
+    try:
+        P = preset.resolve(overrides)
+    except ParameterError as e:
+        where = ""
+        if e.name is not None and e.name not in sets and e.name in toml:
+            where = f" (given in {args.params})"
+        if isinstance(e, UnknownParameterError):
+            hint = (f"did you mean: {', '.join(e.suggestions)}?; " if e.suggestions else "")
+            raise InputError(
+                f"parameter '{e.name}': value {_fmt(e.value)} not applied: preset '{preset.name}' "
+                f"has no such parameter{where}; {hint}allowed: one of {e.allowed}") from None
+        raise InputError(f"{e.message}{where}") from None
+    return preset, P, overrides
+
+
+def _build(preset, P, overrides=None):
     from solver.materials import MaterialError
     from solver.params import ParameterError
     from solver.simulation import SceneError, Simulation
@@ -74,6 +145,13 @@ def _build(preset, P):
         return Simulation(scene)
     except (ParameterError, SceneError, MaterialError) as e:
         raise InputError(str(e)) from None
+    except ValueError as e:
+        # A preset that cannot build its scene for these (individually valid) values,
+        # e.g. a resolution that does not divide its geometry.
+        given = ", ".join(f"{k}={_fmt(v)}" for k, v in (overrides or {}).items()) or "the defaults"
+        raise InputError(f"parameter 'PRESET': value {preset.name!r} cannot build its scene with "
+                         f"{given} ({e}); allowed: values for which the preset's geometry is "
+                         f"consistent (see 'solidsph show {preset.name}')") from None
 
 
 def cmd_presets(args):
@@ -87,9 +165,7 @@ def cmd_presets(args):
 
 
 def cmd_show(args):
-    from solver import presets
-
-    pr = presets.load(args.preset)
+    pr = _load_preset(args.preset)
     print(pr.doc)
     print()
     for line in pr.params.describe():
@@ -98,8 +174,8 @@ def cmd_show(args):
 
 
 def cmd_check(args):
-    preset, P = _resolve(args)
-    sim = _build(preset, P)
+    preset, P, overrides = _resolve(args)
+    sim = _build(preset, P, overrides)
     print(f"ok: preset {preset.name}: {sim.n} particles, {sim.ref.Xall.shape[0] - sim.n} ghosts, "
           f"{sim.ref.n_pairs} pairs, dim {sim.dim}, dt {sim.stable_dt():.4g} s, "
           f"fields {', '.join(n for n, _ in sim.layout)}")
@@ -111,6 +187,29 @@ def _default_out(name):
     return Path("results") / f"{name}-{stamp}.nc"
 
 
+def _check_outputs(out, vtk_dir, prefix, overwrite):
+    """Refuse bad output paths before anything is built or written (exit status 2)."""
+    if out.suffix != ".nc":
+        raise InputError(f"parameter '--out': value {str(out)!r} does not end in .nc; "
+                         f"allowed: a path ending in .nc")
+    if out.is_dir():
+        raise InputError(f"parameter '--out': value {str(out)!r} is a directory; "
+                         f"allowed: a file path ending in .nc")
+    if out.exists() and not overwrite:
+        raise InputError(f"parameter '--out': value {str(out)!r} exists; "
+                         f"allowed: a new path, or add --overwrite")
+    if vtk_dir is None:
+        return
+    d = Path(vtk_dir)
+    if d.exists() and not d.is_dir():
+        raise InputError(f"parameter '--vtk': value {vtk_dir!r} is a file, not a directory; "
+                         f"allowed: a directory (new or existing)")
+    if d.is_dir() and not overwrite and ((d / f"{prefix}.pvd").exists()
+                                         or any(d.glob(f"{prefix}_*.vtp"))):
+        raise InputError(f"parameter '--vtk': value {vtk_dir!r} already holds a '{prefix}' series; "
+                         f"allowed: another directory, or add --overwrite")
+
+
 def cmd_run(args):
     import numpy as np
 
@@ -120,15 +219,10 @@ def cmd_run(args):
     from solver.export.vtk import VTKWriter
     from solver.simulation import Callback, NumericalFailure
 
-    preset, P = _resolve(args)
+    preset, P, overrides = _resolve(args)
     out = Path(args.out) if args.out else _default_out(preset.name)
-    if out.suffix != ".nc":
-        raise InputError(f"parameter '--out': value {str(out)!r} is not allowed; allowed: a path ending in .nc")
-    if out.exists() and not args.overwrite:
-        raise InputError(f"parameter '--out': file {str(out)!r} exists; allowed: a new path, or add --overwrite")
-    if args.vtk and Path(args.vtk).exists() and not Path(args.vtk).is_dir():
-        raise InputError(f"parameter '--vtk': {args.vtk!r} is a file; allowed: a directory")
-    sim = _build(preset, P)
+    _check_outputs(out, args.vtk, preset.name, args.overwrite)
+    sim = _build(preset, P, overrides)
     t_end, nframes = P["t_end"], P["frames"]
     times = np.linspace(0.0, t_end, nframes)
     probes = dict(sim.scene.probes)
@@ -137,15 +231,17 @@ def cmd_run(args):
     if args.vtk:
         try:
             vtk = VTKWriter(args.vtk, prefix=preset.name, overwrite=args.overwrite)
-        except FileExistsError as e:
-            raise InputError(f"parameter '--vtk': {e}") from None
+        except (FileExistsError, OSError) as e:
+            raise InputError(f"parameter '--vtk': value {args.vtk!r} cannot be used ({e}); "
+                             f"allowed: a directory without a '{preset.name}' series, or add --overwrite") from None
     try:
         writer = ResultWriter(out, preset=preset.name, parameters=dict(P), static=static, dim=sim.dim,
                               overwrite=args.overwrite, complevel=args.complevel,
                               solver_version=solver.__version__,
                               title=f"solidsph {preset.name}: {preset.description}")
-    except FileExistsError as e:
-        raise InputError(f"parameter '--out': {e}") from None
+    except (FileExistsError, OSError) as e:
+        raise InputError(f"parameter '--out': value {str(out)!r} cannot be written ({e}); "
+                         f"allowed: a new, writable path ending in .nc, or add --overwrite") from None
 
     bar = None
     if not args.quiet:
@@ -162,7 +258,9 @@ def cmd_run(args):
             fr[f"probe_{name}"] = float(fn(s))
         writer.append(fr)
         if vtk is not None:
-            vtk.append_frame(fr)
+            # VTKWriter.append_frame takes every key it does not know as per-particle data, so
+            # the preset's scalar probes (in the .nc as probe_*) are left out of the VTK files.
+            vtk.append_frame({k: v for k, v in fr.items() if not k.startswith("probe_")})
 
     def on_progress(s):
         if bar is not None:
@@ -228,26 +326,30 @@ COMMANDS = {"presets": cmd_presets, "show": cmd_show, "check": cmd_check, "run":
             "serve": cmd_serve, "bench": cmd_bench}
 
 
-def main(argv=None):
+def run_cli(argv=None) -> int:
+    """Run one command and return its exit status (argparse usage errors exit with 2)."""
     from solver.params import ParameterError
 
     parser = _parser()
     args = parser.parse_args(argv)
     if not args.command:
-        parser.print_help()
+        parser.print_help(sys.stderr)
         return EXIT_INPUT
     try:
-        code = COMMANDS[args.command](args)
-    except (ParameterError, InputError) as e:
+        return COMMANDS[args.command](args)
+    except (InputError, ParameterError) as e:
         print(f"error: {e}", file=sys.stderr)
-        code = EXIT_INPUT
-    if argv is None or __name__ != "__main__":
-        sys.exit(code)
-    return code
+        return EXIT_INPUT
 
 
-def _finite(x):
-    return isinstance(x, float) and math.isfinite(x)
+def main(argv=None):
+    """The ``solidsph`` entry point: run the command and exit with its status.
+
+    Always ends in ``SystemExit`` (as argparse does on a usage error), so that
+    ``python -m solver``, the console script and a preset's ``main(["run", __file__])``
+    all give the same exit status. Use `run_cli` to get the status as a return value.
+    """
+    sys.exit(run_cli(argv))
 
 
 if __name__ == "__main__":
