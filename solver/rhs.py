@@ -13,7 +13,7 @@ For real particle ``a`` with neighbours ``b`` (real or mirror ghost), per stage:
 ``F``, ``H``, ``J`` are *not* upwinded (only momentum is); the optional ``J`` dissipation of
 Lee et al. (2019) is a separate kernel run only when enabled.
 
-Features are compile-time: records such as `Upwind`/`NoUpwind`, `Reconstruct`/`Constant`,
+Features are compile-time: records such as `Upwind`/`NoUpwind`, `Reconstruct`/`ReconstructLimited`/`Constant`,
 `SpatialNormal`/`ReferenceNormal` select code through constant-returning ``@overload`` flags,
 so an absent feature costs nothing in the pair loop (no run-time flags are tested there).
 All kernels are ``prange`` gathers: each particle writes only its own row.
@@ -54,6 +54,12 @@ class Reconstruct(NamedTuple):
     unused: float
 
 
+class ReconstructLimited(NamedTuple):
+    """Linear reconstruction with the Barth–Jespersen limiter ``φ`` (shocks, impact)."""
+
+    unused: float
+
+
 class Constant(NamedTuple):
     """Piecewise-constant velocities (first order, over-dissipative)."""
 
@@ -72,15 +78,15 @@ class ReferenceNormal(NamedTuple):
     unused: float
 
 
-def _flag(cls_true):
-    """Make a compile-time predicate: True for records of type ``cls_true``."""
+def _flag(*classes):
+    """Make a compile-time predicate: True for records of the types ``classes``."""
 
     def pred(rec):
-        return isinstance(rec, cls_true)
+        return isinstance(rec, classes)
 
     @overload(pred, inline="always")
     def _ov(rec):
-        val = getattr(rec, "instance_class", None) is cls_true
+        val = getattr(rec, "instance_class", None) in classes
         if val:
             return lambda rec: True
         return lambda rec: False
@@ -89,7 +95,8 @@ def _flag(cls_true):
 
 
 is_upwind = _flag(Upwind)
-is_reconstructed = _flag(Reconstruct)
+is_reconstructed = _flag(Reconstruct, ReconstructLimited)
+is_limited = _flag(ReconstructLimited)
 is_spatial = _flag(SpatialNormal)
 
 
@@ -291,12 +298,11 @@ def momentum_pass(stab, recon, normal, indptr, nbr, Xab, Xba, Xall, vol, v_ext, 
     """Pair forces ``Σ_b (P_a X_ab − P_b X_ba) + Σ_b D_ab + fext_a`` into ``force`` (N).
 
     ``fdiss`` receives the upwind part alone when it has N rows (for the angular-momentum
-    projection); it is a one-row dummy otherwise. ``phi`` is one row of ones when there is
-    no limiter.
+    projection); it is a one-row dummy otherwise. ``phi`` (the limiter) is read only when
+    ``recon`` is `ReconstructLimited`.
     """
     n = indptr.shape[0] - 1
     keep_diss = fdiss.shape[0] == n
-    use_phi = phi.shape[0] > 1
     for a in prange(n):
         f0 = fext[a, 0]
         f1 = fext[a, 1]
@@ -348,7 +354,7 @@ def momentum_pass(stab, recon, normal, indptr, nbr, Xab, Xba, Xall, vol, v_ext, 
                         d2 = 0.5 * (Xall[b, 2] - Xall[a, 2])
                         pa = 1.0
                         pb = 1.0
-                        if use_phi:
+                        if is_limited(recon):
                             pa = phi[a]
                             pb = phi[b]
                         Ga = G_ext[a]

@@ -26,6 +26,7 @@ from solver.rhs import (
     Constant,
     NoUpwind,
     Reconstruct,
+    ReconstructLimited,
     ReferenceNormal,
     SpatialNormal,
     Upwind,
@@ -200,7 +201,10 @@ class Simulation:
         cp, cs = M.wave_speeds(mat)
         self.cp, self.cs = cp, cs
         self._stab = Upwind(mat.rho, cp, cs, float(st.scale)) if st.kind == "upwind" else NoUpwind(0.0)
-        self._recon = Reconstruct(0.0) if st.reconstruction else Constant(0.0)
+        if not st.reconstruction:
+            self._recon = Constant(0.0)
+        else:
+            self._recon = ReconstructLimited(0.0) if st.limiter else Reconstruct(0.0)
         spatial = st.spatial_normal
         if spatial is None:
             spatial = not isinstance(mat, M.LinearElastic)
@@ -392,7 +396,7 @@ class Simulation:
                 ghost_tensors(N, src, Tg, Tg, self._Hn_ext)
         gradient_pass(mat, ref.indptr, ref.nbr, ref.Xab, ref.volume, self._v_ext, S["F"], H,
                       self._G_ext, R["F"], dH, dJ)
-        if has_ghosts and isinstance(self._recon, Reconstruct):
+        if has_ghosts and not isinstance(self._recon, Constant):
             ghost_tensors(N, src, Sg, Tg, self._G_ext)
         if self._phi.shape[0] > 1:
             limiter_pass(ref.indptr, ref.nbr, ref.Xall, self._v_ext, self._G_ext, self._phi)
