@@ -54,7 +54,7 @@ PRESET lowdispersion_cube                   ... not found; allowed: ...; did you
                                             badvalue.toml)
 --params missing.toml                       parameter '--params': value 'missing.toml' does
                                             not exist; allowed: an existing TOML file
---out existing.nc (no --overwrite)          parameter '--out': value 'existing.nc' exists;
+--out out.nc (exists; no --overwrite)       parameter '--out': value 'out.nc' exists;
                                             allowed: a new path, or add --overwrite
 --out out.txt                               parameter '--out': value 'out.txt' does not end in
                                             .nc; allowed: a path ending in .nc
