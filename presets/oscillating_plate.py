@@ -6,7 +6,8 @@ amplitude and run time with displacement-based SPH codes. Geometry and material 
 rho = 1000, initial transverse velocity Vf c0 f(x) of the first mode (kL = 1.875), Vf = 0.05,
 c0 = sqrt(E / (3 (1 - 2 nu) rho)), default dx = H/10, 1 s simulated. Plane strain.
 Clamp variants: `pysph` holds a further L/4 = 0.05 m of plate behind x = 0 (PySPH uses wall
-particles there; here that part belongs to the body and is held at zero velocity);
+particles there; here that part belongs to the body and is held at zero velocity;
+rounded to whole spacings at odd resolutions);
 `sphinxsys` holds a 0.06 m base region that belongs to the body (SPHinXsys
 `test_2d_oscillating_beam`). Particles are cell-centred, so the tip probe averages the last
 column (x = L - dx/2) rather than a particle at mid-thickness.
@@ -53,6 +54,7 @@ def mode_velocity(x, P):
 def build(P):
     dx = THICKNESS / P["resolution"]
     clamp = LENGTH / 4.0 if P["clamp"] == "pysph" else 0.06
+    clamp = max(1, round(clamp / dx)) * dx  # whole spacings (odd resolutions round it)
     X, vol = box_particles([-clamp, -THICKNESS / 2], [LENGTH, THICKNESS / 2], dx, 2)
 
     def v0(X):

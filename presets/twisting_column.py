@@ -20,7 +20,7 @@ from solver.scene import Scene, Velocity
 
 PARAMETERS = standard_parameters(
     resolution=6, resolution_help="particles across the 1 m width of the column (1 m / dx)",
-    t_end=0.3, frames=31, resolution_lo=2, resolution_hi=64, angular_projection=False,
+    t_end=0.3, frames=31, resolution_lo=3, resolution_hi=64, angular_projection=False,
 ) + material_parameters(model="neo_hookean", density=1100.0, youngs_modulus=17e6,
                         poisson_ratio=0.45) + [
     Param("twist_rate", 100.0, "float", "rad s-1", "peak initial angular velocity Omega (top)",

@@ -259,8 +259,7 @@ def cmd_run(args):
         writer.append(fr)
         if vtk is not None:
             # VTKWriter.append_frame takes every key it does not know as per-particle data, so
-            # the preset's scalar probes (in the .nc as probe_*) are left out of the VTK files.
-            vtk.append_frame({k: v for k, v in fr.items() if not k.startswith("probe_")})
+            vtk.append_frame(fr)  # probes go to field data
 
     def on_progress(s):
         if bar is not None:

@@ -25,7 +25,7 @@ PRESET_DIR = Path(__file__).resolve().parent.parent / "presets"
 
 
 def standard_parameters(*, resolution, resolution_help, t_end, frames=21, cfl=0.3,
-                        resolution_lo=2, resolution_hi=512, angular_projection=True,
+                        resolution_lo=4, resolution_hi=512, angular_projection=True,
                         reconstruction=True, limiter=False, j_dissipation=False):
     """The parameters every preset accepts (``interfaces.md``), with this preset's defaults."""
     return [

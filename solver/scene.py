@@ -58,9 +58,9 @@ class Traction:
     outward ``normal``.
 
     Enters particle ``a`` as ``t̄ (N̄·A_a)`` with ``A_a`` the boundary area vector, on the
-    particles within the kernel support ``2h`` inside the face (``A_a`` spreads over about
-    three layers with alternating sign); ``region`` optionally restricts this to part of the
-    face. A uniform stress with ``t̄ = P N̄`` on every face is then in exact equilibrium.
+    particles within ``4h`` inside the face (``A_a`` spreads over a few layers with
+    alternating sign) that are nearer to this face than to the opposite side of the body;
+    ``region`` optionally restricts this to part of the face. A uniform stress with ``t̄ = P N̄`` on every face is then in exact equilibrium.
     """
 
     point: Sequence[float]

@@ -227,14 +227,7 @@ class Simulation:
         prescribed = np.zeros((N, 3), bool)
         for bc in scene.boundaries:
             if isinstance(bc, Traction):
-                n_ = np.asarray(bc.normal, float)
-                n_ = n_ / np.linalg.norm(n_)
-                d = (np.asarray(bc.point, float) - ref.X) @ n_
-                sel = (d >= -1e-9 * ref.dx) & (d <= 2.0 * ref.h)
-                if bc.region is not None:
-                    sel &= np.asarray(bc.region(ref.X), bool)
-                idx = np.nonzero(sel)[0]
-                w = ref.A[idx] @ n_
+                idx, w = self._traction_weights(bc)
                 self.tractions.append((bc, idx, w))
             elif isinstance(bc, Velocity):
                 idx = np.nonzero(np.asarray(bc.region(ref.X), bool))[0]
@@ -350,6 +343,29 @@ class Simulation:
             bad("X", "non-finite", "finite positions")
 
     # ------------------------------------------------------------------ boundary conditions
+    def _traction_weights(self, bc):
+        """Particles loaded by a traction face and their weights ``N̄·A_a``.
+
+        ``A_a`` is non-zero up to two kernel supports (``4h``) inside a face (the corrections
+        of the first layers reach one support further), so the band is ``4h`` deep; a particle
+        nearer to the opposite side of the body along ``N̄`` belongs to that side instead
+        (thin bodies), and one exactly midway gets half.
+        """
+        ref = self.ref
+        n_ = np.asarray(bc.normal, float)
+        n_ = n_ / np.linalg.norm(n_)
+        s = ref.X @ n_
+        d = float(np.asarray(bc.point, float) @ n_) - s  # depth below the face
+        d_opp = s - (s.min() - 0.5 * ref.dx)  # height above the opposite side
+        tol = 1e-9 * ref.dx
+        sel = (d >= -tol) & (d <= 4.0 * ref.h) & (d <= d_opp + tol)
+        if bc.region is not None:
+            sel &= np.asarray(bc.region(ref.X), bool)
+        idx = np.nonzero(sel)[0]
+        w = ref.A[idx] @ n_
+        w[np.abs(d[idx] - d_opp[idx]) <= tol] *= 0.5
+        return idx, w
+
     def _apply_velocity(self, U, t):
         if not self.velocities:
             return

@@ -14,14 +14,14 @@ input                                       message on stderr
 --set cfl=0                                 parameter 'cfl': value 0.0 is out of range;
                                             allowed: 0 < value <= 1
 --set resolution=1                          parameter 'resolution': value 1 is out of range;
-                                            allowed: integer, 2 <= value <= 512
+                                            allowed: integer, 4 <= value <= 512
 --set t_end=nan                             parameter 't_end': value 'nan' is not finite;
                                             allowed: value > 0
 --set t_end=inf                             parameter 't_end': value 'inf' is not finite; ...
 --set material.density=heavy                parameter 'material.density': value 'heavy' is not
                                             a number; allowed: value > 0
 --set resolution=3.5                        parameter 'resolution': value '3.5' is not an
-                                            integer; allowed: integer, 2 <= value <= 512
+                                            integer; allowed: integer, 4 <= value <= 512
 --set frames=1                              parameter 'frames': value 1 is out of range;
                                             allowed: integer, 2 <= value <= 100000
 --set materal.density=1000                  parameter 'materal.density': value '1000' not
@@ -61,9 +61,8 @@ PRESET lowdispersion_cube                   ... not found; allowed: ...; did you
 --vtk a_file                                parameter '--vtk': value 'a_file' is a file, not a
                                             directory; allowed: a directory (new or existing)
 --overwrite, existing --out, nu=0.5         (as nu=0.5 above; the existing file is untouched)
-check oscillating_plate resolution=5        parameter 'PRESET': value 'oscillating_plate'
-                                            cannot build its scene with resolution='5' (box
-                                            ... is not a whole number of spacings ...)
+twisting_column resolution=2                parameter 'resolution': value 2 is out of range;
+                                            allowed: integer, 3 <= value <= 64
 ==========================================  ==================================================
 """
 
@@ -85,13 +84,13 @@ ENV = {**os.environ, "PYTHONPATH": ROOT}
 
 # Coarse, short settings per preset for `check` (resolution within each preset's bounds).
 COARSE = {
-    "bending_column": ["resolution=2"],
+    "bending_column": ["resolution=4"],
     "low_dispersion_cube": ["resolution=4"],
     "oscillating_plate": ["resolution=4"],
     "patch_test": ["resolution=4"],
     "spinning_cube": ["resolution=4"],
     "swinging_cube": ["resolution=4"],
-    "twisting_column": ["resolution=2"],
+    "twisting_column": ["resolution=3"],
 }
 
 
@@ -140,7 +139,7 @@ def test_show_twisting_column_prints_parameters_with_units_and_ranges(tmp_path):
     assert "Pa  [value > 0]" in lines["material.youngs_modulus"]
     assert "[-1 < value < 0.5]" in lines["material.poisson_ratio"]
     assert "rad s-1  [0 <= value <= 500]" in lines["twist_rate"]
-    assert "[integer, 2 <= value <= 64]" in lines["resolution"]
+    assert "[integer, 3 <= value <= 64]" in lines["resolution"]
     assert "one of: linear_elastic, neo_hookean" in lines["material.model"]
 
 
@@ -290,7 +289,7 @@ BAD_INPUTS = {
                ["'material.poisson_ratio'", "value 0.5", "out of range", "-1 < value < 0.5"], False),
     "cfl_0": ([L, "--set", "cfl=0"], ["'cfl'", "value 0", "0 < value <= 1"], False),
     "resolution_1": ([L, "--set", "resolution=1"],
-                     ["'resolution'", "value 1", "2 <= value <= 512"], False),
+                     ["'resolution'", "value 1", "4 <= value <= 512"], False),
     "t_end_nan": ([L, "--set", "t_end=nan"], ["'t_end'", "'nan'", "not finite", "value > 0"], False),
     "t_end_inf": ([L, "--set", "t_end=inf"], ["'t_end'", "'inf'", "not finite"], False),
     "density_string": ([L, "--set", "material.density=heavy"],
@@ -326,8 +325,8 @@ BAD_INPUTS = {
     "vtk_is_file": ([L, "--vtk", "a_file"], ["'--vtk'", "'a_file'", "directory"], False),
     "overwrite_but_invalid": ([L, "--overwrite", "--set", "material.poisson_ratio=0.5"],
                               ["'material.poisson_ratio'", "value 0.5"], True),
-    "preset_geometry": (["oscillating_plate", "--set", "resolution=5"],
-                        ["oscillating_plate", "resolution='5'", "whole number"], False),
+    "resolution_too_coarse": (["twisting_column", "--set", "resolution=2"],
+                              ["'resolution'", "value 2", "3 <= value <= 64"], False),
 }
 
 TOML_FILES = {

@@ -123,22 +123,14 @@ def test_smoke_run(name):
         assert B <= B0 + W + tol, f"{name}: ballistic energy grew: {B0!r} -> {B!r}, W = {W!r}"
 
 
-PATCH_BUG = ("Traction loads the particles with (X - point).n <= 2h only, but the boundary area "
-             "vectors A_a reach a 4th layer (res >= 8 misses it) and, on a box under 2 x 2h "
-             "wide, both opposite faces load the same particles (res <= 4 counts them twice)")
-
-
-@pytest.mark.parametrize("res", [
-    pytest.param(4, marks=pytest.mark.xfail(reason=PATCH_BUG, strict=True)),
-    6,
-    pytest.param(8, marks=pytest.mark.xfail(reason=PATCH_BUG, strict=True)),
-])
-def test_patch_test_is_in_equilibrium(res):
+@pytest.mark.parametrize("res", [4, 5, 6, 8, 12])
+@pytest.mark.parametrize("dim", [2, 3])
+def test_patch_test_is_in_equilibrium(res, dim):
     """The patch test's 'Expected': |v| / (|P| dt / (rho dx)) below 1e-9 (a few steps)."""
     from solver.materials import first_piola_py
 
     pr = presets.load("patch_test")
-    P = pr.resolve({"resolution": res})
+    P = pr.resolve({"resolution": res, "dim": dim})
     sim = Simulation(pr.build(P))
     dt = sim.stable_dt()
     sim.run(5 * dt)

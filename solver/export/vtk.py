@@ -165,8 +165,11 @@ class VTKWriter:
         """
         if "time" not in frame or "x" not in frame:
             raise ValueError("frame needs 'time' and 'x'")
-        pdata = {k: v for k, v in frame.items() if k not in _GLOBAL_KEYS and k != "x"}
-        fdata = {k: v for k, v in frame.items() if k in _GLOBAL_KEYS and k != "time"}
+        def is_global(k):
+            return k in _GLOBAL_KEYS or k.startswith("probe_")
+
+        pdata = {k: v for k, v in frame.items() if not is_global(k) and k != "x"}
+        fdata = {k: v for k, v in frame.items() if is_global(k) and k != "time"}
         return self.append(frame["time"], frame["x"], pdata, fdata)
 
     def _write_pvd(self) -> None:
