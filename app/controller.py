@@ -1,0 +1,942 @@
+"""The run controller: one `Simulation` in a worker thread, commands in, frames out.
+
+The workbench (and its tests) never touch the simulation directly. A `RunController`
+owns it in a worker thread; everything else talks to it through
+
+* **commands** (`run`, `pause`, `step`, `reset`, `rebuild`, `load_preset`, `set_param`,
+  `export`) that go in through a queue and are carried out *between two steps*; each
+  returns a `concurrent.futures.Future` that resolves once the worker has done it;
+* **frames** that come out through a `LatestSlot`, a bounded (size one) latest-wins slot
+  that any number of consumers (browser tabs, the 3-D viewer, a benchmark client) read
+  at their own pace: the worker publishes at a wall-clock rate (default 25 Hz) however
+  fast it steps, and a publish never waits for a consumer;
+* **status** (`status()`: state, time, step, ``Δt``, steps/s, particles, compile state,
+  the ballistic-energy indicator, pending edits, the last refusal) and **history**
+  (`history`: energies, ``Δt`` and the preset's probes against time, for plots).
+
+Parameters are the preset's own (`solver.presets.Preset.params`). An edit is validated
+exactly as ``solidsph run --set NAME=VALUE`` validates it, so a refused value gets the
+very message the CLI prints. A parameter declared ``live=True`` (load amplitudes, ramp
+times) is applied between two steps of the running simulation: the preset's ``build`` is
+called with the new value and the values and time functions of its boundary conditions
+are copied, by name, onto the running simulation's boundary-condition objects. Any other
+parameter is kept *pending* and applied when the scene is rebuilt (`reset` / `rebuild`).
+
+The frames of the preset's output schedule (``frames`` evenly spaced over ``t_end``, as
+``solidsph run`` writes them) are recorded in memory as the run goes; `export` writes
+them, plus the current state, to a netCDF result set and a ParaView series in a
+server-side folder.
+
+Only the worker thread calls numba kernels (building, stepping, observers); consumers
+only read arrays the worker has already copied.
+"""
+
+from __future__ import annotations
+
+import argparse
+import collections
+import concurrent.futures as cf
+import datetime as _dt
+import json
+import math
+import os
+import queue
+import threading
+import time
+import traceback
+import zipfile
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any, Callable
+
+import numpy as np
+
+__all__ = [
+    "FIELD_INFO",
+    "EditRefused",
+    "LatestSlot",
+    "LiveFrame",
+    "RunController",
+    "SceneInfo",
+]
+
+#: Colour fields of the live view: name -> (label, unit).
+FIELD_INFO: dict[str, tuple[str, str]] = {
+    "von_mises": ("von Mises stress", "Pa"),
+    "pressure": ("pressure", "Pa"),
+    "speed": ("velocity magnitude |v|", "m s-1"),
+    "displacement": ("displacement magnitude |u|", "m"),
+    "J": ("Jacobian J", "1"),
+    "plastic_strain": ("equivalent plastic strain", "1"),
+    "crack": ("crack flag", "1"),
+}
+
+#: Fields every scene has; ``plastic_strain`` and ``crack`` appear only where the scene
+#: computes them (the solver's result frame carries them).
+BASE_FIELDS = ("von_mises", "pressure", "speed", "displacement", "J")
+
+STATES = ("building", "idle", "compiling", "running", "paused", "finished", "failed")
+
+# Whether a step has completed in this process (numba compiles or loads its kernels on
+# the first one: the status says "compiling kernels" until then).
+_KERNELS_READY = threading.Event()
+
+
+class EditRefused(ValueError):
+    """A parameter edit, preset or rebuild that was refused.
+
+    ``message`` is exactly what ``solidsph`` prints after ``error: `` for the same input
+    (``str(e)`` is the message; `cli_line` is the whole line the CLI prints).
+    """
+
+    def __init__(self, message: str, name: str | None = None, value: Any = None):
+        super().__init__(message)
+        self.message = message
+        self.name = name
+        self.value = value
+
+    @property
+    def cli_line(self) -> str:
+        return f"error: {self.message}"
+
+    def __str__(self) -> str:
+        return self.message
+
+
+@dataclass
+class SceneInfo:
+    """Static facts of the scene currently built (one per `generation`)."""
+
+    generation: int
+    preset: str
+    particles: int
+    dim: int
+    dx: float
+    X: np.ndarray  # (N, 3) float32 reference positions
+    lo: np.ndarray  # (3,) bounding box of X
+    hi: np.ndarray
+    fields: tuple[str, ...]  # colour fields available
+    probes: tuple[str, ...]
+
+
+@dataclass
+class LiveFrame:
+    """One published state for live views (float32 copies; the solver keeps going)."""
+
+    seq: int
+    generation: int
+    time: float
+    step: int
+    x: np.ndarray  # (N, 3) float32 current positions
+    fields: dict[str, np.ndarray] = field(default_factory=dict)  # name -> (N,) float32
+    crack: np.ndarray | None = None  # (N,) bool where the scene has fracture
+
+
+class LatestSlot:
+    """A bounded, latest-wins hand-over of one item from a producer to many consumers.
+
+    `put` never blocks on consumers (it replaces whatever was there); each consumer keeps
+    the sequence number of the last item it took and asks for a newer one.
+    """
+
+    def __init__(self):
+        self._cond = threading.Condition()
+        self._item = None
+        self._seq = 0
+
+    def put(self, item) -> int:
+        with self._cond:
+            self._seq += 1
+            if hasattr(item, "seq"):
+                item.seq = self._seq
+            self._item = item
+            self._cond.notify_all()
+            return self._seq
+
+    @property
+    def seq(self) -> int:
+        return self._seq
+
+    def latest(self):
+        """The last item put (or ``None``)."""
+        return self._item
+
+    def wait_newer(self, seq: int, timeout: float | None = None):
+        """The latest item if its sequence number is above ``seq``, waiting up to
+        ``timeout`` seconds for one; ``None`` on timeout."""
+        with self._cond:
+            if not self._cond.wait_for(lambda: self._seq > seq, timeout):
+                return None
+            return self._item
+
+
+class History:
+    """Global series sampled as the run goes (for plots): append-only columns.
+
+    Columns: ``time``, ``step``, ``dt``, ``kinetic_energy``, ``strain_energy``,
+    ``ballistic_energy``, ``external_work`` and ``probe_<name>`` for the preset's probes.
+    `generation` changes when the run is rebuilt (consumers then start over).
+    """
+
+    BASE = ("time", "step", "dt", "kinetic_energy", "strain_energy", "ballistic_energy",
+            "external_work")
+
+    def __init__(self, probes=(), generation=0):
+        self._lock = threading.Lock()
+        self.generation = generation
+        self.columns = list(self.BASE) + [f"probe_{p}" for p in probes]
+        self._data = {c: [] for c in self.columns}
+
+    def append(self, row: dict):
+        with self._lock:
+            for c in self.columns:
+                self._data[c].append(float(row.get(c, math.nan)))
+
+    def __len__(self):
+        return len(self._data["time"])
+
+    def since(self, index: int = 0) -> dict[str, list[float]]:
+        """Rows from ``index`` on, as columns."""
+        with self._lock:
+            return {c: v[index:] for c, v in self._data.items()}
+
+    def column(self, name) -> np.ndarray:
+        with self._lock:
+            return np.asarray(self._data[name], float)
+
+
+def _stamp() -> str:
+    return _dt.datetime.now().strftime("%Y%m%d-%H%M%S")
+
+
+def _fmt_set_value(v: Any) -> str:
+    """A resolved value as the text of a ``--set`` (round-trips through validation)."""
+    if isinstance(v, bool):
+        return "true" if v else "false"
+    if isinstance(v, float):
+        return repr(v)
+    return str(v)
+
+
+class RunController:
+    """Owns one simulation in a worker thread (see the module docstring).
+
+    Parameters
+    ----------
+    preset : str
+        Preset name (a file in ``presets/``) or path to a preset file.
+    overrides : mapping, optional
+        Parameter values (dotted names), as ``--set`` would give them.
+    frame_rate : float
+        Live frames published per wall-clock second (default 25).
+    export_dir : path
+        Server-side folder for exports (default ``results/workbench``).
+    live_fields : iterable of str
+        Colour fields computed for each live frame (the viewer changes them with
+        `set_live_fields`); only these are computed, to keep the solver's cost down.
+    history_points : int
+        Target number of history samples over ``t_end`` (plus one every
+        ``history_wall`` seconds of wall-clock time at the least).
+
+    Raises
+    ------
+    EditRefused
+        If the preset or overrides are invalid (the CLI's message); the scene itself is
+        built in the worker (state ``building``), a failure there leaves state
+        ``failed`` with the message.
+    """
+
+    def __init__(self, preset: str = "twisting_column", overrides=None, *,
+                 frame_rate: float = 25.0, export_dir: str | os.PathLike = "results/workbench",
+                 live_fields=("von_mises",), history_points: int = 400,
+                 history_wall: float = 0.5):
+        self.frame_rate = float(frame_rate)
+        self.export_dir = Path(export_dir)
+        self.history_points = int(history_points)
+        self.history_wall = float(history_wall)
+        self.frames = LatestSlot()
+        self._live_fields = frozenset(live_fields)
+        self._q: queue.Queue = queue.Queue()
+        self._lock = threading.RLock()
+        self._closed = False
+        self._recorded: list[dict] = []
+        self._edits: list[dict] = []
+        self._pending: dict[str, Any] = {}
+        self._generation = 0
+        self._sim = None
+        self.scene_info: SceneInfo | None = None
+        self.history = History()
+        self._state = "building"
+        self._message = ""
+        self._last_error = ""
+        self._status: dict[str, Any] = {}
+        self._rate_window: collections.deque = collections.deque(maxlen=64)
+        # validated in the caller's thread: a bad preset or value raises here
+        self._preset, self._preset_arg = self._load(preset)
+        self.P = self._resolve_all(self._preset, overrides or {})
+        self._overrides = self._non_default(self._preset, self.P)
+        self._t_end = float(self.P["t_end"])
+        self._tol = 1e-9 * max(abs(self._t_end), 1e-30)
+        self._update_status()
+        self._thread = threading.Thread(target=self._worker, name="solidsph-run", daemon=True)
+        self._thread.start()
+        self._initial = self._submit("rebuild", preset=self._preset, P=self.P)
+
+    # ================================================================== public API
+    @property
+    def preset(self):
+        """The `solver.presets.Preset` of the current run."""
+        return self._preset
+
+    @property
+    def state(self) -> str:
+        return self._state
+
+    @property
+    def pending(self) -> dict[str, Any]:
+        """Validated edits that wait for a rebuild (name -> value)."""
+        with self._lock:
+            return dict(self._pending)
+
+    @property
+    def generation(self) -> int:
+        """Increments on every rebuild (live views and plots start over then)."""
+        return self._generation
+
+    def status(self) -> dict[str, Any]:
+        """A snapshot of the run's state (a fresh dict; safe to keep)."""
+        return dict(self._status)
+
+    def param_specs(self) -> list[dict[str, Any]]:
+        """The preset's parameters (`solver.params.Param.as_dict`) with their ``value``
+        in the current run and a ``pending`` value where an edit waits for a rebuild."""
+        out = []
+        pend = self.pending
+        for d in self._preset.params.as_list():
+            d["value"] = self.P.get(d["name"], d["default"])
+            d["pending"] = pend.get(d["name"])
+            d["is_pending"] = d["name"] in pend
+            out.append(d)
+        return out
+
+    def ready(self, timeout: float = 60.0) -> "RunController":
+        """Wait until the first build is done (re-raises a refused build)."""
+        self._initial.result(timeout)
+        return self
+
+    def run(self) -> cf.Future:
+        """Start or resume marching towards ``t_end``."""
+        return self._submit("run")
+
+    def pause(self) -> cf.Future:
+        """Stop after the step in progress."""
+        return self._submit("pause")
+
+    def step(self, n: int = 1) -> cf.Future:
+        """Take ``n`` steps (from idle or paused) and stay paused. Result: the step count."""
+        return self._submit("step", n=int(n))
+
+    def reset(self) -> cf.Future:
+        """Rebuild the scene from ``t = 0`` with the current values and the pending edits."""
+        return self.rebuild()
+
+    def rebuild(self, overrides=None) -> cf.Future:
+        """Rebuild with the pending edits and ``overrides`` (validated here first).
+
+        Raises `EditRefused` at once for an invalid value; a scene that cannot be built
+        fails the future with `EditRefused` (the previous run is kept then).
+        """
+        with self._lock:
+            merged = dict(self._overrides)
+            merged.update(self._pending)
+        for name, value in (overrides or {}).items():
+            merged[name] = self.validate(name, value)
+        P = self._resolve_all(self._preset, merged)
+        return self._submit("rebuild", preset=self._preset, P=P)
+
+    def load_preset(self, preset: str, overrides=None) -> cf.Future:
+        """Replace the run by a new preset (name or path) and rebuild."""
+        pr, arg = self._load(preset)
+        P = self._resolve_all(pr, overrides or {}, arg=arg)
+        return self._submit("rebuild", preset=pr, P=P, preset_arg=arg)
+
+    def validate(self, name: str, value: Any) -> Any:
+        """Validate one edit as ``--set NAME=VALUE`` would; returns the converted value.
+
+        Raises `EditRefused` with the CLI's message.
+        """
+        text = value if isinstance(value, str) else _fmt_set_value(value)
+        P = self._cli_resolve(self._preset, self._preset_arg, [f"{name}={text}"])
+        return P[name]
+
+    def set_param(self, name: str, value: Any) -> dict[str, Any]:
+        """Edit one parameter.
+
+        Returns ``{"name", "value", "live": bool, "future"}``: a live parameter is
+        applied between two steps (``future`` resolves to ``{"step", "time"}`` of the
+        moment it took effect); any other is kept pending until `reset` / `rebuild`
+        (``future`` is ``None``). Raises `EditRefused` (the CLI's message) for an
+        invalid value; nothing changes then.
+        """
+        v = self.validate(name, value)
+        spec = self._preset.params[name]
+        if spec.live:
+            fut = self._submit("live", name=name, value=v)
+            with self._lock:
+                self._pending.pop(name, None)
+            return {"name": name, "value": v, "live": True, "future": fut}
+        with self._lock:
+            if v == self.P.get(name):
+                self._pending.pop(name, None)
+            else:
+                self._pending[name] = v
+        self._refresh_pending()
+        return {"name": name, "value": v, "live": False, "future": None}
+
+    def discard_pending(self):
+        """Forget the edits that wait for a rebuild."""
+        with self._lock:
+            self._pending.clear()
+        self._refresh_pending()
+
+    def _refresh_pending(self):
+        """Caller-thread status refresh: only the pending edits change."""
+        st = dict(self._status)
+        st["pending"] = self.pending
+        self._status = st
+
+    def set_live_fields(self, fields):
+        """Colour fields to compute for live frames (unknown names are ignored)."""
+        self._live_fields = frozenset(fields)
+
+    def recorded_frames(self) -> int:
+        with self._lock:
+            return len(self._recorded)
+
+    def export(self, netcdf: bool = True, vtk: bool = True, directory=None,
+               include_current: bool = True, timeout: float = 120.0) -> dict[str, Any]:
+        """Write the frames so far to a netCDF result set and/or a ParaView series.
+
+        The frames of the output schedule recorded so far are written, and (with
+        ``include_current``) the current state as a last frame when it is later than the
+        last scheduled one. The file's ``status`` is ``complete`` (``failed: ...`` after a
+        numerical failure); ``workbench_run`` says where the run stood and
+        ``workbench_edits`` lists the live edits with their times. Runs in the caller's
+        thread; only the snapshot of the current state is taken by the worker, between
+        two steps.
+
+        Returns ``{"netcdf": path, "vtk_dir": path, "pvd": path, "vtk_zip": path,
+        "frames": n}`` (absolute paths; only the kinds asked for).
+        """
+        snap = self._submit("snapshot", current=include_current).result(timeout)
+        frames, info = snap["frames"], snap["info"]
+        if not frames:
+            raise EditRefused("nothing to export yet: no frame has been recorded")
+        out_dir = Path(directory) if directory is not None else self.export_dir
+        out_dir.mkdir(parents=True, exist_ok=True)
+        base = f"{info['preset']}-{_stamp()}"
+        k = 1
+        while any(out_dir.glob(base + ("" if k == 1 else f"-{k}") + "*")):
+            k += 1
+        base = base + ("" if k == 1 else f"-{k}")
+        result: dict[str, Any] = {"frames": len(frames)}
+        status = "complete" if info["state"] != "failed" else f"failed: {info['message']}"
+        if netcdf:
+            import solver
+            from solver.export.netcdf import ResultWriter
+
+            path = (out_dir / f"{base}.nc").resolve()
+            w = ResultWriter(path, preset=info["preset"], parameters=info["P"],
+                             static=info["static"], dim=info["dim"],
+                             solver_version=solver.__version__,
+                             title=f"solidsph {info['preset']}: {info['description']}")
+            try:
+                for fr in frames:
+                    w.append(fr)
+                w.set_attribute("workbench_run", info["run_note"])
+                w.set_attribute("workbench_edits", json.dumps(info["edits"]))
+            except BaseException as e:
+                w.fail(f"export failed: {type(e).__name__}: {e}")
+                raise
+            w.close(status)
+            result["netcdf"] = str(path)
+        if vtk:
+            from solver.export.vtk import VTKWriter
+
+            vdir = (out_dir / f"{base}-paraview").resolve()
+            with VTKWriter(vdir, prefix=info["preset"]) as vw:
+                for fr in frames:
+                    vw.append_frame({k: v for k, v in fr.items() if not k.startswith("probe_")})
+                pvd = vw.pvd_path
+            zpath = (out_dir / f"{base}-paraview.zip").resolve()
+            with zipfile.ZipFile(zpath, "w", zipfile.ZIP_DEFLATED) as z:
+                for f in sorted(os.listdir(vdir)):
+                    z.write(vdir / f, arcname=f"{base}-paraview/{f}")
+            result.update(vtk_dir=str(vdir), pvd=str(pvd), vtk_zip=str(zpath))
+        return result
+
+    def wait_for(self, predicate: Callable[[dict], bool], timeout: float = 30.0,
+                 poll: float = 0.01) -> dict[str, Any]:
+        """Wait until ``predicate(status())`` holds; returns that status (TimeoutError)."""
+        end = time.monotonic() + timeout
+        while True:
+            s = self.status()
+            if predicate(s):
+                return s
+            if time.monotonic() > end:
+                raise TimeoutError(f"status did not reach the condition in {timeout} s: {s}")
+            time.sleep(poll)
+
+    def close(self, timeout: float = 10.0):
+        """Stop the worker thread (the simulation is dropped)."""
+        if self._closed:
+            return
+        self._closed = True
+        self._q.put(("close", {}, cf.Future()))
+        self._thread.join(timeout)
+
+    def __enter__(self):
+        return self
+
+    def __exit__(self, *exc):
+        self.close()
+
+    # ================================================================== validation
+    @staticmethod
+    def _load(name):
+        """Load a preset with the CLI's messages; returns (Preset, the name to reload it)."""
+        from solver import cli, presets
+
+        try:
+            pr = cli._load_preset(name)
+        except cli.InputError as e:
+            raise EditRefused(str(e), name="PRESET", value=name) from None
+        except AttributeError:  # pragma: no cover - CLI helper renamed
+            try:
+                pr = presets.load(name)
+            except Exception as e:
+                raise EditRefused(str(e), name="PRESET", value=name) from None
+        arg = pr.name if pr.name in presets.available() and \
+            Path(presets.available()[pr.name]).resolve() == Path(pr.path).resolve() else str(pr.path)
+        return pr, arg
+
+    @staticmethod
+    def _cli_resolve(preset, preset_arg, sets):
+        """Resolve ``--set`` items exactly as ``solidsph run`` does (its messages)."""
+        from solver import cli
+        from solver.params import ParameterError
+
+        try:
+            args = argparse.Namespace(preset=preset_arg, sets=list(sets), params=None)
+            _, P, _ = cli._resolve(args)
+            return P
+        except cli.InputError as e:
+            name = sets[0].partition("=")[0].strip() if len(sets) == 1 else None
+            raise EditRefused(str(e), name=name) from None
+        except AttributeError:  # pragma: no cover - CLI helper renamed: same messages
+            from solver.params import parse_set_args
+
+            try:
+                return preset.resolve(parse_set_args(sets))
+            except ParameterError as e:
+                raise EditRefused(e.message, name=e.name, value=e.value) from None
+
+    def _resolve_all(self, preset, overrides, arg=None):
+        """Validate a whole set of overrides (CLI messages); returns `Params`."""
+        arg = self._preset_arg if arg is None else arg
+        sets = [f"{k}={v if isinstance(v, str) else _fmt_set_value(v)}"
+                for k, v in overrides.items()]
+        if not sets:
+            return preset.resolve({})
+        return self._cli_resolve(preset, arg, sets)
+
+    @staticmethod
+    def _non_default(preset, P):
+        return {p.name: P[p.name] for p in preset.params if P[p.name] != p.default}
+
+    # ================================================================== worker side
+    def _submit(self, kind, **kw) -> cf.Future:
+        fut: cf.Future = cf.Future()
+        if self._closed:
+            fut.set_exception(RuntimeError("the run controller is closed"))
+            return fut
+        self._q.put((kind, kw, fut))
+        return fut
+
+    def _worker(self):
+        while True:
+            running = self._state == "running"
+            try:
+                cmd = self._q.get_nowait() if running else self._q.get(timeout=0.1)
+            except queue.Empty:
+                cmd = None
+            if cmd is not None:
+                kind, kw, fut = cmd
+                if kind == "close":
+                    fut.set_result(None)
+                    return
+                try:
+                    res = getattr(self, f"_do_{kind}")(**kw)
+                    fut.set_result(res)
+                except BaseException as e:  # noqa: BLE001 - reported through the future
+                    if not isinstance(e, EditRefused):
+                        traceback.print_exc()
+                        self._last_error = f"{type(e).__name__}: {e}"
+                    fut.set_exception(e)
+                self._update_status()
+                continue
+            if self._state == "running":
+                try:
+                    self._advance()
+                except Exception as e:  # noqa: BLE001
+                    self._fail(e)
+
+    # ---------------------------------------------------------------- commands
+    def _do_rebuild(self, preset, P, preset_arg=None):
+        from solver import cli
+
+        prev_state, prev_msg = self._state, self._message
+        self._state = "building"
+        self._message = ("building the scene (first build compiles the neighbour kernels)"
+                         if not _KERNELS_READY.is_set() else "building the scene")
+        self._update_status()
+        overrides = self._non_default(preset, P)
+        try:
+            try:
+                sim = cli._build(preset, P, overrides)
+            except AttributeError:  # pragma: no cover - CLI helper renamed
+                from solver.simulation import Simulation
+
+                sim = Simulation(preset.build(P))
+        except cli.InputError as e:
+            refused = EditRefused(str(e))
+            self._last_error = refused.cli_line
+            if self._sim is None:
+                self._state, self._message = "failed", str(e)
+            else:
+                self._state, self._message = prev_state, prev_msg
+            raise refused from None
+        except Exception as e:
+            if self._sim is None:
+                self._state, self._message = "failed", f"{type(e).__name__}: {e}"
+            else:
+                self._state, self._message = prev_state, prev_msg
+            raise
+        from solver.observers import frame as _frame  # noqa: F401 - import in the worker
+
+        with self._lock:
+            self._preset = preset
+            if preset_arg is not None:
+                self._preset_arg = preset_arg
+            self.P = P
+            self._overrides = overrides
+            self._pending.clear()
+            self._recorded = []
+            self._edits = []
+            self._generation += 1
+            self._sim = sim
+        self._last_error = ""
+        self._t_end = float(P["t_end"])
+        self._tol = 1e-9 * max(abs(self._t_end), 1e-30)
+        self._record_times = np.linspace(0.0, self._t_end, int(P["frames"]))
+        self._next_record = 0
+        self._hist_dt = self._t_end / max(self.history_points, 1)
+        self._next_hist = 0.0
+        self._last_hist_wall = -math.inf
+        self._last_pub = -math.inf
+        self._rate_window.clear()
+        self._probes = dict(sim.scene.probes)
+        fields = list(BASE_FIELDS)
+        extra = [k for k in ("plastic_strain", "crack") if hasattr(sim, k)]
+        fields += extra
+        X = np.asarray(sim.X, np.float32)
+        self.scene_info = SceneInfo(self._generation, preset.name, sim.n, sim.dim,
+                                    float(sim.ref.dx), X, X.min(axis=0), X.max(axis=0),
+                                    tuple(fields), tuple(self._probes))
+        self.history = History(self._probes, self._generation)
+        self._static = {"X": sim.X, "volume": sim.volume, "mass": sim.mass, "body": sim.body}
+        self._record()
+        self._sample_history()
+        self._state, self._message = "idle", ""
+        self._publish()
+        return {"generation": self._generation, "particles": sim.n}
+
+    def _do_run(self):
+        if self._state == "failed":
+            raise EditRefused(f"the run has failed ({self._message}); Reset to start again")
+        if self._state == "finished":
+            self._message = "t_end reached: Reset, or raise t_end and Reset"
+            return "finished"
+        if self._state in ("idle", "paused"):
+            self._state, self._message = "running", ""
+            self._rate_window.clear()
+            self._rate_window.append((time.perf_counter(), self._sim.step_count))
+        return self._state
+
+    def _do_pause(self):
+        if self._state == "running":
+            self._state = "paused"
+            self._publish()
+        return self._state
+
+    def _do_step(self, n=1):
+        if self._state == "failed":
+            raise EditRefused(f"the run has failed ({self._message}); Reset to start again")
+        if self._state == "running":
+            self._state = "paused"
+        for _ in range(max(1, n)):
+            if self._state == "finished":
+                break
+            self._state = "paused"
+            try:
+                self._advance()
+            except Exception as e:  # noqa: BLE001
+                self._fail(e)
+                break
+            if self._state not in ("finished", "failed"):
+                self._state = "paused"
+        self._sample_history(force=True)
+        self._publish()
+        return self._sim.step_count
+
+    def _do_live(self, name, value):
+        """Apply a live edit between two steps: BC values/time functions from a new build."""
+        sim = self._sim
+        P = type(self.P)(self.P)
+        P[name] = value
+        new = self._preset.build(P)
+        from solver.scene import BodyForce, Traction, Velocity
+
+        kinds = (Traction, Velocity, BodyForce)
+        old_bcs = [b for b in sim.scene.boundaries if isinstance(b, kinds)]
+        new_bcs = [b for b in new.boundaries if isinstance(b, kinds)]
+        sig_old = [(type(b), b.name) for b in old_bcs]
+        sig_new = [(type(b), b.name) for b in new_bcs]
+        if sig_old != sig_new:
+            raise EditRefused(
+                f"parameter '{name}': value {_fmt_set_value(value)} cannot be applied while the "
+                f"run goes on (it changes the boundary conditions); allowed: Reset to rebuild")
+        changed = []
+        for ob, nb in zip(old_bcs, new_bcs, strict=True):
+            if not np.array_equal(np.asarray(ob.value, float), np.asarray(nb.value, float)) \
+                    or ob.time != nb.time:
+                ob.value = nb.value
+                ob.time = nb.time
+                changed.append(ob.name)
+        with self._lock:
+            self.P = P
+            self._overrides = self._non_default(self._preset, P)
+            self._edits.append({"name": name, "value": value, "time": sim.t,
+                                "step": sim.step_count, "boundaries": changed})
+        self._publish_status_only()
+        return {"step": sim.step_count, "time": sim.t, "boundaries": changed}
+
+    def _do_snapshot(self, current=True):
+        from solver import observers as O
+
+        sim = self._sim
+        if sim is None:
+            raise EditRefused("nothing to export: the scene has not been built")
+        with self._lock:
+            frames = list(self._recorded)
+        if current and self._state != "failed" and sim is not None and frames \
+                and sim.t > frames[-1]["time"] + self._tol:
+            frames.append(self._frame_dict(sim, O))
+        s = self._status
+        note = (f"state {self._state} at t = {sim.t:.6g} s (t_end {self._t_end:.6g} s), "
+                f"step {sim.step_count}; {len(frames)} frames")
+        info = {"preset": self._preset.name, "description": self._preset.description,
+                "P": dict(self.P), "static": self._static, "dim": sim.dim,
+                "state": self._state, "message": self._message or s.get("message", ""),
+                "edits": list(self._edits), "run_note": note}
+        return {"frames": frames, "info": info}
+
+    # ---------------------------------------------------------------- stepping
+    def _advance(self):
+        sim = self._sim
+        t_end, tol = self._t_end, self._tol
+        target = t_end
+        if self._next_record < len(self._record_times):
+            target = min(target, self._record_times[self._next_record])
+        dt = sim.stable_dt()
+        remaining = target - sim.t
+        if dt >= remaining - tol:
+            dt = remaining
+        else:
+            nsteps = math.ceil(remaining / dt - 1e-9)
+            if nsteps <= 4:
+                dt = remaining / nsteps
+        first = not _KERNELS_READY.is_set()
+        if first:
+            prev = self._state
+            self._state, self._message = "compiling", "compiling kernels (first run)"
+            self._update_status()
+        if dt > 0:
+            from solver.simulation import NumericalFailure
+
+            try:
+                sim.step(dt)
+            except NumericalFailure as e:
+                self._fail(e)
+                return
+        if first:
+            _KERNELS_READY.set()
+            self._state, self._message = prev, ""
+        if abs(sim.t - target) < tol:
+            sim.t = target
+        while (self._next_record < len(self._record_times)
+               and self._record_times[self._next_record] <= sim.t + tol):
+            self._record()
+        now = time.perf_counter()
+        if sim.t >= self._next_hist - tol or now - self._last_hist_wall >= self.history_wall:
+            self._sample_history()
+        if sim.t >= t_end - tol:
+            self._state, self._message = "finished", f"t_end = {t_end:g} s reached"
+            self._sample_history(force=True)
+            self._publish()
+        elif now - self._last_pub >= 1.0 / self.frame_rate:
+            self._publish()
+
+    def _fail(self, e):
+        from solver.simulation import NumericalFailure
+
+        if not isinstance(e, NumericalFailure):
+            traceback.print_exc()
+        self._state = "failed"
+        self._message = (f"numerical failure: {e}" if isinstance(e, NumericalFailure)
+                         else f"internal error: {type(e).__name__}: {e}")
+        self._update_status()
+
+    @staticmethod
+    def _frame_dict(sim, O):
+        fr = O.frame(sim)
+        for name, fn in sim.scene.probes.items():
+            fr[f"probe_{name}"] = float(fn(sim))
+        return fr
+
+    def _record(self):
+        from solver import observers as O
+
+        fr = self._frame_dict(self._sim, O)
+        with self._lock:
+            self._recorded.append(fr)
+        self._next_record += 1
+
+    def _sample_history(self, force=False):
+        from solver import observers as O
+
+        sim = self._sim
+        hist = self.history
+        if not force or len(hist) == 0 or hist.column("step")[-1] != sim.step_count:
+            K = O.kinetic_energy(sim)
+            W = O.strain_energy(sim)
+            row = {"time": sim.t, "step": sim.step_count, "dt": sim.dt, "kinetic_energy": K,
+                   "strain_energy": W, "ballistic_energy": K + W,
+                   "external_work": O.external_work(sim)}
+            for name, fn in self._probes.items():
+                try:
+                    row[f"probe_{name}"] = float(fn(sim))
+                except Exception:  # noqa: BLE001 - a probe must not stop the run
+                    row[f"probe_{name}"] = math.nan
+            hist.append(row)
+        self._last_hist_wall = time.perf_counter()
+        while self._next_hist <= sim.t + self._tol:
+            self._next_hist += self._hist_dt
+
+    def _live_frame(self) -> LiveFrame:
+        from solver import observers as O
+
+        sim = self._sim
+        want = self._live_fields
+        fields: dict[str, np.ndarray] = {}
+        if "von_mises" in want or "pressure" in want:
+            sigma = O.cauchy_stress(sim)
+            if "von_mises" in want:
+                fields["von_mises"] = O.von_mises(sim, sigma).astype(np.float32)
+            if "pressure" in want:
+                fields["pressure"] = O.pressure(sim, sigma).astype(np.float32)
+        if "speed" in want:
+            fields["speed"] = np.linalg.norm(sim.v, axis=1).astype(np.float32)
+        if "displacement" in want:
+            fields["displacement"] = np.linalg.norm(sim.x - sim.X, axis=1).astype(np.float32)
+        if "J" in want:
+            fields["J"] = np.asarray(O.jacobian(sim), np.float32)
+        for k in ("plastic_strain",):
+            if k in want and hasattr(sim, k):
+                fields[k] = np.asarray(getattr(sim, k), np.float32)
+        crack = np.asarray(sim.crack, bool).copy() if hasattr(sim, "crack") else None
+        if crack is not None and "crack" in want:
+            fields["crack"] = crack.astype(np.float32)
+        return LiveFrame(0, self._generation, float(sim.t), int(sim.step_count),
+                         np.asarray(sim.x, np.float32), fields, crack)
+
+    def _publish(self):
+        if self._sim is None:
+            return
+        now = time.perf_counter()
+        self._last_pub = now
+        if self._state != "failed":
+            self.frames.put(self._live_frame())
+        self._update_status(now)
+
+    def _publish_status_only(self):
+        self._update_status()
+
+    def _ballistic(self):
+        """The stability certificate: ``B − W_ext`` must not grow (method.md §4)."""
+        h = self.history
+        if len(h) < 2:
+            return {"ok": True, "growth": 0.0, "text": "ballistic energy: not enough samples yet"}
+        B = h.column("ballistic_energy")
+        W = h.column("external_work")
+        E = B - W
+        scale = max(float(np.max(np.abs(B))), float(np.max(np.abs(W))), 1e-300)
+        growth = float(np.max(E - np.minimum.accumulate(E)))
+        rel = growth / scale
+        ok = rel <= 1e-6
+        if ok:
+            text = "ballistic energy non-increasing (B − W_ext)"
+        else:
+            text = f"ballistic energy grew by {rel:.2e} of its scale (B − W_ext)"
+        return {"ok": ok, "growth": growth, "relative": rel, "text": text}
+
+    def _update_status(self, now=None):
+        sim = self._sim
+        now = time.perf_counter() if now is None else now
+        sps = 0.0
+        if sim is not None and self._state in ("running", "compiling"):
+            self._rate_window.append((now, sim.step_count))
+            while len(self._rate_window) > 2 and now - self._rate_window[0][0] > 2.0:
+                self._rate_window.popleft()
+            (w0, s0), (w1, s1) = self._rate_window[0], self._rate_window[-1]
+            if w1 > w0:
+                sps = (s1 - s0) / (w1 - w0)
+        with self._lock:
+            pending = dict(self._pending)
+            nrec = len(self._recorded)
+            edits = list(self._edits)
+        st = {
+            "state": self._state,
+            "message": self._message,
+            "compiling": self._state == "compiling" or (self._state == "building"
+                                                         and not _KERNELS_READY.is_set()),
+            "preset": self._preset.name,
+            "description": self._preset.description,
+            "generation": self._generation,
+            "t": float(sim.t) if sim is not None else 0.0,
+            "t_end": float(self.P["t_end"]),
+            "step": int(sim.step_count) if sim is not None else 0,
+            "dt": float(sim.dt) if sim is not None else 0.0,
+            "steps_per_s": sps,
+            "particles": int(sim.n) if sim is not None else 0,
+            "dim": int(sim.dim) if sim is not None else 0,
+            "frames_recorded": nrec,
+            "frames_planned": int(self.P["frames"]),
+            "pending": pending,
+            "edits": edits,
+            "last_error": self._last_error,
+            "ballistic": self._ballistic() if sim is not None else
+            {"ok": True, "growth": 0.0, "text": ""},
+        }
+        self._status = st
+

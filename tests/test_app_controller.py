@@ -1,0 +1,263 @@
+"""The workbench's run controller, without a browser: commands, frames, edits, export."""
+
+import threading
+import time
+
+import numpy as np
+import pytest
+
+from app.controller import EditRefused, LatestSlot, RunController
+from solver.cli import run_cli
+
+TWIST = {"resolution": 3, "t_end": 0.05, "frames": 6}
+BEND = {"resolution": 4, "t_end": 0.02, "frames": 5}
+
+
+@pytest.fixture
+def twist(tmp_path):
+    c = RunController("twisting_column", TWIST, export_dir=tmp_path / "exports").ready(120)
+    yield c
+    c.close()
+
+
+@pytest.fixture
+def bend(tmp_path):
+    c = RunController("bending_column", BEND, export_dir=tmp_path / "exports").ready(120)
+    yield c
+    c.close()
+
+
+def test_start_pause_step(twist):
+    s = twist.status()
+    assert s["state"] == "idle" and s["step"] == 0 and s["particles"] == 3 * 3 * 18
+    twist.run().result(10)
+    s = twist.wait_for(lambda s: s["step"] >= 5, 60)
+    assert s["state"] in ("running", "compiling", "finished")
+    twist.pause().result(10)
+    s1 = twist.status()
+    if s1["state"] != "finished":
+        assert s1["state"] == "paused"
+        time.sleep(0.2)
+        assert twist.status()["step"] == s1["step"]  # paused means no steps
+        n = twist.step().result(10)
+        assert n == s1["step"] + 1 and twist.status()["step"] == n
+        assert twist.status()["state"] == "paused"
+        assert twist.step(3).result(10) == n + 3
+
+
+def test_run_to_end_matches_the_cli(twist, tmp_path):
+    """The page and the headless CLI run the identical preset code: same frames."""
+    twist.run().result(10)
+    s = twist.wait_for(lambda s: s["state"] == "finished", 120)
+    assert s["t"] == pytest.approx(TWIST["t_end"])
+    assert s["frames_recorded"] == TWIST["frames"]
+    assert twist.run().result(10) == "finished"  # nothing more to do
+    out = twist.export(vtk=False)
+    cli_out = tmp_path / "cli.nc"
+    sets = [x for k, v in TWIST.items() for x in ("--set", f"{k}={v}")]
+    assert run_cli(["run", "twisting_column", *sets, "--quiet", "--out", str(cli_out)]) == 0
+    import xarray as xr
+
+    with xr.open_dataset(out["netcdf"]) as a, xr.open_dataset(cli_out) as b:
+        assert a.attrs["status"] == "complete"
+        np.testing.assert_allclose(a.time, np.linspace(0, TWIST["t_end"], TWIST["frames"]))
+        np.testing.assert_allclose(a.time, b.time, rtol=0, atol=1e-15)
+        np.testing.assert_allclose(a.x, b.x, rtol=1e-9, atol=1e-12)
+        np.testing.assert_allclose(a.probe_top_rotation, b.probe_top_rotation, rtol=1e-9, atol=1e-12)
+        assert a.attrs["parameters"] == b.attrs["parameters"]
+
+
+def test_frames_delivered_at_a_wall_clock_rate(tmp_path):
+    c = RunController("twisting_column", {"resolution": 3, "t_end": 10.0}, frame_rate=20,
+                      live_fields=("von_mises", "speed"), export_dir=tmp_path).ready(120)
+    try:
+        first = c.frames.latest()
+        assert first is not None and first.step == 0 and first.x.dtype == np.float32
+        assert first.x.shape == (c.status()["particles"], 3)
+        assert set(first.fields) == {"von_mises", "speed"}
+        got = {"a": [], "b": []}
+
+        def consume(key):  # two consumers (two browser tabs) see the same run
+            seq = c.frames.seq
+            end = time.monotonic() + 1.5
+            while time.monotonic() < end:
+                fr = c.frames.wait_newer(seq, 0.5)
+                if fr is not None:
+                    seq = fr.seq
+                    got[key].append((time.monotonic(), fr.step))
+
+        c.run().result(10)
+        c.wait_for(lambda s: s["step"] > 0, 60)
+        threads = [threading.Thread(target=consume, args=(k,)) for k in got]
+        for t in threads:
+            t.start()
+        for t in threads:
+            t.join()
+        c.pause().result(10)
+        for key, frames in got.items():
+            assert 5 <= len(frames) <= 35, (key, len(frames))  # about 20 per second
+            steps = [s for _, s in frames]
+            assert steps == sorted(steps) and steps[-1] > steps[0]
+        s = c.status()
+        # the solver steps faster than frames are published: many steps per frame
+        assert s["step"] > len(got["a"])
+        c.set_live_fields(["J", "pressure"])
+        c.step().result(10)
+        assert set(c.frames.latest().fields) == {"J", "pressure"}
+    finally:
+        c.close()
+
+
+def test_latest_slot_never_blocks_the_producer():
+    slot = LatestSlot()
+    t0 = time.perf_counter()
+    for i in range(10000):
+        slot.put(i)  # nobody consumes
+    assert time.perf_counter() - t0 < 1.0
+    assert slot.latest() == 9999 and slot.seq == 10000
+    assert slot.wait_newer(10000, timeout=0.01) is None
+    assert slot.wait_newer(9999, timeout=0.01) == 9999
+
+
+def test_reset_and_rebuild(twist):
+    twist.step(4).result(30)
+    gen = twist.generation
+    twist.reset().result(60)
+    s = twist.status()
+    assert s["step"] == 0 and s["t"] == 0.0 and s["state"] == "idle" and s["generation"] == gen + 1
+    # a parameter that needs a rebuild is pending until then
+    r = twist.set_param("material.youngs_modulus", "2e7")
+    assert r["live"] is False and twist.pending == {"material.youngs_modulus": 2e7}
+    assert twist.P["material.youngs_modulus"] == 17e6
+    assert twist.status()["pending"] == {"material.youngs_modulus": 2e7}
+    twist.step().result(10)
+    twist.rebuild({"resolution": 4}).result(60)
+    s = twist.status()
+    assert twist.P["material.youngs_modulus"] == 2e7 and twist.P["resolution"] == 4
+    assert s["particles"] == 4 * 4 * 24 and s["pending"] == {} and s["step"] == 0
+    assert twist.frames.latest().x.shape == (4 * 4 * 24, 3)
+    # another preset
+    twist.load_preset("low_dispersion_cube", {"resolution": 4}).result(60)
+    assert twist.status()["preset"] == "low_dispersion_cube" and twist.status()["particles"] == 64
+
+
+def test_live_edit_applied_between_two_steps(bend):
+    """bending_column's live 'traction' maps onto the 'top' Traction between two steps."""
+    bend.step(3).result(30)
+    sim = bend._sim
+    top = next(bc for bc, _, _ in sim.tractions if bc.name == "top")
+    assert tuple(top.value) == (30e3, 0, 0)
+    r = bend.set_param("traction", "45000")
+    assert r["live"] is True
+    applied = r["future"].result(10)
+    assert applied["step"] == 3 and applied["boundaries"] == ["top"]  # no step taken meanwhile
+    assert tuple(top.value) == (45e3, 0, 0) and bend.P["traction"] == 45e3
+    assert bend.status()["step"] == 3 and bend.pending == {}
+    # the force on the next step is the new one: the external work rate scales with it
+    bend.step().result(10)
+    assert bend.status()["edits"][0]["name"] == "traction"
+    # and while running: applied at some step boundary, the run goes on
+    bend.run().result(10)
+    r = bend.set_param("ramp_time", "0.01")
+    applied = r["future"].result(10)
+    assert applied["step"] >= 4
+    assert top.time.times[1] == pytest.approx(0.01)
+    bend.pause().result(10)
+    # the edits go into the export
+    import json
+
+    import xarray as xr
+
+    out = bend.export(vtk=False)
+    with xr.open_dataset(out["netcdf"]) as ds:
+        edits = json.loads(ds.attrs["workbench_edits"])
+        assert [e["name"] for e in edits] == ["traction", "ramp_time"]
+        assert json.loads(ds.attrs["parameters"])["traction"] == 45e3
+
+
+def _cli_message(capsys, preset, item):
+    capsys.readouterr()
+    assert run_cli(["check", preset, "--set", item]) == 2
+    err = capsys.readouterr().err.strip().splitlines()[-1]
+    assert err.startswith("error: ")
+    return err
+
+
+@pytest.mark.parametrize("name,value", [
+    ("material.poisson_ratio", "0.7"),    # out of range
+    ("material.youngs_modulus", "abc"),   # not a number
+    ("material.youngs_modulus", "-5"),    # out of range (open bound)
+    ("resolution", "3.5"),                # not an integer
+    ("cfl", "nan"),                       # not finite
+    ("material.model", "rubber"),         # not one of the choices
+    ("stabilisation.limiter", "maybe"),   # not a boolean
+    ("materal.density", "1000"),          # unknown parameter (with a suggestion)
+    ("traction", "1e9"),                  # a live parameter out of range
+])
+def test_invalid_edit_refused_with_the_cli_message(bend, capsys, name, value):
+    before = dict(bend.P)
+    with pytest.raises(EditRefused) as e:
+        bend.set_param(name, value)
+    assert e.value.cli_line == _cli_message(capsys, "bending_column", f"{name}={value}")
+    assert bend.P == before and bend.pending == {}  # nothing changed
+
+
+def test_invalid_preset_refused_with_the_cli_message(bend, capsys):
+    capsys.readouterr()
+    assert run_cli(["check", "twisting_colum"]) == 2
+    cli = capsys.readouterr().err.strip().splitlines()[-1]
+    with pytest.raises(EditRefused) as e:
+        bend.load_preset("twisting_colum")
+    assert e.value.cli_line == cli
+    assert bend.status()["preset"] == "bending_column"
+
+
+def test_export_netcdf_and_paraview(bend, tmp_path):
+    import xarray as xr
+
+    from solver.export.netcdf import check_schema
+
+    bend.step(12).result(60)
+    out = bend.export()
+    assert out["frames"] >= 2
+    with xr.open_dataset(out["netcdf"]) as ds:
+        assert ds.attrs["status"] == "complete"
+        assert check_schema(ds, required_fields=("x", "v", "sigma", "von_mises")) == []
+        assert ds.sizes["time"] == out["frames"] and ds.sizes["particle"] == 384
+        assert "probe_tip_displacement_x" in ds
+        assert float(ds.time[-1]) == pytest.approx(bend.status()["t"])  # the current state too
+        assert "paused" in ds.attrs["workbench_run"]
+    import os
+    import zipfile
+
+    assert os.path.isfile(out["pvd"]) and out["pvd"].startswith(out["vtk_dir"])
+    vtps = [f for f in os.listdir(out["vtk_dir"]) if f.endswith(".vtp")]
+    assert len(vtps) == out["frames"]
+    with zipfile.ZipFile(out["vtk_zip"]) as z:
+        assert len(z.namelist()) == out["frames"] + 1
+    # a second export does not overwrite the first
+    out2 = bend.export(vtk=False)
+    assert out2["netcdf"] != out["netcdf"]
+
+
+def test_numerical_failure_is_reported(tmp_path):
+    # a huge twist rate at CFL 1 on a coarse column: J < 0 within a few steps
+    c = RunController("twisting_column", {"resolution": 3, "twist_rate": 500.0, "t_end": 0.3,
+                                          "cfl": 1.0},
+                      export_dir=tmp_path).ready(120)
+    try:
+        c.run().result(10)
+        s = c.wait_for(lambda s: s["state"] in ("failed", "finished"), 120)
+        assert s["state"] == "failed"
+        assert s["message"].startswith("numerical failure:")
+        with pytest.raises(EditRefused):
+            c.run().result(10)
+        out = c.export(vtk=False)
+        import xarray as xr
+
+        with xr.open_dataset(out["netcdf"]) as ds:
+            assert ds.attrs["status"].startswith("failed: ")
+        c.reset().result(60)
+        assert c.status()["state"] == "idle"
+    finally:
+        c.close()
