@@ -296,8 +296,8 @@ def test_area_vectors_reach_two_support_radii(dim, ref2, ref3):
     ``A_a = −Σ_b (X_ab − X_ba)`` and ``X_ba`` carries the neighbour's correction ``L_b``,
     which differs from the lattice value for ``b`` within one support radius (2h = 2.6 dx) of
     the surface; so ``A_a`` is non-zero up to two support radii (5.2 dx), i.e. in the layers
-    at 0.5, 1.5, 2.5 and 3.5 dx. (This is what a traction band must cover: the one in
-    `Simulation` is only 2h wide; see tests/test_physics.py::test_patch_test_with_tractions.)
+    at 0.5, 1.5, 2.5 and 3.5 dx. (So a traction band must be 4h deep, not 2h; see
+    tests/test_physics.py::test_patch_test_with_tractions.)
     """
     ref = ref2 if dim == 2 else ref3
     A = ref.A
