@@ -132,30 +132,17 @@ def test_uniform_stress_internal_force_is_minus_P_A(dim, n, model):
     assert np.abs(r[deep]).max() < 1e-10 * scale
 
 
-# The traction band bug (see the reason below) was being fixed in the shared working tree
-# (Simulation._traction_weights) while these tests were written; the cases it breaks are
-# expected to fail only where that fix is absent.
-_BAND_BUG = pytest.mark.xfail(
-    not hasattr(Simulation, "_traction_weights"), strict=True, reason=(
-        "bug: Simulation.__init__ applies a Traction only to particles within 2h of the face "
-        "(d <= 2.0 * ref.h), but A_a = -sum_b C_ab reaches two support radii = 4h (the 4th "
-        "layer at 3.5 dx carries ~1e-3 of the face area): residual 2.3e-3 |P|/dx in 2-D at "
-        "1/dx = 12, 1.4e-3 in 3-D at 11; and for 1/dx = 4 the 2h bands of opposite faces "
-        "overlap, so particles are loaded twice (0.22 |P|/dx). 1/dx = 5..7 pass by accident"))
-
-
 @pytest.mark.parametrize("model", ["linear_elastic", "neo_hookean"])
-@pytest.mark.parametrize("dim, n", [
-    pytest.param(2, 4, marks=_BAND_BUG), (2, 6), pytest.param(2, 12, marks=_BAND_BUG),
-    pytest.param(3, 4, marks=_BAND_BUG), (3, 6), pytest.param(3, 11, marks=_BAND_BUG),
-])
+@pytest.mark.parametrize("dim, n", [(2, 4), (2, 6), (2, 12), (3, 4), (3, 6), (3, 11)])
 def test_patch_test_with_tractions(dim, n, model):
     """Uniform stress P(F0) held by t̄ = P(F0) N̄ on every face: zero rate to round-off.
 
     Scale ``|P|/dx``, bound 1e-10 (round-off measured 5e-13 .. 9e-13 where it passes). The
     resolutions cover a thick box (1/dx = 11, 12: A_a reaches 4h = 5.2 dx, the band must
     too), a thin one (1/dx = 4: bands of opposite faces overlap, A_a must be counted once)
-    and 1/dx = 6 between the two.
+    and 1/dx = 6 between the two. With the former 2h band (before f5f76f5) 1/dx = 4 failed
+    with 0.22 |P|/dx (double loading), 1/dx >= 8 with 2.3e-3 (2-D) / 1.4e-3 (3-D) |P|/dx
+    (4th layer unloaded), and 1/dx = 5..7 passed by accident.
     """
     sim, P0, scale = _uniform(dim, n, model, tractions=True)
     assert np.abs(sim.rates()["p"]).max() < 1e-10 * scale
