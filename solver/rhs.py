@@ -27,7 +27,7 @@ import numpy as np
 from numba import njit, prange
 from numba.extending import overload
 
-from solver.materials import MooneyRivlin, NeoHookean, first_piola
+from solver.materials import MooneyRivlin, NeoHookean, stress_with_state
 from solver.tensor import cofactor3
 
 # ----------------------------------------------------------------------------- records
@@ -43,9 +43,15 @@ class Upwind(NamedTuple):
 
 
 class NoUpwind(NamedTuple):
-    """No dissipation (central scheme, for comparison only: it is not stable long-term)."""
+    """No dissipation (central scheme, for comparison only: it is not stable long-term).
 
-    unused: float
+    Same fields as `Upwind` so the pruned branch still types; they are never read.
+    """
+
+    rho: float
+    cp: float
+    cs: float
+    scale: float
 
 
 class Reconstruct(NamedTuple):
@@ -127,20 +133,22 @@ def _ov_carries_H(mat):
 
 
 @njit(parallel=True, nogil=True, cache=True)
-def particle_pass(mat, normal, p, F, H, J, v_ext, P_ext, Hn_ext):
-    """Per particle: ``v = p/ρ0``, ``P(F, H, J)`` and the normal operator (cofactor).
+def particle_pass(mat, normal, p, F, H, J, Cp_inv, eps_p, v_ext, P_ext, Hn_ext):
+    """Per particle: ``v = p/ρ0``, ``P(F, H, J[, C_p^-1, ε̄_p])`` and the normal operator.
 
-    ``H`` and ``J`` may be one-row dummies when the material does not read them; ``Hn_ext``
-    is a one-row dummy unless ``normal`` is `SpatialNormal`.
+    ``H``, ``J`` and the internal variables ``Cp_inv``, ``eps_p`` may be one-row dummies
+    when the material does not read them; ``Hn_ext`` is a one-row dummy unless ``normal``
+    is `SpatialNormal`.
     """
     n = p.shape[0]
     rinv = 1.0 / mat.rho
     hs = 1 if H.shape[0] == n else 0
     js = 1 if J.shape[0] == n else 0
+    ps = 1 if eps_p.shape[0] == n else 0
     for a in prange(n):
         for i in range(3):
             v_ext[a, i] = p[a, i] * rinv
-        first_piola(mat, F[a], H[a * hs], J[a * js], P_ext[a])
+        stress_with_state(mat, F[a], H[a * hs], J[a * js], Cp_inv[a * ps], eps_p[a * ps], P_ext[a])
         if is_spatial(normal):
             if _flag_carries_H(mat):
                 for i in range(3):
@@ -400,15 +408,16 @@ def j_dissipation_pass(indptr, nbr, Xab, Xba, vol, sJ_ext, rho, cp, scale, dJ):
 
 
 @njit(nogil=True, cache=True)
-def angular_projection(x_hat, vol, fdiss, free, force):
-    """Make the upwind forces torque-free about the centroid, keeping their sum.
+def angular_projection(x_hat, vol, ftot, fext, free, force):
+    """Make the forces ``ftot − fext`` torque-free about the origin, keeping their sum.
 
     Adds ``Ω_a λ × (x̂_a − x̄)`` to ``force`` on free particles, with ``λ`` from
-    ``I λ = −Σ_a x̂_a × fdiss_a`` and ``I = Σ_a Ω_a (|y_a|² I − y_a ⊗ y_a)`` (volume-weighted
-    inertia about the centroid ``x̄``). The central terms conserve angular momentum when
-    ``F`` is the discrete gradient of ``x`` (objectivity of ``P``), so this restores the
-    exact external torque (method.md §4; Lee et al. 2019). Evaluate at ``x̂ = x^n`` in stage
-    1 and ``x̂ = x^n + ½Δt(v^n + v*)`` in stage 2 for exact conservation under RK2.
+    ``I λ = −Σ_a x̂_a × (ftot_a − fext_a)`` and ``I = Σ_a Ω_a (|y_a|² I − y_a ⊗ y_a)``
+    (volume-weighted inertia about the centroid ``x̄``). For a free body ``ftot`` is the
+    whole force and ``fext`` the external one, so the angular-momentum rate becomes the
+    exact external torque (method.md §4; Lee et al. 2019); with supports ``ftot`` is the
+    upwind part alone and ``fext`` zero. Evaluate at ``x̂ = x^n`` in stage 1 and
+    ``x̂ = x^n + ½Δt(v^n + v*)`` in stage 2 for exact conservation under RK2.
     """
     n = force.shape[0]
     V = 0.0
@@ -439,9 +448,9 @@ def angular_projection(x_hat, vol, fdiss, free, force):
             I[0, 1] -= w * y0 * y1
             I[0, 2] -= w * y0 * y2
             I[1, 2] -= w * y1 * y2
-            fx = fdiss[a, 0]
-            fy = fdiss[a, 1]
-            fz = fdiss[a, 2]
+            fx = ftot[a, 0] - fext[a, 0]
+            fy = ftot[a, 1] - fext[a, 1]
+            fz = ftot[a, 2] - fext[a, 2]
             # torque about the origin; the correction has zero sum, so its torque is I λ
             x0 = x_hat[a, 0]
             x1 = x_hat[a, 1]

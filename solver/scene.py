@@ -105,6 +105,29 @@ class SkewSymmetry:
 
 
 @dataclass
+class RigidWall:
+    """A rigid frictionless plane wall that particles press against and can leave.
+
+    ``point`` lies on the wall at ``t = 0`` and ``normal`` points from the wall into the
+    body. The wall moves with velocity ``velocity · time(t)`` (m/s; a die). A particle is in
+    contact when its centre is within ``Δx/2`` of the wall (the body's surface touches it)
+    and it does not move away faster than the wall: then its normal velocity is the wall's
+    and the normal force pressing it into the wall is taken by the wall (the reaction, an
+    observer). ``region`` (reference positions -> mask) limits which particles can touch it;
+    ``extent`` (current positions -> mask) limits where the wall is, e.g. the embossed part
+    of a die.
+    """
+
+    point: Sequence[float]
+    normal: Sequence[float]
+    velocity: Sequence[float] = (0.0, 0.0, 0.0)
+    time: TimeFunction = field(default_factory=TimeFunction)
+    region: Callable | None = None
+    extent: Callable | None = None
+    name: str = "wall"
+
+
+@dataclass
 class BodyForce:
     """Body force per unit mass ``b(t) = value · time(t)`` (m s-2), e.g. gravity."""
 
@@ -145,7 +168,8 @@ class Scene:
     dx : particle spacing (m), sets ``h = h_factor · dx``.
     dim : 2 (plane strain) or 3.
     material : a record from `solver.materials`.
-    boundaries : list of `Traction`, `Velocity`, `Symmetry`, `SkewSymmetry`, `BodyForce`.
+    boundaries : list of `Traction`, `Velocity`, `Symmetry`, `SkewSymmetry`, `RigidWall`,
+        `BodyForce`.
     initial_velocity : callable ``X -> (N,3)`` or array, default zero.
     initial_displacement : callable ``X -> (N,3)`` or array, default zero. ``F`` then starts
         as the discrete gradient of ``x`` (so the involution ``F = F̂`` holds exactly).

@@ -40,7 +40,8 @@ from solver.rhs import (
     momentum_pass,
     particle_pass,
 )
-from solver.scene import BodyForce, Scene, SkewSymmetry, Symmetry, Traction, Velocity
+from solver.materials.plasticity import plastic_commit
+from solver.scene import BodyForce, RigidWall, Scene, SkewSymmetry, Symmetry, Traction, Velocity
 from solver.tensor import det3, min_stretch
 
 
@@ -110,12 +111,13 @@ def _scan(F, J, carry_J, dim):
 
 
 @njit(parallel=True, nogil=True, cache=True)
-def _energy_density(mat, F, H, J, out):
+def _energy_density(mat, F, H, J, Cp_inv, eps_p, out):
     n = F.shape[0]
     hs = 1 if H.shape[0] == n else 0
     js = 1 if J.shape[0] == n else 0
+    ps = 1 if eps_p.shape[0] == n else 0
     for a in prange(n):
-        out[a] = M.strain_energy(mat, F[a], H[a * hs], J[a * js])
+        out[a] = M.energy_with_state(mat, F[a], H[a * hs], J[a * js], Cp_inv[a * ps], eps_p[a * ps])
 
 
 @njit(parallel=True, nogil=True, cache=True)
@@ -196,11 +198,20 @@ class Simulation:
         # dummies for fields the material does not read
         self._dummy3x3 = np.zeros((1, 3, 3))
         self._dummy1 = np.ones(1)
+        # internal variables (plasticity): frozen in the stages, committed once per step
+        self.plastic = M.is_plastic(mat)
+        if self.plastic:
+            self.Cp_inv = np.broadcast_to(np.eye(3), (N, 3, 3)).copy()
+            self.eps_p = np.zeros(N)
+        else:
+            self.Cp_inv = np.broadcast_to(np.eye(3), (1, 3, 3)).copy()
+            self.eps_p = np.zeros(1)
+        self.plastic_work = 0.0
         # ---- feature records (compile-time dispatch)
         st = scene.stabilisation
         cp, cs = M.wave_speeds(mat)
         self.cp, self.cs = cp, cs
-        self._stab = Upwind(mat.rho, cp, cs, float(st.scale)) if st.kind == "upwind" else NoUpwind(0.0)
+        self._stab = Upwind(mat.rho, cp, cs, float(st.scale)) if st.kind == "upwind" else NoUpwind(0.0, 0.0, 0.0, 0.0)
         if not st.reconstruction:
             self._recon = Constant(0.0)
         else:
@@ -218,12 +229,14 @@ class Simulation:
         self._sJ = np.zeros(NG) if (st.j_dissipation and self.carry_J) else None
         self._force = np.zeros((N, 3))
         self._fext = np.zeros((N, 3))
+        self._fzero = np.zeros((N, 3))
         self.angular = bool(scene.angular_projection) and st.kind == "upwind"
-        self._fdiss = np.zeros((N, 3)) if self.angular else np.zeros((1, 3))
+        self._fdiss = np.zeros((1, 3))
         # ---- boundary conditions
         self.tractions = []
         self.velocities = []
         self.body_forces = []
+        self.walls = []
         prescribed = np.zeros((N, 3), bool)
         for bc in scene.boundaries:
             if isinstance(bc, Traction):
@@ -236,8 +249,30 @@ class Simulation:
                 self.velocities.append((bc, idx, comps))
             elif isinstance(bc, BodyForce):
                 self.body_forces.append(bc)
+            elif isinstance(bc, RigidWall):
+                n_ = np.asarray(bc.normal, float)
+                n_ = n_ / np.linalg.norm(n_)
+                cand = np.ones(N, bool) if bc.region is None else np.asarray(bc.region(ref.X), bool)
+                self.walls.append({"bc": bc, "n": n_, "p0": np.asarray(bc.point, float),
+                                   "offset": np.zeros(3), "idx": np.nonzero(cand)[0],
+                                   "reaction": np.zeros(3)})
         self.prescribed = prescribed
         self.free = ~prescribed.any(axis=1)
+        # Angular-momentum projection (method.md §4). A free body: the whole internal force
+        # is made torque-free about x̂ (its rate is then the exact external torque). With
+        # prescribed velocities the supports exert an unknown torque through the internal
+        # forces, so only the upwind forces are made torque-free over the free particles.
+        # Mirror planes and walls exert torques of their own: the projection is switched off
+        # there (forcing torque-freedom pumps energy in, tests/test_physics.py).
+        self.angular_mode = None
+        if self.angular:
+            if planes or self.walls:
+                self.angular = False
+            elif prescribed.any():
+                self.angular_mode = "dissipation"
+                self._fdiss = np.zeros((N, 3))
+            else:
+                self.angular_mode = "internal"
         self._has_fext = bool(self.tractions or self.body_forces)
         # ---- initial state
         X = ref.X
@@ -366,6 +401,65 @@ class Simulation:
         w[np.abs(d[idx] - d_opp[idx]) <= tol] *= 0.5
         return idx, w
 
+    def _wall_state(self, wall, t, dt_ahead=0.0):
+        """Wall position (a point) and velocity at ``t`` (+ the step ``dt_ahead`` not yet taken)."""
+        bc = wall["bc"]
+        vw = np.asarray(bc.velocity, float) * bc.time(t + dt_ahead)
+        pos = wall["p0"] + wall["offset"]
+        if dt_ahead:
+            pos = pos + 0.5 * dt_ahead * (np.asarray(bc.velocity, float) * bc.time(t) + vw)
+        return pos, vw
+
+    def _wall_contact(self, wall, x, v, pos, vw):
+        """Indices in contact: centre within Δx/2 of the wall, not separating faster than it."""
+        idx = wall["idx"]
+        n_ = wall["n"]
+        gap = (x[idx] - pos) @ n_ - 0.5 * self.ref.dx
+        vrel = (v[idx] - vw) @ n_
+        touch = (gap <= 1e-9 * self.ref.dx) & (vrel <= 0.0)
+        ext = wall["bc"].extent
+        if ext is not None:
+            touch &= np.asarray(ext(x[idx]), bool)
+        return idx[touch], gap[touch]
+
+    def _wall_forces(self, wall, S, t):
+        """Remove the normal force pressing contact particles into the wall (the reaction)."""
+        pos, vw = self._wall_state(wall, t)
+        x = S["x"]
+        v = S["p"] / self.material.rho
+        idx, _ = self._wall_contact(wall, x, v, pos, vw)
+        n_ = wall["n"]
+        fn = self._force[idx] @ n_
+        push = fn < 0.0
+        sel = idx[push]
+        removed = fn[push]
+        self._force[sel] -= removed[:, None] * n_[None, :]
+        wall["reaction"] = -removed.sum() * n_
+
+    def _apply_walls(self, U, t_new, dt):
+        """After a stage: contact particles move with the wall normally; none penetrates it."""
+        V = self.views(U)
+        rho = self.material.rho
+        for wall in self.walls:
+            pos, vw = self._wall_state(wall, t_new - dt, dt)
+            x, p = V["x"], V["p"]
+            idx, gap = self._wall_contact(wall, x, p / rho, pos, vw)
+            n_ = wall["n"]
+            vn = p[idx] @ n_ / rho - vw @ n_
+            p[idx] -= rho * np.minimum(vn, 0.0)[:, None] * n_[None, :]
+            x[idx] -= np.minimum(gap, 0.0)[:, None] * n_[None, :]
+
+    def _advance_walls(self, t, dt):
+        for wall in self.walls:
+            bc = wall["bc"]
+            v0 = np.asarray(bc.velocity, float) * bc.time(t)
+            v1 = np.asarray(bc.velocity, float) * bc.time(t + dt)
+            wall["offset"] = wall["offset"] + 0.5 * dt * (v0 + v1)
+
+    def wall_reaction(self, i=0):
+        """Reaction force (N, or N m-1 in 2-D) of wall ``i`` on the body at the last stage."""
+        return self.walls[i]["reaction"].copy()
+
     def _apply_velocity(self, U, t):
         if not self.velocities:
             return
@@ -404,7 +498,8 @@ class Simulation:
         dJ = R.get("J", self._dummy1)
         src, Sg, Tg = ref.ghost_src, ref.ghost_S, ref.ghost_T
         has_ghosts = src.shape[0] > 0
-        particle_pass(mat, self._normal, S["p"], S["F"], H, J, self._v_ext, self._P_ext, self._Hn_ext)
+        particle_pass(mat, self._normal, S["p"], S["F"], H, J, self.Cp_inv, self.eps_p, self._v_ext,
+                      self._P_ext, self._Hn_ext)
         if has_ghosts:
             ghost_vectors(N, src, Sg, self._v_ext)
             ghost_tensors(N, src, Sg, Tg, self._P_ext)
@@ -433,7 +528,10 @@ class Simulation:
                                mat.rho, self.cp, self.scene.stabilisation.scale, dJ)
         if self.angular:
             xh = S["x"] if x_hat is None else x_hat
-            angular_projection(xh, ref.volume, self._fdiss, self.free, self._force)
+            if self.angular_mode == "internal":
+                angular_projection(xh, ref.volume, self._force, fext, self.free, self._force)
+            else:
+                angular_projection(xh, ref.volume, self._fdiss, self._fzero, self.free, self._force)
         power = 0.0
         if self._has_fext:
             power = float(np.einsum("ij,ij->", self._v_ext[:N], fext))
@@ -447,6 +545,8 @@ class Simulation:
                     fr = self.mass[idx] * vv[c] * dv - self._force[idx, c]
                     power += float(np.dot(self._v_ext[idx, c], fr))
             self._force[self.prescribed] = 0.0
+        for wall in self.walls:
+            self._wall_forces(wall, S, t)
         np.divide(self._force, ref.volume[:, None], out=R["p"])
         R["x"][:] = self._v_ext[:N]
         return power
@@ -489,12 +589,16 @@ class Simulation:
             w1 = self.rhs(U, t, dU)
             U += dt * dU
             self._apply_velocity(U, t + dt)
+            if self.walls:
+                self._apply_walls(U, t + dt, dt)
             work = dt * w1
         else:
             U0[:] = U
             w1 = self.rhs(U, t, dU)
             U += dt * dU  # U*
             self._apply_velocity(U, t + dt)
+            if self.walls:
+                self._apply_walls(U, t + dt, dt)
             x_hat = None
             if self.angular:
                 V0 = self.views(U0)
@@ -504,7 +608,14 @@ class Simulation:
             U += U0
             U *= 0.5
             self._apply_velocity(U, t + dt)
+            if self.walls:
+                self._apply_walls(U, t + dt, dt)
             work = 0.5 * dt * (w1 + w2)
+        if self.walls:
+            self._advance_walls(t, dt)
+        if self.plastic:
+            self.plastic_work += plastic_commit(self.material, self.F, self.Cp_inv, self.eps_p,
+                                                self.ref.volume)
         self.t = t + dt
         self.step_count += 1
         self.dt = dt
@@ -590,7 +701,7 @@ class Simulation:
         """``W_a`` per particle (J m-3)."""
         out = np.empty(self.n)
         _energy_density(self.material, self.F, self._views.get("H", self._dummy3x3),
-                        self._views.get("J", self._dummy1), out)
+                        self._views.get("J", self._dummy1), self.Cp_inv, self.eps_p, out)
         return out
 
     def first_piola(self):
@@ -599,7 +710,7 @@ class Simulation:
         v = np.empty((self.n, 3))
         particle_pass(self.material, ReferenceNormal(0.0), self.p, self.F,
                       self._views.get("H", self._dummy3x3), self._views.get("J", self._dummy1),
-                      v, P, self._dummy3x3)
+                      self.Cp_inv, self.eps_p, v, P, self._dummy3x3)
         return P
 
     def velocity_gradient(self):

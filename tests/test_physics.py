@@ -5,12 +5,12 @@ energy certificate, the sign of the upwind flux and of the divergence, and stabl
 the swinging cube and the twisting column at modest resolution. Rubber throughout
 (``ρ0 = 1100, E = 17 MPa, ν = 0.45``).
 
-Bugs found while writing these tests are marked ``xfail(strict=True)`` with the reason; a
-fix turns them into XPASS failures, so the marker must then be removed.
+Three solver bugs found while writing these tests (``kind='none'`` did not compile; the
+angular-momentum projection removed only the upwind torque; the projection was applied with
+mirror planes) were fixed; their tests now pass.
 
 "Central only" below means ``Stabilisation(kind='upwind', scale=0.0)``: the upwind term
-multiplied by zero. ``kind='none'`` would be the natural spelling but does not compile
-(see `test_stabilisation_kind_none`).
+multiplied by zero; `test_stabilisation_kind_none` checks it equals ``kind='none'``.
 """
 
 import math
@@ -186,11 +186,6 @@ def test_rigid_rotation_damped_without_reconstruction():
     assert np.einsum("ai,ai->", r_up, v) < 0.0  # dissipates kinetic energy
 
 
-@pytest.mark.xfail(strict=True, reason=(
-    "bug: Stabilisation(kind='none') does not compile: rhs.momentum_pass reads "
-    "stab.scale/rho/cp/cs inside `if is_upwind(stab):`, and numba types that branch although "
-    "the overload returns False -> TypingError 'Unknown attribute scale of type NoUpwind'. "
-    "Fix: give NoUpwind the same fields (rho, cp, cs, scale) with zero values"))
 def test_stabilisation_kind_none():
     omega = np.array([0.0, 0.0, 1.0])
     X, V, dx = box(2, 8)
@@ -299,8 +294,8 @@ def spinning():
 
 
 def test_spinning_cube_projection_reduces_drift(spinning):
-    # measured at t = 0.0248 s (100 steps): drift 7.4e-6 with the projection, 1.33e-3
-    # without, a factor 179; the required factor is 100
+    # measured at t = 0.0248 s (100 steps): drift ~2e-15 with the projection, 1.33e-3
+    # without; the required factor is 100
     with_p = spinning[True]["drift"]
     without = spinning[False]["drift"]
     assert without > 100 * with_p, (with_p, without)
@@ -308,13 +303,6 @@ def test_spinning_cube_projection_reduces_drift(spinning):
         assert spinning[proj]["dP"] < 1e-12 * spinning[proj]["pscale"]
 
 
-@pytest.mark.xfail(strict=True, reason=(
-    "bug: with angular_projection the angular momentum drifts 7.4e-6 relative in 100 steps "
-    "(spinning cube 6^3, omega = 105 rad/s), not round-off. rhs.angular_projection removes "
-    "only the torque of the upwind forces, assuming the central forces are torque-free; they "
-    "are about x* (stage 2 state) but not about x_hat = x^n + dt/2 (v^n + v*) = x* + dt^2/2 a1, "
-    "the point RK2 needs. Central-only runs drift 1.5e-5 for the same reason. Projecting the "
-    "torque of the total internal force (central + upwind) about x_hat gives 2e-15"))
 def test_spinning_cube_angular_momentum_conserved(spinning):
     assert spinning[True]["drift"] < 1e-10
 
@@ -530,12 +518,6 @@ def test_swinging_cube_stable():
     assert O.min_J(sim) > 0.0
 
 
-@pytest.mark.xfail(strict=True, raises=(AssertionError, NumericalFailure), reason=(
-    "bug: the default Scene(angular_projection=True) is applied in scenes with Symmetry/"
-    "SkewSymmetry mirror planes, where the planes exert torques; forcing the upwind forces "
-    "torque-free there injects energy: the swinging cube's ballistic energy grows ~300x by "
-    "t = 0.3 s (linear elastic too, any amplitude). Simulation should switch the projection "
-    "off (or reject it) when the scene has mirror planes"))
 def test_swinging_cube_default_options_stable():
     sim = _swinging_cube(True)
     B, _, _ = _run_sampled(sim, 0.05)

@@ -19,7 +19,10 @@ Constitutive models (``../shared/reference/method.md`` §2):
 * `LinearElastic`: ``P = σ = λ tr(ε) I + 2μ ε``, ``ε = sym(F) − I`` (small strain);
 * `NeoHookean`: ``W = ½μ(J^(−2/3) F:F − 3) + ½κ(J−1)²``;
 * `MooneyRivlin`: ``W = α J^(−2/3) F:F + β J^(−2)(H:H)^(3/2) − 3α − 3√3β + ½κ(J−1)²``;
-* `SaintVenantKirchhoff`: ``S = λ tr(E) I + 2μE``, ``P = F S`` (not polyconvex).
+* `SaintVenantKirchhoff`: ``S = λ tr(E) I + 2μE``, ``P = F S`` (not polyconvex);
+* `HenckyVonMises` (`solver.materials.plasticity`): Hencky elasticity with von Mises
+  plasticity and linear hardening; its internal variables ``C_p^-1``, ``ε̄_p`` are passed
+  to `stress_with_state` / `energy_with_state` (one-row dummies for elastic models).
 """
 
 from __future__ import annotations
@@ -31,9 +34,16 @@ import numpy as np
 from numba import njit
 from numba.extending import overload
 
+from solver.materials.plasticity import (
+    HenckyVonMises,
+    hencky_elastic_P,
+    hencky_elastic_W,
+    hencky_return,
+)
 from solver.tensor import cofactor3, cross_tensor, ddot
 
-MODELS = ("linear_elastic", "neo_hookean", "mooney_rivlin", "saint_venant_kirchhoff")
+MODELS = ("linear_elastic", "neo_hookean", "mooney_rivlin", "saint_venant_kirchhoff",
+          "hencky_von_mises")
 
 
 class LinearElastic(NamedTuple):
@@ -69,14 +79,22 @@ class SaintVenantKirchhoff(NamedTuple):
     rho: float
 
 
-NEEDS_H = {LinearElastic: False, NeoHookean: False, MooneyRivlin: True, SaintVenantKirchhoff: False}
-NEEDS_J = {LinearElastic: False, NeoHookean: True, MooneyRivlin: True, SaintVenantKirchhoff: False}
+NEEDS_H = {LinearElastic: False, NeoHookean: False, MooneyRivlin: True, SaintVenantKirchhoff: False,
+           HenckyVonMises: False}
+NEEDS_J = {LinearElastic: False, NeoHookean: True, MooneyRivlin: True, SaintVenantKirchhoff: False,
+           HenckyVonMises: False}
 MODEL_NAME = {
     LinearElastic: "linear_elastic",
     NeoHookean: "neo_hookean",
     MooneyRivlin: "mooney_rivlin",
     SaintVenantKirchhoff: "saint_venant_kirchhoff",
+    HenckyVonMises: "hencky_von_mises",
 }
+
+
+def is_plastic(mat) -> bool:
+    """Whether the material has internal variables (``C_p^-1``, ``ε̄_p``)."""
+    return isinstance(mat, HenckyVonMises)
 
 
 def needs_H(mat) -> bool:
@@ -112,6 +130,8 @@ def make_material(
     poisson_ratio: float,
     mooney_beta_fraction: float = 0.3,
     prefix: str = "material",
+    yield_stress: float = 1e300,
+    hardening_modulus: float = 0.0,
 ):
     """Build a material record from engineering constants, validating them.
 
@@ -127,6 +147,9 @@ def make_material(
     mooney_beta_fraction : float
         Mooney–Rivlin only: share ``f ∈ [0, 1]`` of the shear modulus carried by the ``H``
         term, ``α = (1 − f) μ / 2``, ``β = f μ / (3√3)``.
+    yield_stress, hardening_modulus : float
+        Hencky–von Mises only: initial yield stress ``σ_y0 > 0`` and linear isotropic
+        hardening modulus ``H >= 0`` (Pa).
     prefix : str
         Parameter-name prefix used in error messages (``bar.material`` in multi-body scenes).
     """
@@ -145,6 +168,10 @@ def make_material(
         return NeoHookean(mu, kappa, float(density))
     if model == "saint_venant_kirchhoff":
         return SaintVenantKirchhoff(lam, mu, float(density))
+    if model == "hencky_von_mises":
+        _check(f"{prefix}.yield_stress", yield_stress, lambda x: x > 0, "value > 0 (Pa)")
+        _check(f"{prefix}.hardening_modulus", hardening_modulus, lambda x: x >= 0, "value >= 0 (Pa)")
+        return HenckyVonMises(lam, mu, kappa, float(density), float(yield_stress), float(hardening_modulus))
     _check(f"{prefix}.mooney_beta_fraction", mooney_beta_fraction, lambda x: 0 <= x <= 1, "0 <= value <= 1")
     alpha = (1.0 - mooney_beta_fraction) * mu / 2.0
     beta = mooney_beta_fraction * mu / (3.0 * math.sqrt(3.0))
@@ -323,6 +350,12 @@ def _ov_first_piola(mat, F, H, J, out):
             _p_svk(mat.lam, mat.mu, F, out)
 
         return impl
+    if cls is HenckyVonMises:
+
+        def impl(mat, F, H, J, out):
+            hencky_elastic_P(mat, F, out)
+
+        return impl
     return None
 
 
@@ -337,7 +370,48 @@ def _ov_strain_energy(mat, F, H, J):
         return lambda mat, F, H, J: _w_mooney_rivlin(mat.alpha, mat.beta, mat.kappa, F, H, J)
     if cls is SaintVenantKirchhoff:
         return lambda mat, F, H, J: _w_svk(mat.lam, mat.mu, F)
+    if cls is HenckyVonMises:
+        return lambda mat, F, H, J: hencky_elastic_W(mat, F)
     return None
+
+
+def stress_with_state(mat, F, H, J, Cp_inv, eps_p, out):
+    """``P`` including internal variables (plasticity: return map with frozen state)."""
+    raise NotImplementedError
+
+
+def energy_with_state(mat, F, H, J, Cp_inv, eps_p):
+    """Stored energy including internal variables (plasticity: elastic part)."""
+    raise NotImplementedError
+
+
+@overload(stress_with_state, inline="always")
+def _ov_stress_with_state(mat, F, H, J, Cp_inv, eps_p, out):
+    if _cls(mat) is HenckyVonMises:
+
+        def impl(mat, F, H, J, Cp_inv, eps_p, out):
+            Cn = np.empty((3, 3))
+            hencky_return(mat, F, Cp_inv, eps_p, out, Cn)
+
+        return impl
+
+    def impl(mat, F, H, J, Cp_inv, eps_p, out):
+        first_piola(mat, F, H, J, out)
+
+    return impl
+
+
+@overload(energy_with_state, inline="always")
+def _ov_energy_with_state(mat, F, H, J, Cp_inv, eps_p):
+    if _cls(mat) is HenckyVonMises:
+
+        def impl(mat, F, H, J, Cp_inv, eps_p):
+            Cn = np.empty((3, 3))
+            P = np.empty((3, 3))
+            return hencky_return(mat, F, Cp_inv, eps_p, P, Cn)[2]
+
+        return impl
+    return lambda mat, F, H, J, Cp_inv, eps_p: strain_energy(mat, F, H, J)
 
 
 @njit(nogil=True, cache=True)
