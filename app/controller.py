@@ -405,6 +405,10 @@ class RunController:
         st["pending"] = self.pending
         self._status = st
 
+    def refresh(self) -> cf.Future:
+        """Publish a fresh live frame now (e.g. after `set_live_fields` while paused)."""
+        return self._submit("publish")
+
     def set_live_fields(self, fields):
         """Colour fields to compute for live frames (unknown names are ignored)."""
         self._live_fields = frozenset(fields)
@@ -730,6 +734,10 @@ class RunController:
                                 "step": sim.step_count, "boundaries": changed})
         self._publish_status_only()
         return {"step": sim.step_count, "time": sim.t, "boundaries": changed}
+
+    def _do_publish(self):
+        self._publish()
+        return self.frames.seq
 
     def _do_snapshot(self, current=True):
         from solver import observers as O

@@ -21,6 +21,7 @@ import numpy as np
 from numba import njit, prange
 
 from solver import materials as M
+from solver.materials.plasticity import plastic_commit
 from solver.reference import MirrorPlane, build_reference
 from solver.rhs import (
     Constant,
@@ -40,7 +41,6 @@ from solver.rhs import (
     momentum_pass,
     particle_pass,
 )
-from solver.materials.plasticity import plastic_commit
 from solver.scene import BodyForce, RigidWall, Scene, SkewSymmetry, Symmetry, Traction, Velocity
 from solver.tensor import det3, min_stretch
 
