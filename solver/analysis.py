@@ -85,7 +85,7 @@ def cube_convergence(resolutions, dim=3, reconstruction=True, h_factor=1.3, over
         _, mu = lame(P["material.youngs_modulus"], P["material.poisson_ratio"])
         omega = math.sqrt(dim) * (math.pi / 2) * math.sqrt(mu / P["material.density"])
         sim = Simulation(pr.build(P))
-        res = rms_errors_against(sim, lambda X, t: pr.module.exact_solution(X, t, P),
+        res = rms_errors_against(sim, lambda X, t, P=P: pr.module.exact_solution(X, t, P),
                                  t_end=math.pi / omega, frames=21)
         res.update(resolution=n, particles=sim.n)
         rows.append(res)
