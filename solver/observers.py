@@ -6,7 +6,7 @@ Global series (2-D values are per unit thickness):
 * `strain_energy` ``Π = Σ_a Ω_a W_a``
 * `ballistic_energy` ``B = K + Π`` (must not grow beyond `external_work` for the upwind
   scheme: the stability certificate of method.md §4)
-* `external_work`, `linear_momentum` ``Σ Ω p``, `angular_momentum` ``Σ Ω x × p`` (about
+* `external_work`, `plastic_work`, `linear_momentum` ``Σ Ω p``, `angular_momentum` ``Σ Ω x × p`` (about
   the origin), `min_J`, `time_step`
 
 Per particle: `cauchy_stress` (N,3,3), `pressure`, `von_mises`, `jacobian`,
@@ -39,6 +39,16 @@ def ballistic_energy(sim) -> float:
 def external_work(sim) -> float:
     """Work done on the body by tractions, body forces and prescribed velocities (J)."""
     return float(sim.external_work)
+
+
+def plastic_work(sim) -> float:
+    """Plastic work (dissipation plus stored hardening energy) so far (J); 0 if elastic."""
+    return float(getattr(sim, "plastic_work", 0.0))
+
+
+def plastic_strain(sim) -> np.ndarray:
+    """Equivalent plastic strain per particle (N,)."""
+    return sim.eps_p.copy() if sim.plastic else np.zeros(sim.n)
 
 
 def linear_momentum(sim) -> np.ndarray:
@@ -115,6 +125,7 @@ GLOBAL = {
     "strain_energy": strain_energy,
     "ballistic_energy": ballistic_energy,
     "external_work": external_work,
+    "plastic_work": plastic_work,
     "linear_momentum": linear_momentum,
     "angular_momentum": angular_momentum,
     "min_J": min_J,
@@ -145,6 +156,9 @@ def frame(sim, fields=None) -> dict:
         "linear_momentum": linear_momentum(sim),
         "angular_momentum": angular_momentum(sim),
     }
+    if sim.plastic:
+        out["plastic_strain"] = plastic_strain(sim)
+        out["plastic_work"] = plastic_work(sim)
     if fields is not None:
         out = {k: v for k, v in out.items() if k in fields or k in ("time", "step", "dt")}
     return out

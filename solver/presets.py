@@ -53,9 +53,22 @@ def standard_parameters(*, resolution, resolution_help, t_end, frames=21, cfl=0.
     ]
 
 
-def material_parameters(prefix="material", *, model, density, youngs_modulus, poisson_ratio):
-    """The material parameters of one body (``prefix.model``, ``prefix.density``, ...)."""
-    return [
+def material_parameters(prefix="material", *, model, density, youngs_modulus, poisson_ratio,
+                        yield_stress=None, hardening_modulus=0.0):
+    """The material parameters of one body (``prefix.model``, ``prefix.density``, ...).
+
+    ``yield_stress`` given: the plasticity parameters (``prefix.yield_stress``,
+    ``prefix.hardening_modulus``) are added too.
+    """
+    extra = []
+    if yield_stress is not None:
+        extra = [
+            Param(f"{prefix}.yield_stress", yield_stress, "float", "Pa",
+                  "initial yield stress sigma_y0 (hencky_von_mises)", lo=0.0, lo_open=True),
+            Param(f"{prefix}.hardening_modulus", hardening_modulus, "float", "Pa",
+                  "linear isotropic hardening modulus H (hencky_von_mises)", lo=0.0),
+        ]
+    return extra + [
         Param(f"{prefix}.model", model, "choice", "", "constitutive model", choices=M.MODELS),
         Param(f"{prefix}.density", density, "float", "kg m-3", "reference density rho0",
               lo=0.0, lo_open=True),
@@ -70,10 +83,20 @@ def material_parameters(prefix="material", *, model, density, youngs_modulus, po
 
 def material_from(P, prefix="material"):
     """Material record from resolved parameters."""
+    plastic = {}
+    if f"{prefix}.yield_stress" in P:
+        plastic = dict(yield_stress=P[f"{prefix}.yield_stress"],
+                       hardening_modulus=P[f"{prefix}.hardening_modulus"])
+    elif P[f"{prefix}.model"] == "hencky_von_mises":
+        raise ParameterError(
+            f"parameter '{prefix}.model': value 'hencky_von_mises' is not allowed in this preset "
+            "(it declares no yield_stress); allowed: an elastic model", name=f"{prefix}.model",
+            value="hencky_von_mises")
     try:
         return M.make_material(
             P[f"{prefix}.model"], P[f"{prefix}.density"], P[f"{prefix}.youngs_modulus"],
-            P[f"{prefix}.poisson_ratio"], P[f"{prefix}.mooney_beta_fraction"], prefix=prefix)
+            P[f"{prefix}.poisson_ratio"], P[f"{prefix}.mooney_beta_fraction"], prefix=prefix,
+            **plastic)
     except M.MaterialError as e:
         raise ParameterError(str(e)) from None
 

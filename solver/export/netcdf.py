@@ -72,6 +72,7 @@ FIELDS: dict[str, tuple[str, str, str, str, str, bool]] = {
     "ballistic_energy": ("scalar", "f8", "J", "J m-1",
                          "ballistic energy, kinetic plus strain energy", True),
     "external_work": ("scalar", "f8", "J", "J m-1", "work of external forces", True),
+    "plastic_work": ("scalar", "f8", "J", "J m-1", "plastic work (only with plasticity)", True),
     "linear_momentum": ("component", "f8", "kg m s-1", "kg m s-1", "linear momentum", True),
     "angular_momentum": ("axis", "f8", "kg m2 s-1", "kg m2 s-1",
                          "angular momentum about the origin", True),

@@ -22,7 +22,7 @@ __all__ = ["VTKWriter"]
 
 # Keys of a result frame (solver.export.netcdf.FIELDS) that are global, not per particle.
 _GLOBAL_KEYS = frozenset({"time", "step", "dt", "kinetic_energy", "strain_energy",
-                          "ballistic_energy", "external_work", "linear_momentum",
+                          "ballistic_energy", "external_work", "plastic_work", "linear_momentum",
                           "angular_momentum"})
 
 
