@@ -11,10 +11,10 @@ CMAME 343 (2019).
 
 import numpy as np
 
+from solver.materials import first_piola_py
 from solver.params import Param
 from solver.presets import material_from, material_parameters, scene_options, standard_parameters
 from solver.reference import box_particles
-from solver.materials import first_piola_py
 from solver.scene import Scene, Traction
 
 PARAMETERS = standard_parameters(
