@@ -12,8 +12,13 @@ $(STAMP): pyproject.toml
 	$(PY) -m pip install --quiet -e '.[test]'
 	touch $(STAMP)
 
+# the workbench on http://$(HOST):$(PORT)/ (3-D view on PORT+1): make serve PRESET=bending_column
+PRESET ?= twisting_column
+HOST ?= 127.0.0.1
+PORT ?= 8080
+
 serve: $(STAMP)
-	$(VENV)/bin/solidsph serve
+	$(VENV)/bin/solidsph serve $(PRESET) --host $(HOST) --port $(PORT)
 
 test: $(STAMP)
 	$(PY) -m pytest -q

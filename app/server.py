@@ -1,0 +1,742 @@
+"""The browser workbench: a panel page over one shared `RunController` and a viser view.
+
+``solidsph serve [PRESET] [--host 127.0.0.1] [--port 8080]`` calls `serve`: the page is
+on ``http://HOST:PORT/``, the 3-D view (viser) on ``PORT + 1`` (or the next free port) and
+is embedded in the page as an iframe. Every tab sees the same run; each tab has its own
+widgets, refreshed from the controller four times a second.
+
+The page: a sidebar with the preset picker, Run / Pause / Step / Reset and the preset's
+parameters as generated from their metadata (unit and allowed range in the label, help
+as a tooltip; live parameters apply at once between two steps, the others are pending
+until *Apply & reset*; a refused value shows the CLI's message); a status line; the 3-D
+view with its controls and colour bar; live plots of the energies, ``Δt`` and the
+preset's probes; export buttons (download links and the files' paths on the server).
+"""
+
+from __future__ import annotations
+
+import html
+import math
+import sys
+import threading
+import time
+from pathlib import Path
+from typing import Any
+
+from app.controller import FIELD_INFO, EditRefused, RunController
+from app.viewer import CAMERAS, COLORMAPS, Viewer
+
+__all__ = ["Workbench", "serve", "start"]
+
+REFRESH_MS = 250
+ACCENT = "#1f77b4"
+STATE_COLOURS = {"building": "#8e44ad", "idle": "#7f8c8d", "compiling": "#8e44ad",
+                 "running": "#27ae60", "paused": "#e67e22", "finished": "#2c3e50",
+                 "failed": "#c0392b"}
+GROUPS = (("Run", ("resolution", "t_end", "cfl", "frames", "h_factor", "integrator", "dim")),
+          ("Material", ()), ("Loads and preset", ()), ("Stabilisation", ()))
+
+FONT = "system-ui, -apple-system, 'Segoe UI', Roboto, 'DejaVu Sans', Arial, sans-serif"
+CSS = """
+:root { --accent: #1f77b4; }
+.wb-status { font-size: 15px; display: flex; flex-wrap: wrap; gap: 6px 18px; align-items: center;
+  padding: 6px 10px; background: #f6f8fa; border: 1px solid #dfe3e8; border-radius: 8px; }
+.wb-status b { font-variant-numeric: tabular-nums; }
+.wb-badge { color: white; padding: 2px 10px; border-radius: 12px; font-weight: 600; }
+.wb-ok { color: #1e8449; font-weight: 600; } .wb-bad { color: #c0392b; font-weight: 600; }
+.wb-progress { width: 140px; height: 8px; background: #dfe3e8; border-radius: 4px; overflow: hidden;
+  display: inline-block; vertical-align: middle; }
+.wb-progress > div { height: 100%; background: var(--accent); }
+.wb-msg-error { color: #c0392b; font-family: monospace; font-size: 13px; white-space: pre-wrap; }
+.wb-msg-info { color: #1e6f3e; font-size: 13px; }
+.wb-cbar { font-size: 13px; }
+.wb-cbar .bar { height: 14px; border-radius: 3px; border: 1px solid #bbb; }
+.wb-cbar .ticks { display: flex; width: 100%; gap: 8px; justify-content: space-between; font-variant-numeric: tabular-nums; }
+.wb-cbar { width: 100%; }
+.wb-pending { background: #fff4e5; border: 1px solid #f0b96b; border-radius: 6px; padding: 4px 8px;
+  font-size: 13px; }
+.wb-export a { font-weight: 600; }
+.wb-export code { font-size: 12px; }
+"""
+
+
+def _fmt(v) -> str:
+    """A parameter value as text for an input box (shortest exact form)."""
+    if isinstance(v, bool):
+        return "true" if v else "false"
+    if isinstance(v, float):
+        if math.isfinite(v):
+            g = f"{v:g}"
+            return g if float(g) == v else repr(v)
+        return repr(v)
+    return str(v)
+
+
+def _num(x: float, unit: str = "") -> str:
+    """A number for the status line / colour bar (4 significant digits)."""
+    if x == 0 or not math.isfinite(x):
+        s = f"{x:g}"
+    elif 1e-3 <= abs(x) < 1e5:
+        s = f"{x:.4g}"
+    else:
+        s = f"{x:.3e}"
+    return f"{s} {unit}".strip()
+
+
+def _group_of(name: str) -> str:
+    if name in GROUPS[0][1]:
+        return "Run"
+    if name.startswith("stabilisation.") or name == "angular_projection":
+        return "Stabilisation"
+    if name.startswith("material.") or ".material." in name:
+        return "Material"
+    return "Loads and preset"
+
+
+class Workbench:
+    """The shared state of the served app: one controller, one viewer, the page factory."""
+
+    def __init__(self, controller: RunController, viewer: Viewer, host: str, port: int):
+        self.controller = controller
+        self.viewer = viewer
+        self.host = host
+        self.port = port
+        self.server = None
+
+    # ------------------------------------------------------------------ serving
+    def page(self):
+        """A new page (one per browser tab / session)."""
+        return _Page(self).layout
+
+    @property
+    def url(self) -> str:
+        host = "127.0.0.1" if self.host in ("0.0.0.0", "") else self.host
+        return f"http://{host}:{self.port}/"
+
+    def stop(self):
+        if self.server is not None:
+            try:
+                self.server.stop()
+            except Exception:  # noqa: BLE001
+                pass
+        self.viewer.close()
+        self.controller.close()
+
+
+class _Page:
+    """One session's widgets, bound to the shared workbench."""
+
+    def __init__(self, wb: Workbench):
+        import panel as pn
+
+        self.pn = pn
+        self.wb = wb
+        self.c = wb.controller
+        self.v = wb.viewer
+        self._gen = None
+        self._preset = None
+        self._hist_index = 0
+        self._hist_gen = None
+        self._synced: dict[str, str] = {}
+        self._widgets: dict[str, Any] = {}
+        self._export_result: dict[str, Any] | None = None
+        self._export_busy = False
+        self._last_error_seen = ""
+        self._build_widgets()
+        self.layout = self._build_layout()
+        pn.state.add_periodic_callback(self._refresh, period=REFRESH_MS)
+        self._refresh()
+
+    # ================================================================== widgets
+    def _build_widgets(self):
+        pn = self.pn
+        from solver import presets
+
+        names = list(presets.available())
+        cur = self.c.status()["preset"]
+        if cur not in names:
+            names.append(cur)
+        self.preset_select = pn.widgets.Select(label="Preset", options=names, value=cur,
+                                               sizing_mode="stretch_width")
+        self.load_button = pn.widgets.Button(label="Load preset", color="default",
+                                             sizing_mode="stretch_width",
+                                             css_classes=["wb-load"])
+        self.load_button.on_click(self._on_load)
+        self.preset_info = pn.pane.Markdown("", styles={"font-size": "13px", "color": "#555"},
+                                            sizing_mode="stretch_width", margin=(0, 10))
+        b = dict(sizing_mode="stretch_width", margin=(4, 3))
+        self.run_button = pn.widgets.Button(label="▶ Run", color="success", **b)
+        self.pause_button = pn.widgets.Button(label="❚❚ Pause", color="warning", **b)
+        self.step_button = pn.widgets.Button(label="▶❚ Step", color="primary", **b)
+        self.reset_button = pn.widgets.Button(label="⟲ Reset", color="danger", **b)
+        self.run_button.on_click(lambda e: self._command(self.c.run))
+        self.pause_button.on_click(lambda e: self._command(self.c.pause))
+        self.step_button.on_click(lambda e: self._command(self.c.step))
+        self.reset_button.on_click(self._on_reset)
+        self.edit_message = pn.pane.HTML("", sizing_mode="stretch_width", css_classes=["wb-edit-message"], stylesheets=[CSS],
+                                         margin=(0, 10))
+        self.pending_box = pn.pane.HTML("", sizing_mode="stretch_width", stylesheets=[CSS], margin=(0, 10))
+        self.apply_button = pn.widgets.Button(label="Apply & reset", color="primary",
+                                              visible=False, sizing_mode="stretch_width")
+        self.discard_button = pn.widgets.Button(label="Discard", color="light",
+                                                visible=False, width=90)
+        self.apply_button.on_click(self._on_reset)
+        self.discard_button.on_click(self._on_discard)
+        self.params_column = pn.Column(sizing_mode="stretch_width")
+        self._build_param_widgets()
+        # ---- view controls
+        fields = self.v.fields()
+        st = self.v.settings
+        self.field_select = pn.widgets.Select(
+            label="Colour by", options={FIELD_INFO[f][0]: f for f in fields}, value=st["field"],
+            width=190)
+        self.cmap_select = pn.widgets.Select(label="Colour map", options=list(COLORMAPS),
+                                             value=st["cmap"], width=120)
+        self.range_toggle = pn.widgets.RadioButtonGroup(label="Range", options=["auto", "fixed"],
+                                                        value=st["range"], color="light",
+                                                        width=120)
+        self.vmin_input = pn.widgets.FloatInput(label="min", value=0.0, width=110, disabled=True)
+        self.vmax_input = pn.widgets.FloatInput(label="max", value=1.0, width=110, disabled=True)
+        self.size_slider = pn.widgets.FloatSlider(label="Point size (× spacing)", start=0.2,
+                                                  end=2.5, step=0.05, value=st["point_scale"],
+                                                  width=190)
+        self.config_toggle = pn.widgets.RadioButtonGroup(
+            label="Configuration", options={"current": "current", "reference": "reference"},
+            value=st["configuration"], color="light", width=190)
+        self.camera_buttons = [pn.widgets.Button(label=n, color="light", width=60, margin=(2, 2))
+                               for n in CAMERAS]
+        for btn in self.camera_buttons:
+            btn.on_click(lambda e, n=btn.label: self.v.set(camera=n))
+        self.field_select.param.watch(self._on_view, "value")
+        self.cmap_select.param.watch(self._on_view, "value")
+        self.range_toggle.param.watch(self._on_view, "value")
+        self.vmin_input.param.watch(self._on_view, "value")
+        self.vmax_input.param.watch(self._on_view, "value")
+        self.size_slider.param.watch(self._on_view, "value_throttled")
+        self.config_toggle.param.watch(self._on_view, "value")
+        self.colorbar = pn.pane.HTML("", sizing_mode="stretch_width", stylesheets=[CSS], css_classes=["wb-colorbar"])
+        self.status = pn.pane.HTML("", sizing_mode="stretch_width", stylesheets=[CSS], css_classes=["wb-status-pane"])
+        self.view_frame = pn.pane.HTML(self._iframe_html(), sizing_mode="stretch_width", height=560,
+                                       margin=(0, 5))
+        # ---- plots
+        self._build_plots()
+        # ---- export
+        self.export_nc = pn.widgets.Button(label="⤓ Export netCDF", color="primary", width=170)
+        self.export_vtk = pn.widgets.Button(label="⤓ Export ParaView", color="primary", width=170)
+        self.export_nc.on_click(lambda e: self._on_export(netcdf=True, vtk=False))
+        self.export_vtk.on_click(lambda e: self._on_export(netcdf=False, vtk=True))
+        self.export_out = pn.pane.HTML("<span style='color:#666'>Exports the frames recorded so far "
+                                       "(and the current state) into "
+                                       f"<code>{html.escape(str(self.c.export_dir.resolve()))}</code>."
+                                       "</span>", sizing_mode="stretch_width",
+                                       css_classes=["wb-export"], stylesheets=[CSS])
+
+    def _iframe_html(self) -> str:
+        host = self.wb.host
+        try:
+            req = self.pn.state.curdoc.session_context.request
+            h = req.headers.get("Host", "")
+            if h:
+                host = h.rsplit(":", 1)[0] if not h.endswith("]") else h
+        except Exception:  # noqa: BLE001
+            pass
+        if host in ("0.0.0.0", ""):
+            host = "127.0.0.1"
+        url = f"http://{host}:{self.v.port}/"
+        return (f'<iframe id="viser-view" src="{html.escape(url)}" title="3-D view" '
+                'style="width:100%;height:550px;border:1px solid #dfe3e8;border-radius:8px;" '
+                'allow="fullscreen"></iframe>')
+
+    def _param_widget(self, d: dict):
+        pn = self.pn
+        unit = f" [{d['unit']}]" if d["unit"] else ""
+        live = " ⚡" if d["live"] else ""
+        label = f"{d['name']}{unit}{live}"
+        when = ("live: applies at once, between two steps" if d["live"]
+                else "applies on Apply & reset")
+        tip = f"{d['help']}. Allowed: {d['allowed']}. ({when})"
+        value = d["pending"] if d["is_pending"] else d["value"]
+        common = dict(label=label, description=tip, sizing_mode="stretch_width", margin=(2, 10),
+                      css_classes=["wb-param", "wb-param-" + d["name"].replace(".", "-")])
+        if d["kind"] == "bool":
+            w = pn.widgets.Checkbox(value=bool(value), **{k: v for k, v in common.items()
+                                                          if k != "description"})
+            w.param.watch(lambda e, n=d["name"]: self._on_edit(n, e.new), "value")
+            text = _fmt(bool(value))
+        elif d["kind"] == "choice":
+            opts = [str(c) for c in d["choices"]]
+            w = pn.widgets.Select(options=opts, value=str(value), **common)
+            w.param.watch(lambda e, n=d["name"]: self._on_edit(n, e.new), "value")
+            text = str(value)
+        else:
+            text = _fmt(value)
+            w = pn.widgets.TextInput(value=text, placeholder=d["allowed"], **common)
+            w.param.watch(lambda e, n=d["name"]: self._on_edit(n, e.new), "value")
+        self._synced[d["name"]] = text
+        return w
+
+    def _build_param_widgets(self):
+        pn = self.pn
+        self._widgets.clear()
+        self._synced.clear()
+        groups: dict[str, list] = {g: [] for g, _ in GROUPS}
+        for d in self.c.param_specs():
+            w = self._param_widget(d)
+            self._widgets[d["name"]] = w
+            groups[_group_of(d["name"])].append(w)
+        cards = []
+        for g, _ in GROUPS:
+            if groups[g]:
+                cards.append(pn.Card(*groups[g], title=g, collapsed=g == "Stabilisation",
+                                     sizing_mode="stretch_width", margin=(4, 4),
+                                     header_background="#eef3f8"))
+        self.params_column.objects = cards
+        s = self.c.status()
+        self._preset = s["preset"]
+        self.preset_info.object = html.escape(self.c.preset.description)
+
+    def _build_plots(self):
+        pn = self.pn
+        from bokeh.models import ColumnDataSource
+        from bokeh.palettes import Category10_10
+        from bokeh.plotting import figure
+
+        self.source = ColumnDataSource(self._empty_history())
+        common = dict(height=240, sizing_mode="stretch_width", x_axis_label="t [s]",
+                      tools="pan,wheel_zoom,box_zoom,reset,save", toolbar_location="above")
+        fe = figure(title="Energies [J]", **common)
+        for i, (col, label) in enumerate((("kinetic_energy", "kinetic"), ("strain_energy", "strain"),
+                                          ("ballistic_energy", "ballistic K+Π"),
+                                          ("external_work", "external work"))):
+            fe.line("time", col, source=self.source, legend_label=label, line_width=2,
+                    color=Category10_10[i], line_dash="dashed" if col == "external_work" else "solid")
+        _legend_below(fe)
+        fd = figure(title="Time step Δt [s]", **common)
+        fd.line("time", "dt", source=self.source, line_width=2, color=Category10_10[4])
+        fp = figure(title="Probes", **common)
+        self._probe_fig = fp
+        self._probe_lines = []
+        self._setup_probe_lines()
+        self.plots = pn.Row(pn.pane.Bokeh(fe, sizing_mode="stretch_width"),
+                            pn.pane.Bokeh(fd, sizing_mode="stretch_width"),
+                            pn.pane.Bokeh(fp, sizing_mode="stretch_width"),
+                            sizing_mode="stretch_width")
+
+    def _setup_probe_lines(self):
+        from bokeh.palettes import Category10_10
+
+        fp = self._probe_fig
+        for r in self._probe_lines:
+            if r in fp.renderers:
+                fp.renderers.remove(r)
+        self._probe_lines = []
+        info = self.c.scene_info
+        probes = info.probes if info is not None else ()
+        for i, p in enumerate(probes):
+            r = fp.line("time", f"probe_{p}", source=self.source, legend_label=p, line_width=2,
+                        color=Category10_10[(i + 6) % 10])
+            self._probe_lines.append(r)
+        fp.title.text = "Probes" if probes else "Probes (this preset defines none)"
+        if probes and fp.legend and fp.legend[0] not in fp.below:
+            _legend_below(fp)
+
+    def _empty_history(self):
+        h = self.c.history
+        return {c: [] for c in h.columns}
+
+    def _build_layout(self):
+        pn = self.pn
+        view_controls = pn.Column(
+            pn.pane.Markdown("**View**", margin=(0, 5)),
+            self.field_select, self.cmap_select,
+            pn.Row(self.range_toggle, margin=(0, 5)),
+            pn.Row(self.vmin_input, self.vmax_input),
+            self.size_slider,
+            pn.pane.Markdown("Configuration", margin=(0, 10), styles={"font-size": "13px"}),
+            self.config_toggle,
+            pn.pane.Markdown("Camera", margin=(0, 10), styles={"font-size": "13px"}),
+            pn.Row(*self.camera_buttons, margin=(0, 5)),
+            pn.layout.Divider(),
+            self.colorbar,
+            width=240, margin=(0, 5))
+        sidebar = [
+            self.preset_select, self.load_button, self.preset_info,
+            pn.Row(self.run_button, self.pause_button, sizing_mode="stretch_width"),
+            pn.Row(self.step_button, self.reset_button, sizing_mode="stretch_width"),
+            self.edit_message,
+            self.pending_box,
+            pn.Row(self.apply_button, self.discard_button, sizing_mode="stretch_width"),
+            pn.pane.Markdown("**Parameters** — ⚡ applies live; hover a label for its help.",
+                             margin=(4, 10), styles={"font-size": "13px"}),
+            self.params_column,
+        ]
+        main = [
+            self.status,
+            pn.Row(self.view_frame, view_controls, sizing_mode="stretch_width"),
+            self.plots,
+            pn.Card(pn.Row(self.export_nc, self.export_vtk), self.export_out,
+                    title="Export", sizing_mode="stretch_width", header_background="#eef3f8"),
+        ]
+        tpl = pn.template.FastListTemplate(
+            title="solidsph workbench", sidebar=sidebar, main=main, accent=ACCENT,
+            design=_offline_design(),
+            header_background=ACCENT, sidebar_width=330, main_layout=None,
+            raw_css=[CSS], theme_toggle=False, font=FONT,
+            font_url="data:text/css,/*no-web-font*/")
+        return tpl
+
+    # ================================================================== callbacks
+    def _say(self, text: str, error: bool = False):
+        cls = "wb-msg-error" if error else "wb-msg-info"
+        self.edit_message.object = f'<div class="{cls}">{html.escape(text)}</div>' if text else ""
+
+    def _command(self, fn):
+        try:
+            fn()
+            self._say("")
+        except EditRefused as e:
+            self._say(e.cli_line, error=True)
+
+    def _on_edit(self, name: str, value):
+        text = value if isinstance(value, str) else _fmt(value)
+        if self._synced.get(name) == text:
+            return  # a refresh from the controller, not the user
+        try:
+            r = self.c.set_param(name, value)
+        except EditRefused as e:
+            self._say(e.cli_line, error=True)
+            return
+        self._synced[name] = _fmt(r["value"]) if not isinstance(value, str) or \
+            self._widgets[name].__class__.__name__ != "TextInput" else text
+        if r["live"]:
+            fut = r["future"]
+
+            def done(f, name=name, v=r["value"]):
+                try:
+                    res = f.result()
+                    self._pending_say = (f"{name} = {_fmt(v)} applied at step {res['step']} "
+                                         f"(t = {_num(res['time'], 's')})", False)
+                except EditRefused as e:
+                    self._pending_say = (e.cli_line, True)
+
+            fut.add_done_callback(done)
+            self._say(f"{name} = {_fmt(r['value'])}: applying between two steps…")
+        else:
+            self._say(f"{name} = {_fmt(r['value'])} is pending: it applies on Apply & reset.")
+
+    def _on_reset(self, event=None):
+        try:
+            self.c.reset()
+            self._say("rebuilding…")
+        except EditRefused as e:
+            self._say(e.cli_line, error=True)
+
+    def _on_discard(self, event=None):
+        self.c.discard_pending()
+        self._sync_widgets(force=True)
+        self._say("pending edits discarded")
+
+    def _on_load(self, event=None):
+        name = self.preset_select.value
+        try:
+            self.c.load_preset(name)
+            self._say(f"loading preset {name}…")
+        except EditRefused as e:
+            self._say(e.cli_line, error=True)
+
+    def _on_view(self, event):
+        try:
+            w = event.obj
+            if w is self.field_select:
+                self.v.set(field=event.new)
+                self.cmap_select.value = self.v.settings["cmap"]
+            elif w is self.cmap_select:
+                self.v.set(cmap=event.new)
+            elif w is self.range_toggle:
+                fixed = event.new == "fixed"
+                if fixed:  # start from the current automatic range
+                    cb = self.v.colorbar()
+                    if cb:
+                        self.vmin_input.value = float(f"{cb['vmin']:.4g}")
+                        self.vmax_input.value = float(f"{cb['vmax']:.4g}")
+                self.vmin_input.disabled = self.vmax_input.disabled = not fixed
+                self.v.set(range=event.new, vmin=self.vmin_input.value, vmax=self.vmax_input.value)
+            elif w in (self.vmin_input, self.vmax_input):
+                if event.new is not None:
+                    self.v.set(vmin=self.vmin_input.value or 0.0, vmax=self.vmax_input.value or 0.0)
+            elif w is self.size_slider:
+                self.v.set(point_scale=event.new)
+            elif w is self.config_toggle:
+                self.v.set(configuration=event.new)
+        except (ValueError, KeyError) as e:
+            self._say(str(e), error=True)
+
+    def _on_export(self, netcdf: bool, vtk: bool):
+        if self._export_busy:
+            return
+        self._export_busy = True
+        self.export_out.object = "<span>exporting…</span>"
+
+        def work():
+            try:
+                self._export_result = {"ok": True, **self.c.export(netcdf=netcdf, vtk=vtk)}
+            except EditRefused as e:
+                self._export_result = {"ok": False, "error": e.cli_line}
+            except Exception as e:  # noqa: BLE001
+                self._export_result = {"ok": False, "error": f"export failed: {type(e).__name__}: {e}"}
+            finally:
+                self._export_busy = False
+
+        threading.Thread(target=work, name="solidsph-export", daemon=True).start()
+
+    # ================================================================== refresh
+    _pending_say: tuple[str, bool] | None = None
+
+    def _refresh(self):
+        s = self.c.status()
+        if s["preset"] != self._preset:
+            self._build_param_widgets()
+            self.preset_select.value = s["preset"]
+        if s["generation"] != self._gen:
+            self._gen = s["generation"]
+            self._sync_widgets(force=True)
+            fields = self.v.fields()
+            self.field_select.options = {FIELD_INFO[f][0]: f for f in fields}
+        else:
+            self._sync_widgets()
+        self._update_status(s)
+        self._update_history()
+        self._update_colorbar()
+        self._update_pending(s)
+        if self._pending_say is not None:
+            text, err = self._pending_say
+            self._pending_say = None
+            self._say(text, error=err)
+        if s["last_error"] and s["last_error"] != self._last_error_seen:
+            self._last_error_seen = s["last_error"]
+            self._say(s["last_error"], error=True)
+        if self._export_result is not None:
+            self._show_export(self._export_result)
+            self._export_result = None
+
+    def _sync_widgets(self, force=False):
+        """Show the controller's values (other tabs' edits too) where the user has not
+        typed something else."""
+        for d in self.c.param_specs():
+            w = self._widgets.get(d["name"])
+            if w is None:
+                continue
+            v = d["pending"] if d["is_pending"] else d["value"]
+            text = _fmt(v) if d["kind"] not in ("choice",) else str(v)
+            cur = w.value if isinstance(w.value, str) else _fmt(w.value)
+            if cur == text:
+                self._synced[d["name"]] = text
+                continue
+            if force or cur == self._synced.get(d["name"]):
+                self._synced[d["name"]] = text
+                w.value = bool(v) if d["kind"] == "bool" else text
+
+    def _update_status(self, s):
+        colour = STATE_COLOURS.get(s["state"], "#555")
+        state = s["state"] + (" — compiling kernels" if s["compiling"] and s["state"] != "compiling"
+                              else "")
+        if s["state"] == "compiling":
+            state = "compiling kernels"
+        frac = min(1.0, s["t"] / s["t_end"]) if s["t_end"] > 0 else 0.0
+        bal = s["ballistic"]
+        bal_html = (f'<span class="wb-ok" title="{html.escape(bal["text"])}">✓ energy</span>'
+                    if bal["ok"] else
+                    f'<span class="wb-bad" title="{html.escape(bal["text"])}">⚠ energy grows</span>')
+        msg = f'<span style="color:#555">{html.escape(s["message"])}</span>' if s["message"] else ""
+        self.status.object = (
+            '<div class="wb-status">'
+            f'<span class="wb-badge wb-state" data-state="{s["state"]}" style="background:{colour}">'
+            f'{html.escape(state)}</span>'
+            f'<span>t = <b class="wb-time">{_num(s["t"], "s")}</b> / {_num(s["t_end"], "s")} '
+            f'<span class="wb-progress"><div style="width:{100 * frac:.1f}%"></div></span></span>'
+            f'<span>step <b class="wb-step">{s["step"]}</b></span>'
+            f'<span>Δt = <b>{_num(s["dt"], "s")}</b></span>'
+            f'<span><b class="wb-rate">{s["steps_per_s"]:.0f}</b> steps/s</span>'
+            f'<span><b class="wb-particles">{s["particles"]}</b> particles</span>'
+            f'<span>frames {s["frames_recorded"]}/{s["frames_planned"]}</span>'
+            f'{bal_html}{msg}</div>')
+
+    def _update_history(self):
+        h = self.c.history
+        if h.generation != self._hist_gen:
+            self._hist_gen = h.generation
+            self._hist_index = 0
+            self.source.data = self._empty_history()
+            self._setup_probe_lines()
+        new = h.since(self._hist_index)
+        n = len(new["time"])
+        if n:
+            if set(new) != set(self.source.data):
+                self.source.data = h.since(0)
+            else:
+                self.source.stream(new)
+            self._hist_index += n
+
+    def _update_colorbar(self):
+        cb = self.v.colorbar()
+        if not cb:
+            return
+        unit = f" [{cb['unit']}]" if cb["unit"] not in ("", "1") else ""
+        mid = 0.5 * (cb["vmin"] + cb["vmax"])
+        self.colorbar.object = (
+            f'<div class="wb-cbar"><div><b>{html.escape(cb["label"])}</b>{html.escape(unit)}'
+            f' <span style="color:#777">({cb["range"]})</span></div>'
+            f'<div class="bar" style="background:{cb["gradient"]}"></div>'
+            f'<div class="ticks"><span>{_num(cb["vmin"])}</span><span>{_num(mid)}</span>'
+            f'<span>{_num(cb["vmax"])}</span></div></div>')
+
+    def _update_pending(self, s):
+        pend = s["pending"]
+        if pend:
+            items = ", ".join(f"<code>{html.escape(k)} = {html.escape(_fmt(v))}</code>"
+                              for k, v in pend.items())
+            self.pending_box.object = (f'<div class="wb-pending">Pending (needs a rebuild): '
+                                       f'{items}</div>')
+        else:
+            self.pending_box.object = ""
+        self.apply_button.visible = self.discard_button.visible = bool(pend)
+
+    def _show_export(self, r):
+        if not r["ok"]:
+            self.export_out.object = f'<div class="wb-msg-error">{html.escape(r["error"])}</div>'
+            return
+        root = self.c.export_dir.resolve()
+        rows = []
+        for key, label in (("netcdf", "netCDF result set"), ("vtk_zip", "ParaView series (.zip)"),
+                           ("pvd", "ParaView collection (.pvd) on the server")):
+            if key not in r:
+                continue
+            p = Path(r[key])
+            link = ""
+            try:
+                rel = p.relative_to(root)
+                if key != "pvd":
+                    link = (f'<a class="wb-download wb-download-{key}" href="/exports/{html.escape(rel.as_posix())}" '
+                            f'download="{html.escape(p.name)}">download</a> ')
+            except ValueError:
+                pass
+            rows.append(f"<li>{label}: {link}<code class='wb-path-{key}'>{html.escape(str(p))}</code></li>")
+        self.export_out.object = (f"<div>{r['frames']} frames exported:<ul>{''.join(rows)}</ul></div>")
+
+
+_DESIGN = None
+
+
+def _offline_design():
+    """panel's Fast design without its web-font link (the page must work offline)."""
+    global _DESIGN
+    if _DESIGN is None:
+        from panel.theme.fast import Fast
+
+        # the one resource panel cannot bundle: a link to a web font on the internet
+        Fast._resources = {**Fast._resources, "font": {}}
+        _DESIGN = Fast
+    return _DESIGN
+
+
+def _legend_below(fig):
+    leg = fig.legend[0]
+    fig.add_layout(leg, "below")
+    leg.orientation = "horizontal"
+    leg.label_text_font_size = "11px"
+    leg.spacing = 4
+    leg.margin = 2
+    leg.padding = 2
+    leg.border_line_alpha = 0
+
+
+def _origins(host: str, port: int) -> list[str]:
+    if host in ("0.0.0.0", "", "::"):
+        return ["*"]
+    return sorted({f"{host}:{port}", f"localhost:{port}", f"127.0.0.1:{port}"})
+
+
+def start(preset: str = "twisting_column", host: str = "127.0.0.1", port: int = 8080, *,
+          overrides=None, export_dir="results/workbench", viser_port: int | None = None,
+          block: bool = False, verbose: bool = False) -> Workbench:
+    """Start controller, viewer and page server; returns the `Workbench`.
+
+    With ``block=False`` the page server runs in a background thread (tests); stop it
+    with `Workbench.stop`. Raises `EditRefused` for a bad preset or override.
+    """
+    import panel as pn
+
+    export_dir = Path(export_dir)
+    export_dir.mkdir(parents=True, exist_ok=True)
+    controller = RunController(preset, overrides, export_dir=export_dir)
+    viewer = Viewer(controller, host=host, port=viser_port or port + 1)
+    wb = Workbench(controller, viewer, host, port)
+    pn.extension(notifications=False, sizing_mode=None)
+    kw = dict(port=port, address=host, websocket_origin=_origins(host, port), show=False,
+              title="solidsph workbench", verbose=verbose,
+              static_dirs={"exports": str(export_dir.resolve())})
+    if block:
+        wb.server = pn.serve({"/": wb.page}, start=False, **kw)
+    else:
+        wb.server = pn.serve({"/": wb.page}, threaded=True, **kw)
+        _wait_port(host, port)
+    return wb
+
+
+def _wait_port(host, port, timeout=20.0):
+    import socket
+
+    end = time.monotonic() + timeout
+    h = "127.0.0.1" if host in ("0.0.0.0", "") else host
+    while time.monotonic() < end:
+        with socket.socket() as s:
+            s.settimeout(0.2)
+            if s.connect_ex((h, port)) == 0:
+                return
+        time.sleep(0.05)
+    raise TimeoutError(f"the workbench did not open {h}:{port} in {timeout} s")
+
+
+def _port_free(host, port) -> bool:
+    import socket
+
+    with socket.socket() as s:
+        s.setsockopt(socket.SOL_SOCKET, socket.SO_REUSEADDR, 1)
+        try:
+            s.bind(("" if host in ("0.0.0.0",) else host, port))
+            return True
+        except OSError:
+            return False
+
+
+def serve(preset: str = "twisting_column", host: str = "127.0.0.1", port: int = 8080,
+          **kw) -> int:
+    """`solidsph serve`: start the workbench, print its address and block (Ctrl-C stops).
+
+    Returns the exit status: 0 after Ctrl-C, 2 for a bad preset (the CLI's message),
+    1 when the port is taken.
+    """
+    if not _port_free(host, port):
+        print(f"error: parameter '--port': value {port} is in use on {host}; "
+              f"allowed: a free port (try --port {port + 10})", file=sys.stderr)
+        return 1
+    try:
+        wb = start(preset, host, port, block=True, **kw)
+    except EditRefused as e:
+        print(e.cli_line, file=sys.stderr)
+        return 2
+    print(f"solidsph workbench: {wb.url}  (preset {wb.controller.preset.name}; 3-D view on port "
+          f"{wb.viewer.port}; exports in {wb.controller.export_dir.resolve()}; Ctrl-C stops)",
+          flush=True)
+    try:
+        wb.server.start()
+        wb.server.io_loop.start()
+    except KeyboardInterrupt:
+        print("\nstopping the workbench", file=sys.stderr)
+    finally:
+        wb.stop()
+    return 0
+
+
+if __name__ == "__main__":  # python -m app.server [PRESET]
+    raise SystemExit(serve(*(sys.argv[1:2] or ["twisting_column"])))

@@ -1,0 +1,342 @@
+"""The 3-D view: a viser server showing the controller's live frames as a point cloud.
+
+One `Viewer` serves every browser tab (viser broadcasts its scene to all clients). A
+thread takes the latest frame from the controller's `LatestSlot` (never making the solver
+wait), colours it by the chosen field and sends positions as float32 (viser's default
+float16 keeps only about three significant digits). View settings (field, colour map,
+automatic or fixed range, point size, reference or current configuration, camera preset)
+are shared by all tabs and can be changed from any thread.
+"""
+
+from __future__ import annotations
+
+import threading
+import time
+from typing import Any
+
+import numpy as np
+
+from app.controller import FIELD_INFO
+
+__all__ = ["CAMERAS", "COLORMAPS", "Viewer", "colormap_lut"]
+
+#: Colour maps offered (matplotlib names); the default one per field is in `DEFAULT_CMAP`.
+COLORMAPS = ("viridis", "turbo", "plasma", "coolwarm", "RdBu_r", "magma", "cividis")
+DEFAULT_CMAP = {"von_mises": "turbo", "pressure": "coolwarm", "speed": "viridis",
+                "displacement": "viridis", "J": "coolwarm", "plastic_strain": "magma",
+                "crack": "cividis"}
+#: Camera presets: name -> (direction from the centre to the camera, up vector).
+CAMERAS = {
+    "iso": ((1.0, -1.3, 0.8), (0, 0, 1)),
+    "front": ((0.0, -1.0, 0.0), (0, 0, 1)),
+    "side": ((1.0, 0.0, 0.0), (0, 0, 1)),
+    "top": ((0.0, -1e-3, 1.0), (0, 1, 0)),
+}
+CRACK_RGB = np.array([255, 0, 200], np.uint8)  # cracked particles: magenta, drawn larger
+
+_LUTS: dict[str, np.ndarray] = {}
+
+
+def colormap_lut(name: str, n: int = 256) -> np.ndarray:
+    """(n, 3) uint8 colour table of a matplotlib colour map."""
+    key = f"{name}:{n}"
+    if key not in _LUTS:
+        import matplotlib
+
+        cmap = matplotlib.colormaps[name]
+        _LUTS[key] = np.round(cmap(np.linspace(0.0, 1.0, n))[:, :3] * 255).astype(np.uint8)
+    return _LUTS[key]
+
+
+def auto_range(field: str, values: np.ndarray) -> tuple[float, float]:
+    """Range for automatic colouring: symmetric about 0 (pressure) or 1 (J)."""
+    finite = values[np.isfinite(values)]
+    if finite.size == 0:
+        return 0.0, 1.0
+    lo, hi = float(finite.min()), float(finite.max())
+    if field == "pressure":
+        m = max(abs(lo), abs(hi))
+        lo, hi = -m, m
+    elif field == "J":
+        m = max(abs(lo - 1.0), abs(hi - 1.0))
+        lo, hi = 1.0 - m, 1.0 + m
+    if not hi > lo:
+        pad = max(abs(hi), 1.0) * 1e-6
+        lo, hi = lo - pad, hi + pad
+    return lo, hi
+
+
+def colorize(values: np.ndarray, lo: float, hi: float, cmap: str) -> np.ndarray:
+    """(N,) values -> (N, 3) uint8 colours; NaN shows grey."""
+    lut = colormap_lut(cmap)
+    scale = (len(lut) - 1) / (hi - lo) if hi > lo else 0.0
+    idx = np.clip((values - lo) * scale, 0, len(lut) - 1)
+    bad = ~np.isfinite(idx)
+    idx = np.where(bad, 0, idx).astype(np.intp)
+    rgb = lut[idx]
+    if bad.any():
+        rgb[bad] = (128, 128, 128)
+    return rgb
+
+
+class Viewer:
+    """viser scene fed by a `RunController`.
+
+    Parameters
+    ----------
+    controller : app.controller.RunController
+    host, port : where viser listens (it takes the next free port if ``port`` is busy;
+        `port` holds the one it got).
+    rate : float
+        Most frames per second sent to the browsers.
+    always_send : bool
+        Re-send the latest frame at ``rate`` even when the solver has not produced a new
+        one (the streaming benchmark); normally a frame is sent only when it is new or the
+        view settings change.
+    """
+
+    def __init__(self, controller, host: str = "127.0.0.1", port: int = 8081,
+                 rate: float = 25.0, always_send: bool = False, verbose: bool = False):
+        import viser
+
+        self.controller = controller
+        self.rate = float(rate)
+        self.always_send = always_send
+        self.server = viser.ViserServer(host=host, port=port, verbose=verbose)
+        self.port = self.server.get_port()
+        self.host = host
+        try:
+            self.server.gui.configure_theme(show_logo=False, show_share_button=False,
+                                            brand_color=(31, 119, 180))
+        except TypeError:  # pragma: no cover - older viser
+            pass
+        self.server.gui.main_panel.minimize()
+        self._lock = threading.RLock()
+        self._settings: dict[str, Any] = {
+            "field": "von_mises", "cmap": DEFAULT_CMAP["von_mises"], "range": "auto",
+            "vmin": 0.0, "vmax": 1.0, "point_scale": 0.9, "configuration": "current",
+            "camera": None,
+        }
+        self._colorbar: dict[str, Any] = {}
+        self._dirty = threading.Event()
+        self._stop = threading.Event()
+        self._cloud = None
+        self._cracks = None
+        self._generation = -1
+        self._frame = None
+        self.frames_sent = 0
+        self.bytes_sent = 0
+        self.controller.set_live_fields([self._settings["field"]])
+
+        @self.server.on_client_connect
+        def _(client):
+            cam = self._settings.get("camera") or self._default_camera()
+            self._camera_to(cam, [client])
+            # a tab that joins a paused run gets the scene replayed; send the frame again
+            # shortly after so that its renderer (which draws on demand) shows it
+            for delay in (0.3, 1.0, 2.5):
+                threading.Timer(delay, self._dirty.set).start()
+
+        self._thread = threading.Thread(target=self._loop, name="solidsph-viewer", daemon=True)
+        self._thread.start()
+
+    # ------------------------------------------------------------------ settings
+    @property
+    def settings(self) -> dict[str, Any]:
+        with self._lock:
+            return dict(self._settings)
+
+    def fields(self) -> list[str]:
+        info = self.controller.scene_info
+        return list(info.fields) if info is not None else list(FIELD_INFO)
+
+    def set(self, **kw):
+        """Change view settings: ``field``, ``cmap``, ``range`` ('auto'/'fixed'), ``vmin``,
+        ``vmax``, ``point_scale`` (x particle spacing), ``configuration``
+        ('current'/'reference'), ``camera`` (a key of `CAMERAS`)."""
+        with self._lock:
+            for k, v in kw.items():
+                if k not in self._settings:
+                    raise KeyError(f"unknown view setting {k!r}")
+                if k == "field" and v not in FIELD_INFO:
+                    raise ValueError(f"unknown field {v!r}; allowed: {', '.join(FIELD_INFO)}")
+                if k == "cmap" and v not in COLORMAPS:
+                    raise ValueError(f"unknown colour map {v!r}; allowed: {', '.join(COLORMAPS)}")
+                if k == "camera":
+                    if v not in CAMERAS:
+                        raise ValueError(f"unknown camera {v!r}; allowed: {', '.join(CAMERAS)}")
+                if k in ("vmin", "vmax", "point_scale"):
+                    v = float(v)
+                self._settings[k] = v
+            if "field" in kw:
+                if "cmap" not in kw:
+                    self._settings["cmap"] = DEFAULT_CMAP.get(kw["field"], "viridis")
+                self.controller.set_live_fields([self._settings["field"]])
+                fr = self._frame
+                if fr is None or kw["field"] not in fr.fields:
+                    self.controller.refresh()  # a new frame with the field (also when paused)
+        if "camera" in kw:
+            self._camera_to(kw["camera"])
+        self._dirty.set()
+
+    def colorbar(self) -> dict[str, Any]:
+        """What the colour bar shows: field, label, unit, vmin, vmax, cmap, css gradient."""
+        with self._lock:
+            return dict(self._colorbar)
+
+    # ------------------------------------------------------------------ camera
+    def _default_camera(self):
+        info = self.controller.scene_info
+        return "top" if info is not None and info.dim == 2 else "iso"
+
+    def _camera_pose(self, name):
+        info = self.controller.scene_info
+        if info is None:
+            return None
+        lo, hi = info.lo.astype(float), info.hi.astype(float)
+        c = 0.5 * (lo + hi)
+        ext = hi - lo
+        if name == "top":
+            r = max(ext[0], ext[1])
+        elif name == "front":
+            r = max(ext[0], ext[2])
+        elif name == "side":
+            r = max(ext[1], ext[2])
+        else:
+            r = float(np.linalg.norm(ext)) * 0.75
+        r = max(r, 10 * info.dx)
+        d, up = CAMERAS[name]
+        d = np.asarray(d, float) / np.linalg.norm(d)
+        return c + d * 1.6 * r, c, np.asarray(up, float)
+
+    def _camera_to(self, name, clients=None):
+        pose = self._camera_pose(name)
+        if pose is None:
+            return
+        pos, look, up = pose
+        self.server.initial_camera.position = tuple(pos)
+        self.server.initial_camera.look_at = tuple(look)
+        self.server.initial_camera.up = tuple(up)
+        for client in (clients if clients is not None else self.server.get_clients().values()):
+            # position first: setting it translates look_at along (viser's convention)
+            with client.atomic():
+                client.camera.position = tuple(pos)
+                client.camera.look_at = tuple(look)
+                client.camera.up_direction = tuple(up)
+
+    # ------------------------------------------------------------------ drawing
+    def _loop(self):
+        seq = 0
+        period = 1.0 / self.rate
+        last = 0.0
+        slot = self.controller.frames
+        while not self._stop.is_set():
+            fr = slot.wait_newer(seq, timeout=period)
+            if fr is not None:
+                seq = fr.seq
+                self._frame = fr
+            elif not self._dirty.is_set() and not self.always_send:
+                continue
+            if self._frame is None:
+                continue
+            wait = last + period - time.perf_counter()
+            if wait > 0:  # at most `rate` frames per second, the latest one wins
+                if self._stop.wait(wait):
+                    return
+                fr2 = slot.latest()
+                if fr2 is not None and fr2.seq > seq:
+                    seq, self._frame = fr2.seq, fr2
+            self._dirty.clear()
+            last = time.perf_counter()
+            try:
+                self._draw(self._frame)
+            except Exception:  # noqa: BLE001 - a drawing error must not kill the view
+                import traceback
+
+                traceback.print_exc()
+
+    def _draw(self, fr):
+        info = self.controller.scene_info
+        if info is None or fr.generation != info.generation:
+            return
+        s = self.settings
+        field = s["field"]
+        values = fr.fields.get(field)
+        if values is None:
+            values = next(iter(fr.fields.values()), None)
+            if values is None:
+                values = np.zeros(len(fr.x), np.float32)
+            field = next(iter(fr.fields), field)
+        if s["range"] == "fixed":
+            lo, hi = s["vmin"], s["vmax"]
+            if not hi > lo:
+                hi = lo + max(abs(lo), 1.0) * 1e-6
+        else:
+            lo, hi = auto_range(field, values)
+        rgb = colorize(values, lo, hi, s["cmap"])
+        pts = info.X if s["configuration"] == "reference" else fr.x
+        pts = np.ascontiguousarray(pts, np.float32)
+        size = s["point_scale"] * info.dx
+        with self._lock:
+            label, unit = FIELD_INFO.get(field, (field, ""))
+            lut = colormap_lut(s["cmap"], 11)
+            stops = ", ".join(f"rgb({r},{g},{b}) {100 * i / 10:.0f}%" for i, (r, g, b) in enumerate(lut))
+            self._colorbar = {"field": field, "label": label, "unit": unit, "vmin": lo,
+                              "vmax": hi, "cmap": s["cmap"], "range": s["range"],
+                              "gradient": f"linear-gradient(to right, {stops})",
+                              "time": fr.time, "step": fr.step}
+        new_scene = self._cloud is None or self._generation != fr.generation
+        if new_scene:
+            self._new_scene(info, pts, rgb, size)
+        else:
+            with self.server.atomic():
+                self._cloud.points = pts
+                self._cloud.colors = rgb
+                if self._cloud.point_size != size:
+                    self._cloud.point_size = size
+        self._draw_cracks(fr, pts, size)
+        self.frames_sent += 1
+        self.bytes_sent += pts.nbytes + rgb.nbytes
+
+    def _new_scene(self, info, pts, rgb, size):
+        if self._cloud is not None:
+            self._cloud.remove()
+        self._cloud = self.server.scene.add_point_cloud(
+            "/particles", points=pts, colors=rgb, point_size=size, point_shape="rounded",
+            precision="float32", point_shading="gradient")
+        lo, hi = info.lo.astype(float), info.hi.astype(float)
+        c = 0.5 * (lo + hi)
+        ext = hi - lo
+        span = float(max(ext[0], ext[1], 4 * info.dx)) * 3.0
+        cell = 10 ** np.floor(np.log10(max(span / 10, 1e-12)))
+        self.server.scene.add_grid(
+            "/grid", width=span, height=span, cell_size=cell, section_size=10 * cell,
+            position=(c[0], c[1], lo[2] - 0.5 * info.dx), plane="xy", shadow_opacity=0.0)
+        self._generation = info.generation
+        cam = self._settings.get("camera") or self._default_camera()
+        self._camera_to(cam)
+
+    def _draw_cracks(self, fr, pts, size):
+        crack = fr.crack
+        if crack is None or not crack.any():
+            if self._cracks is not None:
+                self._cracks.remove()
+                self._cracks = None
+            return
+        cp = pts[crack]
+        if self._cracks is None:
+            self._cracks = self.server.scene.add_point_cloud(
+                "/cracks", points=cp, colors=CRACK_RGB, point_size=1.6 * size,
+                point_shape="diamond", precision="float32", point_shading="flat")
+        else:
+            with self.server.atomic():
+                self._cracks.points = cp
+                self._cracks.point_size = 1.6 * size
+
+    def close(self):
+        self._stop.set()
+        self._thread.join(5)
+        try:
+            self.server.stop()
+        except Exception:  # noqa: BLE001
+            pass

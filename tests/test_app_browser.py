@@ -1,0 +1,181 @@
+"""The workbench in a real browser: playwright drives Debian's chromium, headless.
+
+Opens the page, checks that the 3-D canvas renders (a screenshot that is not blank),
+clicks Run and sees the step counter advance, changes a material value (pending until a
+rebuild) and an invalid one (refused with the CLI's message), pauses, exports, downloads
+the netCDF file and opens it with xarray.
+
+Without chromium (or playwright) the test is skipped, unless SOLIDSPH_REQUIRE_BROWSER=1
+(as in CI, whose .ci/run installs chromium with apt): then it fails.
+"""
+
+import io
+import os
+import shutil
+import socket
+import time
+
+import numpy as np
+import pytest
+
+CHROMIUM = "/usr/bin/chromium"
+FLAGS = ["--headless", "--no-sandbox", "--disable-gpu", "--use-gl=angle",
+         "--use-angle=swiftshader", "--enable-unsafe-swiftshader", "--no-first-run",
+         "--disable-background-networking", "--disable-component-update", "--disable-sync"]
+
+
+def _need_browser():
+    why = None
+    try:
+        import playwright.sync_api  # noqa: F401
+    except ImportError:
+        why = "playwright is not installed"
+    if why is None and not (os.path.isfile(CHROMIUM) and os.access(CHROMIUM, os.X_OK)):
+        why = f"{CHROMIUM} is missing (apt-get install chromium)"
+    if why is not None:
+        if os.environ.get("SOLIDSPH_REQUIRE_BROWSER") == "1":
+            pytest.fail(f"SOLIDSPH_REQUIRE_BROWSER=1 but {why}")
+        pytest.skip(why)
+
+
+def _free_port():
+    for _ in range(50):
+        with socket.socket() as s:
+            s.bind(("127.0.0.1", 0))
+            port = s.getsockname()[1]
+        with socket.socket() as s2:  # the viser view goes on the next port
+            try:
+                s2.bind(("127.0.0.1", port + 1))
+                return port
+            except OSError:
+                continue
+    raise RuntimeError("no free pair of ports")
+
+
+def _saturated_pixels(png: bytes) -> int:
+    """Pixels with a clearly coloured (not grey/white) value: the colour-mapped particles."""
+    import matplotlib.image as mpimg
+
+    img = mpimg.imread(io.BytesIO(png), format="png")[..., :3]
+    spread = img.max(axis=2) - img.min(axis=2)
+    return int(np.count_nonzero(spread > 0.25))
+
+
+@pytest.fixture
+def workbench(tmp_path):
+    _need_browser()
+    from app.server import start
+
+    port = _free_port()
+    wb = start("twisting_column", "127.0.0.1", port,
+               overrides={"resolution": 3, "t_end": 20.0, "frames": 201},
+               export_dir=tmp_path / "exports")
+    wb.controller.ready(120)
+    yield wb
+    wb.stop()
+
+
+def _text(page, selector):
+    return page.locator(selector).first.inner_text(timeout=10000).strip()
+
+
+def _wait(predicate, timeout, what):
+    end = time.monotonic() + timeout
+    while time.monotonic() < end:
+        v = predicate()
+        if v:
+            return v
+        time.sleep(0.1)
+    raise AssertionError(f"timed out waiting for {what}")
+
+
+def test_workbench_in_chromium(workbench, tmp_path, capsys):
+    from playwright.sync_api import sync_playwright
+
+    from solver.cli import run_cli
+
+    t0 = time.monotonic()
+    external = []
+    with sync_playwright() as p:
+        browser = p.chromium.launch(executable_path=CHROMIUM, args=FLAGS, headless=True)
+        try:
+            ctx = browser.new_context(viewport={"width": 1500, "height": 1000}, accept_downloads=True)
+            page = ctx.new_page()
+            page.on("request", lambda r: external.append(r.url)
+                    if not r.url.startswith(("http://127.0.0.1", "ws://127.0.0.1", "data:", "blob:"))
+                    else None)
+            page.goto(workbench.url)
+            page.locator(".wb-state").first.wait_for(timeout=30000)
+            assert _text(page, ".wb-state") == "idle"
+            assert _text(page, ".wb-particles") == str(3 * 3 * 18)
+
+            # ---- the 3-D view renders: coloured particles in the iframe's canvas
+            frame = page.frame_locator("#viser-view")
+            frame.locator("canvas").last.wait_for(timeout=30000)
+
+            def coloured():
+                png = page.locator("#viser-view").screenshot()
+                return _saturated_pixels(png) > 1500 and png
+
+            png = _wait(coloured, 40, "coloured particles in the 3-D view")
+            (tmp_path / "view.png").write_bytes(png)
+
+            # ---- Run: the step counter advances
+            page.get_by_text("▶ Run").first.click()
+            s1 = _wait(lambda: int(_text(page, ".wb-step")) > 0 and int(_text(page, ".wb-step")),
+                       30, "the step counter to advance")
+            _wait(lambda: int(_text(page, ".wb-step")) > s1, 30, "more steps")
+            assert _text(page, ".wb-state") in ("running", "compiling kernels")
+
+            # ---- a material value: valid -> pending until Apply & reset
+            box = page.locator(".wb-param-material-youngs_modulus input").first
+            box.fill("2e7")
+            box.press("Enter")
+            _wait(lambda: "material.youngs_modulus = 2e+07" in _text(page, ".wb-pending"), 10,
+                  "the pending edit to show")
+            assert workbench.controller.pending == {"material.youngs_modulus": 2e7}
+            # ... and an invalid one: refused with the CLI's message
+            capsys.readouterr()
+            assert run_cli(["check", "twisting_column", "--set", "material.poisson_ratio=0.7"]) == 2
+            cli_line = capsys.readouterr().err.strip().splitlines()[-1]
+            box = page.locator(".wb-param-material-poisson_ratio input").first
+            box.fill("0.7")
+            box.press("Enter")
+            _wait(lambda: _text(page, ".wb-msg-error") == cli_line, 10, "the refusal message")
+            assert workbench.controller.P["material.poisson_ratio"] == 0.45
+
+            # ---- Pause: the counter stops
+            page.get_by_text("❚❚ Pause").first.click()
+            _wait(lambda: _text(page, ".wb-state") == "paused", 10, "the paused state")
+            n = int(_text(page, ".wb-step"))
+            time.sleep(0.6)
+            assert int(_text(page, ".wb-step")) == n
+
+            # ---- Export: a file on the server and a download
+            page.get_by_text("⤓ Export netCDF").first.click()
+            path = _wait(lambda: page.locator(".wb-path-netcdf").count() and
+                         _text(page, ".wb-path-netcdf"), 30, "the export")
+            with page.expect_download(timeout=30000) as dl:
+                page.locator(".wb-download-netcdf").first.click()
+            got = tmp_path / "downloaded.nc"
+            dl.value.save_as(got)
+
+            # ---- Apply & reset: the pending modulus is used from t = 0
+            page.get_by_text("Apply & reset").first.click()
+            _wait(lambda: _text(page, ".wb-state") == "idle" and _text(page, ".wb-step") == "0",
+                  30, "the rebuild")
+            assert workbench.controller.P["material.youngs_modulus"] == 2e7
+            page.screenshot(path=str(tmp_path / "page.png"))
+        finally:
+            browser.close()
+
+    import xarray as xr
+
+    for f in (path, got):
+        with xr.open_dataset(f) as ds:
+            assert ds.attrs["status"] == "complete"
+            assert ds.sizes["particle"] == 3 * 3 * 18 and ds.sizes["time"] >= 2
+            assert float(ds.time[-1]) > 0 and int(ds.step[-1]) == n
+    assert not external, f"the page requested outside resources: {external[:5]}"
+    assert time.monotonic() - t0 < 120
+    shutil.rmtree(tmp_path / "exports", ignore_errors=True)
