@@ -6,7 +6,7 @@ wall, rho0 = 8930, E = 117 GPa, nu = 0.35, yield 0.4 GPa, hardening 0.1 GPa; qua
 with symmetry planes x = 0 and y = 0; end time 80 us. The wall is a separating contact
 (particles press against it and may leave), not a symmetry plane. The bar's length is a
 whole number of spacings (exactly L0 when 81 / 8 * resolution is an integer).
-Expected at 80 us: final length about 21.4-21.5 mm, impact-face radius about 7.0-7.1 mm,
+Expected: at 80 us final length about 21.4-21.5 mm, impact-face radius about 7.0-7.1 mm,
 peak equivalent plastic strain about 2.9-3.2; initial kinetic energy 239.8 J (59.95 J in
 the quarter model) = kinetic + elastic + plastic work + numerical dissipation.
 Reference: ../shared/reference/benchmarks.md section 7 (finite-volume tutorial; literature

@@ -401,13 +401,15 @@ class Simulation:
         w[np.abs(d[idx] - d_opp[idx]) <= tol] *= 0.5
         return idx, w
 
-    def _wall_state(self, wall, t, dt_ahead=0.0):
-        """Wall position (a point) and velocity at ``t`` (+ the step ``dt_ahead`` not yet taken)."""
+    def _wall_state(self, wall, t):
+        """Wall position (a point on it) and velocity at time ``t`` within the current step."""
         bc = wall["bc"]
-        vw = np.asarray(bc.velocity, float) * bc.time(t + dt_ahead)
+        vel = np.asarray(bc.velocity, float)
+        vw = vel * bc.time(t)
+        dtau = t - self.t
         pos = wall["p0"] + wall["offset"]
-        if dt_ahead:
-            pos = pos + 0.5 * dt_ahead * (np.asarray(bc.velocity, float) * bc.time(t) + vw)
+        if dtau:
+            pos = pos + 0.5 * dtau * (vel * bc.time(self.t) + vw)
         return pos, vw
 
     def _wall_contact(self, wall, x, v, pos, vw):
@@ -416,14 +418,18 @@ class Simulation:
         n_ = wall["n"]
         gap = (x[idx] - pos) @ n_ - 0.5 * self.ref.dx
         vrel = (v[idx] - vw) @ n_
-        touch = (gap <= 1e-9 * self.ref.dx) & (vrel <= 0.0)
+        vtol = 1e-9 * (np.abs(vw).max() + self.cs)
+        touch = (gap <= 1e-9 * self.ref.dx) & (vrel <= vtol)
         ext = wall["bc"].extent
         if ext is not None:
             touch &= np.asarray(ext(x[idx]), bool)
         return idx[touch], gap[touch]
 
     def _wall_forces(self, wall, S, t):
-        """Remove the normal force pressing contact particles into the wall (the reaction)."""
+        """Remove the normal force pressing contact particles into the wall (the reaction).
+
+        Returns the reaction's power on the body (W).
+        """
         pos, vw = self._wall_state(wall, t)
         x = S["x"]
         v = S["p"] / self.material.rho
@@ -435,26 +441,33 @@ class Simulation:
         removed = fn[push]
         self._force[sel] -= removed[:, None] * n_[None, :]
         wall["reaction"] = -removed.sum() * n_
+        return float(wall["reaction"] @ vw)
 
-    def _apply_walls(self, U, t_new, dt):
-        """After a stage: contact particles move with the wall normally; none penetrates it."""
+    def _apply_walls(self, U, t_new):
+        """After a stage: contact particles move with the wall normally; none penetrates it.
+
+        Returns the work of this correction's impulse, ``v_wall · Σ_a Ω_a Δp_a`` (J): the
+        contact points move with the wall, so that is what the wall does on the body.
+        """
         V = self.views(U)
         rho = self.material.rho
+        work = 0.0
         for wall in self.walls:
-            pos, vw = self._wall_state(wall, t_new - dt, dt)
+            pos, vw = self._wall_state(wall, t_new)
             x, p = V["x"], V["p"]
             idx, gap = self._wall_contact(wall, x, p / rho, pos, vw)
             n_ = wall["n"]
             vn = p[idx] @ n_ / rho - vw @ n_
-            p[idx] -= rho * np.minimum(vn, 0.0)[:, None] * n_[None, :]
+            corr = np.minimum(vn, 0.0)
+            p[idx] -= rho * corr[:, None] * n_[None, :]
+            work -= rho * float(np.dot(self.ref.volume[idx], corr)) * float(vw @ n_)
             x[idx] -= np.minimum(gap, 0.0)[:, None] * n_[None, :]
+        return work
 
     def _advance_walls(self, t, dt):
         for wall in self.walls:
-            bc = wall["bc"]
-            v0 = np.asarray(bc.velocity, float) * bc.time(t)
-            v1 = np.asarray(bc.velocity, float) * bc.time(t + dt)
-            wall["offset"] = wall["offset"] + 0.5 * dt * (v0 + v1)
+            pos, _ = self._wall_state(wall, t + dt)
+            wall["offset"] = pos - wall["p0"]
 
     def wall_reaction(self, i=0):
         """Reaction force (N, or N m-1 in 2-D) of wall ``i`` on the body at the last stage."""
@@ -546,7 +559,7 @@ class Simulation:
                     power += float(np.dot(self._v_ext[idx, c], fr))
             self._force[self.prescribed] = 0.0
         for wall in self.walls:
-            self._wall_forces(wall, S, t)
+            power += self._wall_forces(wall, S, t)
         np.divide(self._force, ref.volume[:, None], out=R["p"])
         R["x"][:] = self._v_ext[:N]
         return power
@@ -589,16 +602,15 @@ class Simulation:
             w1 = self.rhs(U, t, dU)
             U += dt * dU
             self._apply_velocity(U, t + dt)
-            if self.walls:
-                self._apply_walls(U, t + dt, dt)
             work = dt * w1
+            if self.walls:
+                work += self._apply_walls(U, t + dt)
         else:
             U0[:] = U
             w1 = self.rhs(U, t, dU)
             U += dt * dU  # U*
             self._apply_velocity(U, t + dt)
-            if self.walls:
-                self._apply_walls(U, t + dt, dt)
+            wall_work1 = self._apply_walls(U, t + dt) if self.walls else 0.0
             x_hat = None
             if self.angular:
                 V0 = self.views(U0)
@@ -608,9 +620,10 @@ class Simulation:
             U += U0
             U *= 0.5
             self._apply_velocity(U, t + dt)
+            # the stage-1 correction reaches U^{n+1} with weight ½
+            work = 0.5 * dt * (w1 + w2) + 0.5 * wall_work1
             if self.walls:
-                self._apply_walls(U, t + dt, dt)
-            work = 0.5 * dt * (w1 + w2)
+                work += self._apply_walls(U, t + dt)
         if self.walls:
             self._advance_walls(t, dt)
         if self.plastic:

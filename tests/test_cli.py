@@ -91,6 +91,9 @@ COARSE = {
     "spinning_cube": ["resolution=4"],
     "swinging_cube": ["resolution=4"],
     "twisting_column": ["resolution=3"],
+    "taylor_bar": ["resolution=2"],
+    "taylor_bar_slides": ["resolution=2"],
+    "coining": ["resolution=8"],
 }
 
 

@@ -33,13 +33,13 @@ MATERIAL = {
     "youngs_modulus": ("float", "Pa"),
     "poisson_ratio": ("float", ""),
 }
-MODELS = {"linear_elastic", "neo_hookean", "mooney_rivlin", "saint_venant_kirchhoff"}
+MODELS = {"linear_elastic", "neo_hookean", "mooney_rivlin", "saint_venant_kirchhoff",
+          "hencky_von_mises"}
 
-# Smoke-run resolution: 4 (or the preset's lower bound if higher). Not 2, although every
-# preset's bounds allow it: with two particles across, free bodies gain energy (spinning_cube
-# x27 in 20 steps). patch_test runs at 6: its tractions are only exact at 5-7 (see
-# test_patch_test_is_in_equilibrium below).
-RESOLUTION = {"patch_test": 6}
+# Smoke-run resolution: 4 (or the preset's lower bound if higher). With two particles across,
+# free bodies gained energy (spinning_cube x27 in 20 steps), so elastic presets start at 4;
+# the Taylor bars allow 2 (R0 / dx) and run it here to stay cheap.
+RESOLUTION = {"patch_test": 6, "taylor_bar": 2, "taylor_bar_slides": 2}
 SMOKE_RESOLUTION = 4
 
 
