@@ -11,10 +11,9 @@ Reference: ../shared/reference/benchmarks.md section 7 (the slides' variant);
 ../shared/reference/000_53fdd37506ca5907.txt.
 """
 
+from presets.taylor_bar import PROBES, build  # noqa: F401  (the same scene and observers)
 from solver.params import Param
 from solver.presets import material_parameters, standard_parameters
-
-from presets.taylor_bar import PROBES, build  # noqa: F401  (the same scene and observers)
 
 PARAMETERS = standard_parameters(
     resolution=4, resolution_help="particles across the bar radius R0 (R0 / dx)", t_end=80e-6,
