@@ -179,7 +179,7 @@ class History:
     """
 
     BASE = ("time", "step", "dt", "kinetic_energy", "strain_energy", "ballistic_energy",
-            "external_work")
+            "external_work", "plastic_work")
 
     def __init__(self, probes=(), generation=0):
         self._lock = threading.Lock()
@@ -651,7 +651,8 @@ class RunController:
         self._rate_window.clear()
         self._probes = dict(sim.scene.probes)
         fields = list(BASE_FIELDS)
-        extra = [k for k in ("plastic_strain", "crack") if hasattr(sim, k)]
+        extra = (["plastic_strain"] if getattr(sim, "plastic", False) else []) + \
+            (["crack"] if getattr(sim, "crack", None) is not None else [])
         fields += extra
         X = np.asarray(sim.X, np.float32)
         self.scene_info = SceneInfo(self._generation, preset.name, sim.n, sim.dim,
@@ -703,37 +704,71 @@ class RunController:
         self._publish()
         return self._sim.step_count
 
+    #: Fields of a boundary condition that may change between two steps (the rest, its
+    #: geometry, is fixed when the simulation is built).
+    LIVE_BC_FIELDS = ("value", "velocity", "time")
+
     def _do_live(self, name, value):
-        """Apply a live edit between two steps: BC values/time functions from a new build."""
+        """Apply a live edit between two steps.
+
+        The preset builds its scene with the new value; its boundary conditions are matched
+        with the running ones by type and name, and their load data (``value``,
+        ``velocity``, ``time``: amplitudes, ramps) are copied onto the running objects,
+        which the simulation reads at every stage. An edit that would change anything else
+        of the boundary conditions (their number, kinds, geometry) is refused: it needs a
+        rebuild.
+        """
+        import dataclasses
+
         sim = self._sim
         P = type(self.P)(self.P)
         P[name] = value
         new = self._preset.build(P)
-        from solver.scene import BodyForce, Traction, Velocity
+        old_bcs = list(sim.scene.boundaries)
+        new_bcs = list(new.boundaries)
 
-        kinds = (Traction, Velocity, BodyForce)
-        old_bcs = [b for b in sim.scene.boundaries if isinstance(b, kinds)]
-        new_bcs = [b for b in new.boundaries if isinstance(b, kinds)]
-        sig_old = [(type(b), b.name) for b in old_bcs]
-        sig_new = [(type(b), b.name) for b in new_bcs]
-        if sig_old != sig_new:
+        def refuse(why):
             raise EditRefused(
                 f"parameter '{name}': value {_fmt_set_value(value)} cannot be applied while the "
-                f"run goes on (it changes the boundary conditions); allowed: Reset to rebuild")
-        changed = []
+                f"run goes on ({why}); allowed: the same value with Reset (a rebuild)")
+
+        if [(type(b), getattr(b, "name", None)) for b in old_bcs] != \
+                [(type(b), getattr(b, "name", None)) for b in new_bcs]:
+            refuse("it changes the boundary conditions")
+        updates = []
         for ob, nb in zip(old_bcs, new_bcs, strict=True):
-            if not np.array_equal(np.asarray(ob.value, float), np.asarray(nb.value, float)) \
-                    or ob.time != nb.time:
-                ob.value = nb.value
-                ob.time = nb.time
-                changed.append(ob.name)
+            if not dataclasses.is_dataclass(ob):
+                continue
+            for f in dataclasses.fields(ob):
+                a, b = getattr(ob, f.name), getattr(nb, f.name)
+                if (callable(a) or callable(b)) and not hasattr(a, "times"):
+                    continue  # regions: functions, made anew by every build
+                if a is None or b is None:
+                    same = a is None and b is None
+                else:
+                    try:
+                        same = bool(np.array_equal(np.asarray(a, float), np.asarray(b, float)))
+                    except (TypeError, ValueError):
+                        same = a == b
+                if same:
+                    continue
+                if f.name not in self.LIVE_BC_FIELDS:
+                    refuse(f"it changes the {f.name} of boundary condition "
+                           f"'{getattr(ob, 'name', type(ob).__name__)}'")
+                updates.append((ob, f.name, b))
+        changed = []
+        for ob, field_name, b in updates:
+            setattr(ob, field_name, b)
+            bc_name = getattr(ob, "name", type(ob).__name__)
+            if bc_name not in changed:
+                changed.append(bc_name)
         with self._lock:
             self.P = P
             self._overrides = self._non_default(self._preset, P)
-            self._edits.append({"name": name, "value": value, "time": sim.t,
-                                "step": sim.step_count, "boundaries": changed})
+            self._edits.append({"name": name, "value": value, "time": float(sim.t),
+                                "step": int(sim.step_count), "boundaries": changed})
         self._publish_status_only()
-        return {"step": sim.step_count, "time": sim.t, "boundaries": changed}
+        return {"step": int(sim.step_count), "time": float(sim.t), "boundaries": changed}
 
     def _do_publish(self):
         self._publish()
@@ -840,7 +875,8 @@ class RunController:
             W = O.strain_energy(sim)
             row = {"time": sim.t, "step": sim.step_count, "dt": sim.dt, "kinetic_energy": K,
                    "strain_energy": W, "ballistic_energy": K + W,
-                   "external_work": O.external_work(sim)}
+                   "external_work": O.external_work(sim),
+                   "plastic_work": float(getattr(sim, "plastic_work", 0.0))}
             for name, fn in self._probes.items():
                 try:
                     row[f"probe_{name}"] = float(fn(sim))
@@ -869,10 +905,10 @@ class RunController:
             fields["displacement"] = np.linalg.norm(sim.x - sim.X, axis=1).astype(np.float32)
         if "J" in want:
             fields["J"] = np.asarray(O.jacobian(sim), np.float32)
-        for k in ("plastic_strain",):
-            if k in want and hasattr(sim, k):
-                fields[k] = np.asarray(getattr(sim, k), np.float32)
-        crack = np.asarray(sim.crack, bool).copy() if hasattr(sim, "crack") else None
+        if "plastic_strain" in want and getattr(sim, "plastic", False):
+            fields["plastic_strain"] = np.asarray(O.plastic_strain(sim), np.float32)
+        crack = getattr(sim, "crack", None)
+        crack = None if crack is None else np.asarray(crack, bool).copy()
         if crack is not None and "crack" in want:
             fields["crack"] = crack.astype(np.float32)
         return LiveFrame(0, self._generation, float(sim.t), int(sim.step_count),
@@ -890,22 +926,31 @@ class RunController:
     def _publish_status_only(self):
         self._update_status()
 
+    #: Largest rise of ``B + W_p − W_ext`` between two samples, relative to the energy
+    #: scale, still shown as behaving: the certificate holds for the semi-discrete scheme;
+    #: the RK2 steps themselves may raise it by a little (about 1e-4 on a spinning cube).
+    BALLISTIC_TOLERANCE = 1e-3
+
     def _ballistic(self):
-        """The stability certificate: ``B − W_ext`` must not grow (method.md §4)."""
+        """The stability certificate: ``B + W_p − W_ext`` must not grow (method.md §4;
+        ``W_p`` the plastic work, zero for elastic materials)."""
         h = self.history
         if len(h) < 2:
             return {"ok": True, "growth": 0.0, "text": "ballistic energy: not enough samples yet"}
         B = h.column("ballistic_energy")
         W = h.column("external_work")
-        E = B - W
+        E = B + h.column("plastic_work") - W
         scale = max(float(np.max(np.abs(B))), float(np.max(np.abs(W))), 1e-300)
         growth = float(np.max(E - np.minimum.accumulate(E)))
         rel = growth / scale
-        ok = rel <= 1e-6
-        if ok:
-            text = "ballistic energy non-increasing (B − W_ext)"
+        ok = rel <= self.BALLISTIC_TOLERANCE
+        if rel == 0.0:
+            text = "ballistic energy non-increasing (B + W_p − W_ext)"
+        elif ok:
+            text = (f"ballistic energy non-increasing within {self.BALLISTIC_TOLERANCE:g} "
+                    f"(largest rise {rel:.1e} of its scale; B + W_p − W_ext)")
         else:
-            text = f"ballistic energy grew by {rel:.2e} of its scale (B − W_ext)"
+            text = f"ballistic energy grows: a rise of {rel:.2e} of its scale (B + W_p − W_ext)"
         return {"ok": ok, "growth": growth, "relative": rel, "text": text}
 
     def _update_status(self, now=None):

@@ -261,3 +261,70 @@ def test_numerical_failure_is_reported(tmp_path):
         assert c.status()["state"] == "idle"
     finally:
         c.close()
+
+
+PRESET_FILE = '''"""A test preset: a cube under a top traction whose amplitude and face are 'live'."""
+from solver.params import Param
+from solver.presets import material_from, material_parameters, scene_options, standard_parameters
+from solver.reference import box_particles
+from solver.scene import Scene, Traction, Velocity
+
+PARAMETERS = standard_parameters(resolution=4, resolution_help="particles across 1 m",
+                                 resolution_lo=4, t_end=0.01) + material_parameters(
+    model="neo_hookean", density=1000.0, youngs_modulus=1e6, poisson_ratio=0.3) + [
+    Param("load", 1e3, "float", "Pa", "top traction", lo=-1e6, hi=1e6, live=True),
+    Param("face", 1.0, "float", "m", "height of the loaded face", lo=0.5, hi=1.0, live=True),
+]
+
+
+def build(P):
+    dx = 1.0 / P["resolution"]
+    X, vol = box_particles([0, 0, 0], [1, 1, 1], dx, 3)
+    return Scene(X, vol, dx, 3, material_from(P), [
+        Velocity(region=lambda X: X[:, 2] < dx, name="base"),
+        Traction(point=(0, 0, P["face"]), normal=(0, 0, 1), value=(P["load"], 0, 0), name="top"),
+    ], **scene_options(P))
+'''
+
+
+def test_live_edit_that_needs_a_rebuild_is_refused(tmp_path):
+    path = tmp_path / "cube_load.py"
+    path.write_text(PRESET_FILE)
+    c = RunController(str(path), export_dir=tmp_path).ready(120)
+    try:
+        assert c.status()["preset"] == "cube_load"
+        c.step(2).result(30)
+        assert c.set_param("load", "2000")["future"].result(10)["boundaries"] == ["top"]
+        r = c.set_param("face", "0.75")  # valid value, but it moves the loaded face
+        with pytest.raises(EditRefused) as e:
+            r["future"].result(10)
+        assert e.value.message == (
+            "parameter 'face': value 0.75 cannot be applied while the run goes on (it changes "
+            "the point of boundary condition 'top'); allowed: the same value with Reset (a rebuild)")
+        assert c.P["face"] == 1.0 and c.P["load"] == 2000.0
+        c.rebuild({"face": 0.75}).result(60)  # with a rebuild it is fine
+        assert c.P["face"] == 0.75 and c.status()["step"] == 0
+    finally:
+        c.close()
+
+
+@pytest.mark.parametrize("name", sorted(__import__("solver.presets", fromlist=["x"]).available()))
+def test_every_preset_runs_in_the_controller(name, tmp_path):
+    """Each preset builds at its coarsest resolution, steps, takes its live edits, exports."""
+    from solver import presets
+
+    pr = presets.load(name)
+    c = RunController(name, {"resolution": pr.params["resolution"].lo},
+                      export_dir=tmp_path).ready(300)
+    try:
+        c.step(2).result(120)
+        for p in pr.params:
+            if p.live and p.kind == "float":
+                v = p.default * 0.5 if p.default else (p.hi if p.hi is not None else 1.0)
+                assert c.set_param(p.name, v)["future"].result(60)["step"] == 2
+                assert c.P[p.name] == v
+        assert set(c.scene_info.fields) >= {"von_mises", "pressure", "speed", "displacement", "J"}
+        out = c.export(vtk=False)
+        assert out["frames"] >= 2
+    finally:
+        c.close()
