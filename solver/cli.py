@@ -45,12 +45,53 @@ def _parser():
     sv.add_argument("preset", nargs="?", default="twisting_column")
     sv.add_argument("--host", default="127.0.0.1")
     sv.add_argument("--port", type=int, default=8080)
-    b = sub.add_parser("bench", help="benchmarks")
-    b.add_argument("name", choices=["throughput"], help="which benchmark")
-    b.add_argument("--particles", type=int, default=32768, help="throughput: particles of the 3-D block")
-    b.add_argument("--steps", type=int, default=10, help="throughput: timed RK2 steps")
-    b.add_argument("--threads", type=int, default=None, help="numba threads (default: all cores)")
+    b = sub.add_parser("bench", help="benchmarks (table, PNG figures and JSON into --out)",
+                       description="Benchmarks. Each (but throughput) writes NAME.md, NAME.json and "
+                                   "PNG figures into --out (default bench-out/NAME/) and prints the "
+                                   "table. See docs/benchmarks.md.")
+    b.add_argument("name", choices=["throughput", "convergence", "work-precision", "stability",
+                                    "scaling", "features"], help="which benchmark")
+    b.add_argument("--out", metavar="DIR", help="output folder (default bench-out/NAME/)")
+    b.add_argument("--threads", type=int, default=None,
+                   help="numba threads (default: all cores; work-precision: 1)")
+    b.add_argument("--tiny", action="store_true", help="smallest sizes (smoke test, seconds)")
+    b.add_argument("--particles", type=int, default=32768,
+                   help="throughput, features: particles of the 3-D block")
+    b.add_argument("--steps", type=int, default=10, help="throughput, scaling, features: timed RK2 steps")
+    b.add_argument("--resolutions", type=_int_list, default=None, metavar="N,N,...",
+                   help="convergence, work-precision: 2-D cube resolutions 1/dx (default 4,8,16,32; "
+                        "work-precision 8,16,32,64)")
+    b.add_argument("--resolutions-3d", type=_int_list, default=None, metavar="N,N,...",
+                   help="convergence, work-precision: 3-D cube resolutions (default 4,8,16; 32 costs ~70 s)")
+    b.add_argument("--h-factors", type=_float_list, default=None, metavar="X,X",
+                   help="convergence: h/dx values (default 1.3,1.6)")
+    b.add_argument("--plate-resolutions", type=_int_list, default=None, metavar="N,N,...",
+                   help="work-precision: plate resolutions H/dx (default 4,6,10; empty: no plate)")
+    b.add_argument("--plate-t-end", type=float, default=1.0, help="work-precision: our plate runs' end time (s)")
+    b.add_argument("--rounds", type=int, default=2, help="work-precision: alternating rounds ours/peers")
+    b.add_argument("--peer-t-end", type=float, default=None,
+                   help="work-precision: simulated time of each alternating run (default the plate "
+                        "t_end; PySPH's whole 1 s takes ~19 min), compared per particle-step")
+    b.add_argument("--no-peers", action="store_true", help="work-precision: do not install or run peers")
+    b.add_argument("--peers", type=lambda s: [x for x in s.split(",") if x], default=["pysph", "lammps"],
+                   metavar="pysph,lammps", help="work-precision: which peers (default pysph,lammps)")
+    b.add_argument("--max-particles", type=float, default=2.6e5,
+                   help="scaling: largest 3-D block (default 2.6e5; 1e6 takes minutes and ~2 GB)")
     return p
+
+
+def _int_list(s):
+    try:
+        return [int(x) for x in s.split(",") if x.strip()]
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"value {s!r} is not a comma-separated list of integers") from None
+
+
+def _float_list(s):
+    try:
+        return [float(x) for x in s.split(",") if x.strip()]
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"value {s!r} is not a comma-separated list of numbers") from None
 
 
 def _fmt(value):
@@ -313,12 +354,40 @@ def cmd_serve(args):
     return serve(args.preset, host=args.host, port=args.port)
 
 
+def _bench_argv(args):
+    """The ``bench`` command line, rebuilt from the options that differ from their defaults."""
+    defaults = vars(_parser().parse_args(["bench", args.name]))
+    out = ["bench", args.name]
+    for key, val in vars(args).items():
+        if key in ("command", "name") or val == defaults.get(key):
+            continue
+        opt = "--" + key.replace("_", "-")
+        if val is True:
+            out.append(opt)
+        elif isinstance(val, list):
+            out += [opt, ",".join(str(v) for v in val)]
+        else:
+            out += [opt, str(val)]
+    return out
+
+
 def cmd_bench(args):
+    """``solidsph bench NAME``: see `solver.benchmarks` and docs/benchmarks.md."""
     from solver import bench
 
     if args.name == "throughput":
-        return bench.throughput(particles=args.particles, steps=args.steps, threads=args.threads)
-    return EXIT_INPUT
+        n = 4096 if args.tiny else args.particles
+        return bench.throughput(particles=n, steps=2 if args.tiny else args.steps,
+                                threads=args.threads, starts=not args.tiny)
+    out = Path(args.out) if args.out else Path("bench-out") / args.name
+    if out.exists() and not out.is_dir():
+        raise InputError(f"parameter '--out': value {str(out)!r} is a file; allowed: a directory")
+    started = time.perf_counter()
+    report = bench.run_named(args)
+    paths = report.save(out, argv=_bench_argv(args), started=started)
+    print(report.markdown)
+    print(f"written: {', '.join(str(p) for p in paths)}")
+    return report.status
 
 
 COMMANDS = {"presets": cmd_presets, "show": cmd_show, "check": cmd_check, "run": cmd_run,

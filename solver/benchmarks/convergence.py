@@ -1,0 +1,75 @@
+"""``solidsph bench convergence``: observed orders on the low-dispersion cube.
+
+For 2-D (plane strain, the shear mode ``A = −B``) and 3-D, with and without linear
+reconstruction, for each ``h/Δx``: the RMS-over-half-a-period relative L2 errors of velocity
+and stress (`solver.analysis.cube_convergence`, the same measure as the tests) and the
+observed orders between consecutive resolutions (`solver.analysis.observed_orders`).
+"""
+
+from __future__ import annotations
+
+import time
+
+from solver.analysis import cube_convergence, observed_orders
+from solver.benchmarks.common import Report, figure, fmt, log, md_table, set_threads
+
+
+def run(resolutions_2d=(4, 8, 16, 32), resolutions_3d=(4, 8, 16), h_factors=(1.3, 1.6),
+        dims=(2, 3), threads=None):
+    nthreads = set_threads(threads)
+    cases = []
+    for dim in dims:
+        res = list(resolutions_2d if dim == 2 else resolutions_3d)
+        if not res:
+            continue
+        for h in h_factors:
+            for recon in (True, False):
+                log(f"convergence: dim {dim}, h/dx {h}, reconstruction {recon}, 1/dx {res}")
+                t0 = time.perf_counter()
+                rows = cube_convergence(res, dim=dim, reconstruction=recon, h_factor=h)
+                ev = [r["velocity"] for r in rows]
+                es = [r["stress"] for r in rows]
+                cases.append(dict(
+                    dim=dim, h_factor=h, reconstruction=recon, resolutions=res,
+                    particles=[r["particles"] for r in rows], steps=[r["steps"] for r in rows],
+                    wall_s=[r["wall"] for r in rows], velocity_error=ev, stress_error=es,
+                    velocity_order=list(observed_orders(res, ev)) if len(res) > 1 else [],
+                    stress_order=list(observed_orders(res, es)) if len(res) > 1 else [],
+                    total_s=time.perf_counter() - t0))
+    headers = ["dim", "h/dx", "reconstruction", "1/dx", "velocity error", "velocity orders",
+               "stress error", "stress orders", "wall s"]
+    rows = []
+    for c in cases:
+        rows.append([str(c["dim"]), fmt(c["h_factor"]), "yes" if c["reconstruction"] else "no",
+                     ", ".join(map(str, c["resolutions"])),
+                     ", ".join(fmt(e) for e in c["velocity_error"]),
+                     ", ".join(f"{o:.2f}" for o in c["velocity_order"]),
+                     ", ".join(fmt(e) for e in c["stress_error"]),
+                     ", ".join(f"{o:.2f}" for o in c["stress_order"]),
+                     fmt(sum(c["wall_s"]))])
+    md = ("Low-dispersion cube (linear elastic rubber, symmetry / skew-symmetry planes): "
+          "volume-weighted L2 errors of v and sigma relative to the exact amplitude, RMS over "
+          "21 frames across half a shear period; orders between consecutive resolutions. "
+          f"{nthreads} numba threads.\n\n" + md_table(headers, rows) + "\n")
+    fig, ax = figure(len({c['dim'] for c in cases}) or 1, 2, w=5.0, h=3.8)
+    dim_row = {d: i for i, d in enumerate(sorted({c["dim"] for c in cases}))}
+    for c in cases:
+        i = dim_row[c["dim"]]
+        lab = f"h/dx={c['h_factor']}, {'recon' if c['reconstruction'] else 'no recon'}"
+        ls = "-" if c["reconstruction"] else "--"
+        for j, key in enumerate(("velocity_error", "stress_error")):
+            ax[i, j].loglog(c["resolutions"], c[key], ls, marker="o", label=lab)
+            ax[i, j].set_title(f"{c['dim']}-D {key.split('_')[0]}")
+            ax[i, j].set_xlabel("1/dx")
+            ax[i, j].set_ylabel("relative L2 error (RMS)")
+    for axrow in ax:
+        for a in axrow:
+            if a.lines:
+                r = a.lines[0].get_xdata()
+                e0 = min(line.get_ydata()[0] for line in a.lines)
+                a.loglog(r, [e0 * (r[0] / x) ** 2 for x in r], ":", color="grey", label="slope 2")
+                a.legend(fontsize=7)
+                a.grid(True, which="both", alpha=0.3)
+    fig.tight_layout()
+    return Report("convergence", md, {"cases": cases, "threads": nthreads},
+                  {"convergence.png": fig})

@@ -1,0 +1,84 @@
+"""Smoke tests of every ``solidsph bench`` command at tiny sizes (``--tiny``).
+
+Each benchmark must write ``NAME.md`` (a Markdown table with numbers), ``NAME.json`` (raw
+numbers) and at least one PNG into ``--out``, print the table and exit 0; ``throughput``
+keeps its fixed last line. Peers are not installed here (``--no-peers``): the full runs are
+for people (docs/benchmarks.md).
+"""
+
+import json
+import re
+
+import pytest
+
+from solver.cli import run_cli
+
+NUMBER = re.compile(r"\|\s*[-+]?\d+(\.\d+)?(e[-+]?\d+)?\s*\|")
+
+
+def _numbers_in(obj):
+    if isinstance(obj, dict):
+        return sum(_numbers_in(v) for v in obj.values())
+    if isinstance(obj, list):
+        return sum(_numbers_in(v) for v in obj)
+    return int(isinstance(obj, (int, float)) and not isinstance(obj, bool))
+
+
+@pytest.mark.parametrize("name,extra", [
+    ("convergence", []),
+    ("work-precision", ["--no-peers"]),
+    ("stability", ["--threads", "1"]),
+    ("scaling", []),
+    ("features", ["--threads", "1"]),
+])
+def test_bench_writes_table_json_png(tmp_path, capsys, name, extra):
+    out = tmp_path / name
+    assert run_cli(["bench", name, "--tiny", "--out", str(out)] + extra) == 0
+    printed = capsys.readouterr().out
+    md = (out / f"{name}.md").read_text()
+    assert "|---|" in md and NUMBER.search(md), md[:500]
+    assert "|---|" in printed and "written:" in printed
+    assert f"solidsph bench {name}" in md and "--tiny" in md  # the command is recorded
+    data = json.loads((out / f"{name}.json").read_text())
+    assert data["machine"]["cores"] >= 1
+    assert _numbers_in(data) > 10
+    pngs = list(out.glob("*.png"))
+    assert pngs and all(p.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n" for p in pngs)
+
+
+def test_convergence_orders_are_numbers(tmp_path, capsys):
+    out = tmp_path / "c"
+    assert run_cli(["bench", "convergence", "--resolutions", "4,8", "--resolutions-3d", "",
+                    "--h-factors", "1.3", "--out", str(out)]) == 0
+    data = json.loads((out / "convergence.json").read_text())
+    cases = data["cases"]
+    assert {c["dim"] for c in cases} == {2}
+    rec = [c for c in cases if c["reconstruction"]][0]
+    assert rec["velocity_order"][0] > 1.5  # second order with reconstruction (1.93 measured)
+
+
+def test_plate_metrics_on_stored_series():
+    from solver.benchmarks.work_precision import plate_metrics, stored_series
+
+    series = stored_series()
+    if not series:
+        pytest.skip("shared/reference/data not present")
+    m = plate_metrics(*series["sphinxsys"][:2])
+    assert m["period_zero"] == pytest.approx(0.278, abs=0.002)  # benchmarks.md §6
+    m = plate_metrics(*series["pysph"][:2])
+    assert m["period_zero"] == pytest.approx(0.290, abs=0.002)
+    assert 0.78 < m["amp_kept"] < 0.86  # "about 18 %" lost
+
+
+def test_throughput_last_line(capsys):
+    assert run_cli(["bench", "throughput", "--tiny"]) == 0
+    last = capsys.readouterr().out.strip().splitlines()[-1]
+    assert re.fullmatch(r"throughput: particle_steps_per_s=\S+ pairs_per_s=\S+ particles=\d+ dim=3 "
+                        r"threads=\d+", last), last
+
+
+def test_bench_rejects_bad_out(tmp_path, capsys):
+    f = tmp_path / "file"
+    f.write_text("x")
+    assert run_cli(["bench", "convergence", "--tiny", "--out", str(f)]) == 2
+    assert "--out" in capsys.readouterr().err
