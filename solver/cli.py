@@ -294,13 +294,14 @@ def cmd_run(args):
     state = {"last_t": 0.0}
 
     def on_frame(s):
+        t0 = time.perf_counter()
         fr = O.frame(s)
         for name, fn in probes.items():
             fr[f"probe_{name}"] = float(fn(s))
         writer.append(fr)
         if vtk is not None:
-            # VTKWriter.append_frame takes every key it does not know as per-particle data, so
             vtk.append_frame(fr)  # probes go to field data
+        state["output"] = state.get("output", 0.0) + time.perf_counter() - t0
 
     def on_progress(s):
         if bar is not None:
@@ -340,7 +341,8 @@ def cmd_run(args):
         print(f"{preset.name}: t = {sim.t:.6g} s in {sim.step_count} steps, {sim.n} particles, "
               f"{wall:.2f} s wall ({sim.step_count / max(wall, 1e-9):.0f} steps/s), "
               f"ballistic energy {O.ballistic_energy(sim):.6g}, {nframes} frames -> {out}"
-              + (f" and {args.vtk}" if args.vtk else ""))
+              + (f" and {args.vtk}" if args.vtk else "")
+              + f" (output {100 * state.get('output', 0.0) / max(wall, 1e-9):.1f} % of the run)")
     return status
 
 
