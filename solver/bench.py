@@ -222,7 +222,7 @@ def run_named(args):
             plate_resolutions=plate, plate_clamps=["pysph"] if tiny else ["pysph", "sphinxsys"],
             plate_t_end=0.1 if tiny else args.plate_t_end, peers=not args.no_peers,
             peer_t_end=0.01 if tiny else args.peer_t_end, rounds=1 if tiny else args.rounds,
-            threads=args.threads or 1, peer_names=args.peers)
+            threads=args.threads or 1, peer_names=args.peers, plate_cfls=args.plate_cfls)
     if name == "stability":
         from solver.benchmarks import stability
 

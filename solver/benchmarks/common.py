@@ -67,8 +67,16 @@ def machine():
                                 capture_output=True, text=True, timeout=5).stdout.strip() or None
     except (OSError, subprocess.SubprocessError):
         pass
+    dirty = None
+    try:
+        st = subprocess.run(["git", "-C", str(ROOT), "status", "--porcelain", "--untracked-files=no"],
+                            capture_output=True, text=True, timeout=5).stdout
+        dirty = [ln[3:] for ln in st.splitlines() if ln.strip()]
+    except (OSError, subprocess.SubprocessError):
+        pass
     return {
         "date": _dt.datetime.now().isoformat(timespec="seconds"),
+        "modified_files": dirty,
         "cpu": cpu, "cores": os.cpu_count(), "memory_GiB": mem,
         "python": platform.python_version(), "numba": numba.__version__,
         "numpy": numpy.__version__, "numba_threads": numba.get_num_threads(),
@@ -151,7 +159,9 @@ class Report:
                 f"{info['memory_GiB']} GiB; numba {info['numba']} with {info['numba_threads']} "
                 f"threads; load average {info['loadavg_1min_at_start']} at start, "
                 f"{info['loadavg_1min_at_end']} at end (other processes share these cores); "
-                f"{info['date']}, commit {info['commit']}.")
+                f"{info['date']}, commit {info['commit']}"
+                + (f" with uncommitted changes in {', '.join(info['modified_files'])}"
+                   if info.get("modified_files") else "") + ".")
         figs = "".join(f"\n![{p.stem}]({p.name})" for p in paths)
         text = f"# solidsph bench {self.name}\n\n{head}\n\n{self.markdown}\n{figs}\n"
         (out / f"{self.name}.md").write_text(text)

@@ -177,14 +177,19 @@ def _build_or_fail(preset, overrides, **kw):
 
 
 def _stable_at(preset, overrides, cfl, t_end):
-    built, why = _build_or_fail(preset, dict(overrides, cfl=cfl))
+    built, why = _build_or_fail(preset, dict(overrides, cfl=min(cfl, 1.0)))
     if built is None:
         return False, {"ok": False, "failure": why}
-    rec = run_case(built[0], t_end, frames=10)
+    sim = built[0]
+    if cfl > 1.0:
+        # scenes accept cfl <= 1: beyond that, scale the solver's own CFL step
+        base = sim.stable_dt
+        sim.stable_dt = lambda: cfl * base()
+    rec = run_case(sim, t_end, frames=10)
     return rec["ok"] and rec["energy_ok"], rec
 
 
-def bisect_cfl(preset, overrides, t_end, lo=0.05, hi=1.0, iters=6):
+def bisect_cfl(preset, overrides, t_end, lo=0.05, hi=2.0, iters=6):
     """Largest stable CFL in ``[lo, hi]`` (None when even ``lo`` is not); the runs' records."""
     ok, rec = _stable_at(preset, overrides, hi, t_end)
     tried = [(hi, ok, rec)]
@@ -227,7 +232,7 @@ def run(tiny=False, threads=None):
             cfl, tried = bisect_cfl(preset, dict(ov, **_stab(st)), t_end, iters=1 if tiny else 6)
             best = [r for c, ok, r in tried if ok and c == cfl]
             rec = best[0] if best else tried[-1][2]
-            note = ("largest allowed (cfl <= 1)" if cfl == 1.0 else
+            note = ("stable at the top of the search range" if cfl == 2.0 else
                     ("unstable even at 0.05: " + str(tried[-1][2].get("failure") or "energy grows")
                      if cfl is None else f"bisection over {len(tried)} runs"))
             add("largest stable CFL", f"{preset} {ov['resolution']}, t = {t_end} s, {vname}",
@@ -363,7 +368,8 @@ def _report(data):
           "(relative to B0, or to the energy so far for the bar that starts at rest) is shown too: "
           "the fully discrete RK2 is not exactly monotone where the upwind dissipation is weak "
           "(rigid rotation, centrifugal stretching). CFL "
-          "bisection over [0.05, 1] (1 is the largest value accepted). Angular-momentum drift "
+          "bisection over [0.05, 2] (scenes accept cfl <= 1, the default is 0.3; above 1 the "
+          "solver's own CFL step is scaled). Angular-momentum drift "
           "max|L(t) - L(0)| / sum(vol |x| |p|)(0) is shown only for the free spinning cube "
           "(mirror planes and fixed bases exert torques elsewhere). Pressure smoothness S = "
           "RMS(p - face-neighbour mean) / (max p - min p), largest over 10 frames; pass: S below "

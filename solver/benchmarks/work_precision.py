@@ -99,13 +99,13 @@ def stored_series():
     return out
 
 
-def run_ours_plate(resolution, clamp, t_end, frames_per_s=400):
+def run_ours_plate(resolution, clamp, t_end, frames_per_s=400, cfl=0.3):
     """One plate run; returns wall, steps, particles and the tip series."""
     from solver import presets
     from solver.simulation import Callback, Simulation
 
     pr = presets.load("oscillating_plate")
-    P = pr.resolve({"resolution": resolution, "clamp": clamp, "t_end": t_end})
+    P = pr.resolve({"resolution": resolution, "clamp": clamp, "t_end": t_end, "cfl": cfl})
     sim = Simulation(pr.build(P))
     probe = pr.module.tip_y
     ts, ys = [], []
@@ -118,7 +118,7 @@ def run_ours_plate(resolution, clamp, t_end, frames_per_s=400):
     t0 = time.perf_counter()
     sim.run(t_end, [Callback(rec, times=times)])
     wall = time.perf_counter() - t0
-    return {"code": "solidsph", "resolution": resolution, "clamp": clamp, "t_end": t_end,
+    return {"code": "solidsph", "resolution": resolution, "clamp": clamp, "t_end": t_end, "cfl": cfl,
             "wall_s": wall, "particles": sim.n, "steps": sim.step_count, "t": ts, "tip_y": ys}
 
 
@@ -142,7 +142,7 @@ def _per_ps(r):
 def run(cube_resolutions_2d=(8, 16, 32, 64), cube_resolutions_3d=(4, 8, 16),
         plate_resolutions=(4, 6, 10), plate_clamps=("pysph", "sphinxsys"), plate_t_end=1.0,
         peers=True, peer_t_end=None, rounds=2, threads=1, peer_names=("pysph", "lammps"),
-        workdir=None):
+        workdir=None, plate_cfls=(0.3,)):
     nthreads = set_threads(threads)
     data = {"threads": nthreads}
     figs = {}
@@ -189,22 +189,24 @@ def run(cube_resolutions_2d=(8, 16, 32, 64), cube_resolutions_3d=(4, 8, 16),
     # ------------------------------------------------------------------ (b) plate
     if plate_resolutions:
         md.append(_plate(data, figs, plate_resolutions, plate_clamps, plate_t_end, peers,
-                         peer_t_end, rounds, peer_names, workdir))
+                         peer_t_end, rounds, peer_names, workdir, plate_cfls))
     return Report("work-precision", "\n\n".join(md) + "\n", data, figs)
 
 
-def _plate(data, figs, resolutions, clamps, t_end, peers, peer_t_end, rounds, peer_names, workdir):
+def _plate(data, figs, resolutions, clamps, t_end, peers, peer_t_end, rounds, peer_names, workdir,
+           cfls=(0.3,)):
     from solver.benchmarks import peers as PE
 
     peer_t = peer_t_end or t_end
     _warm_plate()
     ours = []
-    for clamp in clamps:
-        for n in resolutions:
-            log(f"work-precision plate: ours 1/dx = {n}/H, clamp {clamp}, t_end {t_end}")
-            r = run_ours_plate(n, clamp, t_end)
-            r.update(plate_metrics(r["t"], r["tip_y"]))
-            ours.append(r)
+    for cfl in cfls:
+        for clamp in clamps:
+            for n in resolutions:
+                log(f"work-precision plate: ours 1/dx = {n}/H, clamp {clamp}, cfl {cfl}, t_end {t_end}")
+                r = run_ours_plate(n, clamp, t_end, cfl=cfl)
+                r.update(plate_metrics(r["t"], r["tip_y"]))
+                ours.append(r)
     data["plate_ours"] = ours
     # ---- peers, alternating with ours (same thread count: one), several rounds
     notes = []
@@ -265,10 +267,10 @@ def _plate(data, figs, resolutions, clamps, t_end, peers, peer_t_end, rounds, pe
                "differ from it by -6 to +14 %).\n\n")
     rows = []
     for r in ours:
-        rows.append([r["clamp"], f"H/{r['resolution']}", r["particles"], r["steps"], r["wall_s"],
+        rows.append([r["clamp"], f"H/{r['resolution']}", r["cfl"], r["particles"], r["steps"], r["wall_s"],
                      _per_ps(r), r["period_zero"], r["period_peak"],
                      _pct(r["period_zero"], THIN_PLATE_PERIOD), r["amp_kept"], r["periods_between"]])
-    out[-1] += md_table(["clamp", "dx", "particles", "steps", "wall s", "us per particle-step",
+    out[-1] += md_table(["clamp", "dx", "CFL", "particles", "steps", "wall s", "us per particle-step",
                          "period (zeros) s", "period (peaks) s", "vs thin plate", "amplitude kept",
                          "over periods"], rows)
     srows = []
@@ -278,7 +280,7 @@ def _plate(data, figs, resolutions, clamps, t_end, peers, peer_t_end, rounds, pe
                       m["amp_kept"], m["periods_between"], tt, npart])
     for r in ours:
         if r["resolution"] == 10:
-            srows.append([f"solidsph (this run, clamp {r['clamp']})", r["period_zero"], r["period_peak"],
+            srows.append([f"solidsph (this run, clamp {r['clamp']}, CFL {r['cfl']})", r["period_zero"], r["period_peak"],
                           _pct(r["period_zero"], THIN_PLATE_PERIOD), r["amp_kept"],
                           r["periods_between"], r["wall_s"], r["particles"]])
     out.append("## (b) Oscillating plate: against the peers' stored series\n\n"
@@ -331,7 +333,7 @@ def _plate(data, figs, resolutions, clamps, t_end, peers, peer_t_end, rounds, pe
         ax[0, 0].plot(m["t"], m["tip_y"], lw=1, label=f"{name} (stored)")
     for r in ours:
         if r["resolution"] == max(resolutions):
-            ax[0, 0].plot(r["t"], r["tip_y"], lw=1.2, ls="--", label=f"solidsph H/{r['resolution']} {r['clamp']}")
+            ax[0, 0].plot(r["t"], r["tip_y"], lw=1.2, ls="--", label=f"solidsph H/{r['resolution']} {r['clamp']} CFL {r['cfl']}")
     for rec in rounds_out[-1:]:
         for name in ("pysph", "lammps"):
             if name in rec:
@@ -341,10 +343,12 @@ def _plate(data, figs, resolutions, clamps, t_end, peers, peer_t_end, rounds, pe
     ax[0, 0].legend(fontsize=6)
     ax[0, 0].grid(alpha=0.3)
     for clamp in clamps:
-        rr = [r for r in ours if r["clamp"] == clamp and r["period_zero"]]
-        if rr:
-            ax[0, 1].semilogx([r["wall_s"] for r in rr], [abs(r["period_zero"] / THIN_PLATE_PERIOD - 1) * 100 for r in rr],
-                              marker="o", label=f"solidsph, {clamp} clamp")
+        for cfl in cfls:
+            rr = [r for r in ours if r["clamp"] == clamp and r["cfl"] == cfl and r["period_zero"]]
+            if rr:
+                ax[0, 1].semilogx([r["wall_s"] for r in rr],
+                                  [abs(r["period_zero"] / THIN_PLATE_PERIOD - 1) * 100 for r in rr],
+                                  marker="o", label=f"solidsph, {clamp} clamp, CFL {cfl}")
     for name, m in stored.items():
         tt = stored_time.get(name, (None,))[0]
         if tt and m["period_zero"]:
