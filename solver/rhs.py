@@ -106,27 +106,9 @@ is_limited = _flag(ReconstructLimited)
 is_spatial = _flag(SpatialNormal)
 
 
-def _flag_needs_cof(mat):
-    return isinstance(mat, NeoHookean)
-
-
-@overload(_flag_needs_cof, inline="always")
-def _ov_needs_cof(mat):
-    # neo-Hookean reads the cofactor but does not carry it: it is formed from F
-    if getattr(mat, "instance_class", None) is NeoHookean:
-        return lambda mat: True
-    return lambda mat: False
-
-
-def _flag_carries_H(mat):
-    return isinstance(mat, MooneyRivlin)
-
-
-@overload(_flag_carries_H, inline="always")
-def _ov_carries_H(mat):
-    if getattr(mat, "instance_class", None) is MooneyRivlin:
-        return lambda mat: True
-    return lambda mat: False
+# neo-Hookean reads the cofactor but does not carry it (formed from F); Mooney–Rivlin carries H
+_flag_needs_cof = _flag(NeoHookean)
+_flag_carries_H = _flag(MooneyRivlin)
 
 
 # ----------------------------------------------------------------------------- kernels

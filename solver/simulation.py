@@ -694,20 +694,32 @@ class Simulation:
             for cb in callbacks:
                 if cb.times is not None and cb._next < len(cb.times):
                     target = min(target, cb.times[cb._next])
-            dt = self.stable_dt()
-            remaining = target - self.t
-            if dt >= remaining - tol:
-                dt = remaining
-            else:
-                nsteps = math.ceil(remaining / dt - 1e-9)
-                if nsteps <= 4:
-                    dt = remaining / nsteps
-            self.step(dt)
-            if abs(self.t - target) < tol:
-                self.t = target
+            self.step_towards(target, tol)
             if fire():
                 break
         return self.t
+
+    def step_towards(self, target, tol=None):
+        """One step towards the time ``target``, shortened to land on it exactly.
+
+        When fewer than five CFL steps remain they are evened out, so the last one is not a
+        sliver. Returns the step taken (s). The single place that decides output landing,
+        shared by `run` and the workbench controller.
+        """
+        if tol is None:
+            tol = 1e-9 * max(abs(target), 1e-30)
+        dt = self.stable_dt()
+        remaining = target - self.t
+        if dt >= remaining - tol:
+            dt = remaining
+        else:
+            nsteps = math.ceil(remaining / dt - 1e-9)
+            if nsteps <= 4:
+                dt = remaining / nsteps
+        self.step(dt)
+        if abs(self.t - target) < tol:
+            self.t = target
+        return dt
 
     # ------------------------------------------------------------------ helpers
     def strain_energy_density(self):
