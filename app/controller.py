@@ -801,32 +801,22 @@ class RunController:
         target = t_end
         if self._next_record < len(self._record_times):
             target = min(target, self._record_times[self._next_record])
-        dt = sim.stable_dt()
-        remaining = target - sim.t
-        if dt >= remaining - tol:
-            dt = remaining
-        else:
-            nsteps = math.ceil(remaining / dt - 1e-9)
-            if nsteps <= 4:
-                dt = remaining / nsteps
         first = not _KERNELS_READY.is_set()
         if first:
             prev = self._state
             self._state, self._message = "compiling", "compiling kernels (first run)"
             self._update_status()
-        if dt > 0:
-            from solver.simulation import NumericalFailure
+        from solver.simulation import NumericalFailure
 
-            try:
-                sim.step(dt)
-            except NumericalFailure as e:
-                self._fail(e)
-                return
+        try:
+            # the solver's own landing on output times, as `solidsph run` does
+            sim.step_towards(target, tol)
+        except NumericalFailure as e:
+            self._fail(e)
+            return
         if first:
             _KERNELS_READY.set()
             self._state, self._message = prev, ""
-        if abs(sim.t - target) < tol:
-            sim.t = target
         while (self._next_record < len(self._record_times)
                and self._record_times[self._next_record] <= sim.t + tol):
             self._record()
