@@ -164,6 +164,11 @@ class _Page:
         self.load_button.on_click(self._on_load)
         self.preset_info = pn.pane.Markdown("", styles={"font-size": "13px", "color": "#555"},
                                             sizing_mode="stretch_width", margin=(0, 10))
+        self.preset_doc = pn.pane.Markdown("", styles={"font-size": "12px"},
+                                           sizing_mode="stretch_width")
+        self.about = pn.Card(self.preset_doc, title="About this preset", collapsed=True,
+                             sizing_mode="stretch_width", margin=(4, 4),
+                             header_background="#eef3f8")
         b = dict(sizing_mode="stretch_width", margin=(4, 3))
         self.run_button = pn.widgets.Button(label="▶ Run", color="success", **b)
         self.pause_button = pn.widgets.Button(label="❚❚ Pause", color="warning", **b)
@@ -294,6 +299,9 @@ class _Page:
         s = self.c.status()
         self._preset = s["preset"]
         self.preset_info.object = html.escape(self.c.preset.description)
+        doc = self.c.preset.doc.split("\n", 1)
+        body = doc[1].strip() if len(doc) > 1 else ""
+        self.preset_doc.object = "\n\n".join(" ".join(par.split()) for par in body.split("\n\n"))
 
     def _build_plots(self):
         pn = self.pn
@@ -360,7 +368,7 @@ class _Page:
             self.colorbar,
             width=240, margin=(0, 5))
         sidebar = [
-            self.preset_select, self.load_button, self.preset_info,
+            self.preset_select, self.load_button, self.preset_info, self.about,
             pn.Row(self.run_button, self.pause_button, sizing_mode="stretch_width"),
             pn.Row(self.step_button, self.reset_button, sizing_mode="stretch_width"),
             self.edit_message,

@@ -203,7 +203,7 @@ class Viewer:
         r = max(r, 10 * info.dx)
         d, up = CAMERAS[name]
         d = np.asarray(d, float) / np.linalg.norm(d)
-        return c + d * 1.6 * r, c, np.asarray(up, float)
+        return c + d * (1.5 if name == "iso" else 1.2) * r, c, np.asarray(up, float)
 
     def _camera_to(self, name, clients=None):
         pose = self._camera_pose(name)
