@@ -249,7 +249,7 @@ class RunController:
     def __init__(self, preset: str = "twisting_column", overrides=None, *,
                  frame_rate: float = 25.0, export_dir: str | os.PathLike = "results/workbench",
                  live_fields=("von_mises",), history_points: int = 400,
-                 history_wall: float = 0.5):
+                 history_wall: float = 1.0):
         self.frame_rate = float(frame_rate)
         self.export_dir = Path(export_dir)
         self.history_points = int(history_points)
@@ -884,11 +884,13 @@ class RunController:
         want = self._live_fields
         fields: dict[str, np.ndarray] = {}
         if "von_mises" in want or "pressure" in want:
-            sigma = O.cauchy_stress(sim)
+            from app.fields import stress_fields
+
+            vm, p = stress_fields(sim)  # = observers.von_mises / pressure, fused
             if "von_mises" in want:
-                fields["von_mises"] = O.von_mises(sim, sigma).astype(np.float32)
+                fields["von_mises"] = vm.astype(np.float32)
             if "pressure" in want:
-                fields["pressure"] = O.pressure(sim, sigma).astype(np.float32)
+                fields["pressure"] = p.astype(np.float32)
         if "speed" in want:
             fields["speed"] = np.linalg.norm(sim.v, axis=1).astype(np.float32)
         if "displacement" in want:

@@ -126,12 +126,24 @@ class Viewer:
         self._frame = None
         self.frames_sent = 0
         self.bytes_sent = 0
+        self._wanted = True
         self.controller.set_live_fields([self._settings["field"]])
 
         @self.server.on_client_connect
         def _(client):
             cam = self._settings.get("camera") or self._default_camera()
             self._camera_to(cam, [client])
+            if not self._wanted:  # the first viewer: colour fields are needed again
+                self._wanted = True
+                self.controller.set_live_fields([self.settings["field"]])
+                self.controller.refresh()
+
+        @self.server.on_client_disconnect
+        def _(client):
+            # nobody looks: the solver need not compute colour fields for live frames
+            if not self.server.get_clients() and not self.always_send:
+                self._wanted = False
+                self.controller.set_live_fields([])
 
         self._thread = threading.Thread(target=self._loop, name="solidsph-viewer", daemon=True)
         self._thread.start()
@@ -167,7 +179,8 @@ class Viewer:
             if "field" in kw:
                 if "cmap" not in kw:
                     self._settings["cmap"] = DEFAULT_CMAP.get(kw["field"], "viridis")
-                self.controller.set_live_fields([self._settings["field"]])
+                if self._wanted:
+                    self.controller.set_live_fields([self._settings["field"]])
                 fr = self._frame
                 if fr is None or kw["field"] not in fr.fields:
                     self.controller.refresh()  # a new frame with the field (also when paused)
@@ -243,6 +256,8 @@ class Viewer:
                 if fr2 is not None and fr2.seq > seq:
                     seq, self._frame = fr2.seq, fr2
             self._dirty.clear()
+            if not self._wanted and self._cloud is not None:
+                continue  # nobody looks; a new tab asks for a fresh frame when it connects
             last = time.perf_counter()
             try:
                 self._draw(self._frame)

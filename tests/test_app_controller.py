@@ -328,3 +328,29 @@ def test_every_preset_runs_in_the_controller(name, tmp_path):
         assert out["frames"] >= 2
     finally:
         c.close()
+
+
+@pytest.mark.parametrize("name,model", [("bending_column", "neo_hookean"),
+                                        ("bending_column", "linear_elastic"),
+                                        ("coining", None)])
+def test_live_stress_fields_match_the_observers(name, model, tmp_path):
+    from app.fields import stress_fields
+    from solver import observers as O
+    from solver import presets
+
+    pr = presets.load(name)
+    ov = {"resolution": pr.params["resolution"].lo}
+    if model:
+        ov["material.model"] = model
+    c = RunController(name, ov, export_dir=tmp_path, live_fields=("von_mises", "pressure")).ready(120)
+    try:
+        c.step(5).result(60)
+        sim = c._sim
+        vm, p = stress_fields(sim)
+        np.testing.assert_allclose(vm, O.von_mises(sim), rtol=1e-12, atol=1e-9)
+        np.testing.assert_allclose(p, O.pressure(sim), rtol=1e-12, atol=1e-9)
+        fr = c.frames.latest()
+        assert fr.step == 5
+        np.testing.assert_allclose(fr.fields["von_mises"], vm.astype(np.float32))
+    finally:
+        c.close()
