@@ -2,8 +2,9 @@
 
 Opens the page, checks that the 3-D canvas renders (a screenshot that is not blank),
 clicks Run and sees the step counter advance, changes a material value (pending until a
-rebuild) and an invalid one (refused with the CLI's message), pauses, exports, downloads
-the netCDF file and opens it with xarray.
+rebuild) and an invalid one (refused with the CLI's message), pauses, opens a second tab
+on the same run, exports, downloads the netCDF file and opens it with xarray, and applies
+the pending edit with a rebuild.
 
 Without chromium (or playwright) the test is skipped, unless SOLIDSPH_REQUIRE_BROWSER=1
 (as in CI, whose .ci/run installs chromium with apt): then it fails.
@@ -150,6 +151,15 @@ def test_workbench_in_chromium(workbench, tmp_path, capsys):
             n = int(_text(page, ".wb-step"))
             time.sleep(0.6)
             assert int(_text(page, ".wb-step")) == n
+
+            # ---- a second tab sees the same run (and the pending edit)
+            page2 = ctx.new_page()
+            page2.goto(workbench.url)
+            page2.locator(".wb-state").first.wait_for(timeout=30000)
+            _wait(lambda: _text(page2, ".wb-state") == "paused" and
+                  int(_text(page2, ".wb-step")) == n, 30, "the second tab to show the run")
+            assert "material.youngs_modulus = 2e+07" in _text(page2, ".wb-pending")
+            page2.close()
 
             # ---- Export: a file on the server and a download
             page.get_by_text("⤓ Export netCDF").first.click()
