@@ -150,7 +150,7 @@ class Report:
         paths = []
         for fname, fig in self.figures.items():
             p = out / fname
-            fig.savefig(p, dpi=90)
+            fig.savefig(p, dpi=80)
             paths.append(p)
             import matplotlib.pyplot as plt
 

@@ -186,7 +186,9 @@ def _stable_at(preset, overrides, cfl, t_end):
         base = sim.stable_dt
         sim.stable_dt = lambda: cfl * base()
     rec = run_case(sim, t_end, frames=10)
-    return rec["ok"] and rec["energy_ok"], rec
+    # stable: no failure and B - W non-increasing at every step (the bound alone can hide a
+    # mode growing from round-off for a few periods while the rest of the energy decays)
+    return rec["ok"] and rec["energy_ok"] and rec["monotone"], rec
 
 
 def bisect_cfl(preset, overrides, t_end, lo=0.05, hi=2.0, iters=6):
@@ -369,7 +371,8 @@ def _report(data):
           "the fully discrete RK2 is not exactly monotone where the upwind dissipation is weak "
           "(rigid rotation, centrifugal stretching). CFL "
           "bisection over [0.05, 2] (scenes accept cfl <= 1, the default is 0.3; above 1 the "
-          "solver's own CFL step is scaled). Angular-momentum drift "
+          "solver's own CFL step is scaled); there stable also requires B - W non-increasing at "
+          f"every step (per-step increase <= {ENERGY_TOL:g}). Angular-momentum drift "
           "max|L(t) - L(0)| / sum(vol |x| |p|)(0) is shown only for the free spinning cube "
           "(mirror planes and fixed bases exert torques elsewhere). Pressure smoothness S = "
           "RMS(p - face-neighbour mean) / (max p - min p), largest over 10 frames; pass: S below "
@@ -392,23 +395,34 @@ def _report(data):
     n_pass = sum(r["passed"] for r in data["rows"])
     md += f"\n{n_pass} of {len(data['rows'])} rows pass.\n"
     figs = {}
-    fig, ax = figure(1, 2, w=6.0, h=3.8)
+    groups = ["near incompressibility", "jittered particles", "long runs", "fast spin", "tension bar"]
+    fig, ax = figure(2, 3, w=4.6, h=3.2)
+    for g, a in zip(groups, ax.ravel()[:5], strict=True):
+        for r in data["rows"]:
+            h = r["history"]
+            if r["group"] != g or not h.get("t") or len(h["t"]) < 3:
+                continue
+            W = np.asarray(h["W"], float)
+            B = np.asarray(h["B"], float) - W
+            scale = max(abs(B[0]), float(np.nanmax(np.abs(W))), 1e-300)
+            label = r["case"].split(", t =")[0].replace("twisting_column", "column").replace(
+                "swinging_cube", "cube").replace("spinning_cube", "spin").replace("j_dissipation", "J-diss").replace(
+                "corner speed ", "").replace("projection", "proj")
+            a.plot(h["t"], B / scale, lw=1, label=label[:48] + ("" if r["passed"] else " (FAIL)"))
+        a.set_title(g, fontsize=9)
+        a.set_xlabel("t (s)")
+        a.set_ylabel("(B - W) / max(B0, |W|)")
+        a.grid(alpha=0.3)
+        a.legend(fontsize=5)
+    a = ax.ravel()[-1]
     for r in data["rows"]:
         h = r["history"]
-        if not h.get("t") or len(h["t"]) < 3 or r["group"] == "largest stable CFL":
-            continue
-        W = np.asarray(h["W"], float)
-        B = np.asarray(h["B"], float) - W
-        scale = max(abs(B[0]), float(np.nanmax(np.abs(W))), 1e-300)
-        ax[0, 0].plot(np.asarray(h["t"]) / max(h["t"][-1], 1e-30), B / scale, lw=1, label=r["case"][:38])
-        ax[0, 1].plot(np.asarray(h["t"]) / max(h["t"][-1], 1e-30), h["minJ"], lw=1)
-    ax[0, 0].set_xlabel("t / t_end")
-    ax[0, 0].set_ylabel("(B - W_ext) / max(B0, |W_ext|)")
-    ax[0, 0].legend(fontsize=4, ncol=2)
-    ax[0, 1].set_xlabel("t / t_end")
-    ax[0, 1].set_ylabel("min J")
-    for a in ax[0]:
-        a.grid(alpha=0.3)
+        if r["group"] in groups and h.get("t") and len(h["t"]) >= 3:
+            a.plot(np.asarray(h["t"]) / max(h["t"][-1], 1e-30), h["minJ"], lw=0.8)
+    a.set_title("min J, every row", fontsize=9)
+    a.set_xlabel("t / t_end")
+    a.set_ylabel("min J")
+    a.grid(alpha=0.3)
     fig.tight_layout()
     figs["stability_energy.png"] = fig
     return Report("stability", md, data, figs, status=0)
