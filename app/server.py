@@ -51,7 +51,7 @@ CSS = """
 .wb-msg-info { color: #1e6f3e; font-size: 13px; }
 .wb-cbar { font-size: 13px; }
 .wb-cbar .bar { height: 14px; border-radius: 3px; border: 1px solid #bbb; }
-.wb-cbar .ticks { display: flex; width: 100%; gap: 8px; justify-content: space-between; font-variant-numeric: tabular-nums; }
+.wb-cbar .ticks { display: flex; width: 100%; gap: 8px; white-space: nowrap; font-size: 12px; justify-content: space-between; font-variant-numeric: tabular-nums; }
 .wb-cbar { width: 100%; }
 .wb-pending { background: #fff4e5; border: 1px solid #f0b96b; border-radius: 6px; padding: 4px 8px;
   font-size: 13px; }
@@ -81,6 +81,13 @@ def _num(x: float, unit: str = "") -> str:
     else:
         s = f"{x:.3e}"
     return f"{s} {unit}".strip()
+
+
+def _tick(x: float) -> str:
+    """A colour-bar label: 3 significant digits."""
+    if x == 0 or not math.isfinite(x):
+        return f"{x:g}"
+    return f"{x:.3g}" if 1e-2 <= abs(x) < 1e4 else f"{x:.2e}"
 
 
 def _group_of(name: str) -> str:
@@ -400,8 +407,7 @@ class _Page:
 
     def _command(self, fn):
         try:
-            fn()
-            self._say("")
+            fn()  # the last edit message stays until the next one
         except EditRefused as e:
             self._say(e.cli_line, error=True)
 
@@ -595,8 +601,8 @@ class _Page:
             f'<div class="wb-cbar"><div><b>{html.escape(cb["label"])}</b>{html.escape(unit)}'
             f' <span style="color:#777">({cb["range"]})</span></div>'
             f'<div class="bar" style="background:{cb["gradient"]}"></div>'
-            f'<div class="ticks"><span>{_num(cb["vmin"])}</span><span>{_num(mid)}</span>'
-            f'<span>{_num(cb["vmax"])}</span></div></div>')
+            f'<div class="ticks"><span>{_tick(cb["vmin"])}</span><span>{_tick(mid)}</span>'
+            f'<span>{_tick(cb["vmax"])}</span></div></div>')
 
     def _update_pending(self, s):
         pend = s["pending"]
