@@ -235,30 +235,28 @@ class Viewer:
 
     # ------------------------------------------------------------------ drawing
     def _loop(self):
+        """Send the latest frame at most `rate` times a second, on a steady cadence."""
         seq = 0
         period = 1.0 / self.rate
-        last = 0.0
+        next_due = time.perf_counter()
+        fresh = False
         slot = self.controller.frames
         while not self._stop.is_set():
-            fr = slot.wait_newer(seq, timeout=period)
-            if fr is not None:
-                seq = fr.seq
-                self._frame = fr
-            elif not self._dirty.is_set() and not self.always_send:
+            due = fresh or self._dirty.is_set() or self.always_send
+            now = time.perf_counter()
+            fr = slot.wait_newer(seq, timeout=max(0.0, next_due - now) if due else period)
+            if fr is not None:  # the latest frame wins; older ones are never sent
+                seq, self._frame, fresh = fr.seq, fr, True
+            if self._frame is None or not (fresh or self._dirty.is_set() or self.always_send):
                 continue
-            if self._frame is None:
+            now = time.perf_counter()
+            if now < next_due:
                 continue
-            wait = last + period - time.perf_counter()
-            if wait > 0:  # at most `rate` frames per second, the latest one wins
-                if self._stop.wait(wait):
-                    return
-                fr2 = slot.latest()
-                if fr2 is not None and fr2.seq > seq:
-                    seq, self._frame = fr2.seq, fr2
+            next_due = max(next_due + period, now - period)  # no burst after a stall
+            fresh = False
             self._dirty.clear()
             if not self._wanted and self._cloud is not None:
                 continue  # nobody looks; a new tab asks for a fresh frame when it connects
-            last = time.perf_counter()
             try:
                 self._draw(self._frame)
             except Exception:  # noqa: BLE001 - a drawing error must not kill the view
