@@ -151,8 +151,9 @@ newton          off
 variable        dx equal {dx}
 lattice         sq ${{dx}}
 # z is periodic in 2-D; a long z box keeps pair_smd_tlsph's minimum_image() call on a not yet
-# assigned reference distance from failing ("Atoms have moved too far apart")
-region          box block {x0} {x1} {y0} {y1} -100.0 100.0 units box
+# assigned reference distance (stale or uninitialised memory) from failing ("Atoms have
+# moved too far apart"): with +-100 m it still failed at t = 0.13 s
+region          box block {x0} {x1} {y0} {y1} -1.0e6 1.0e6 units box
 create_box      1 box
 region          plate block {x0e} {x1e} {y0e} {y1e} EDGE EDGE units box
 create_atoms    1 region plate
