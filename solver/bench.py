@@ -219,7 +219,8 @@ def run_named(args):
         return work_precision.run(
             cube_resolutions_2d=_given(args.resolutions, [4, 8] if tiny else [8, 16, 32, 64]),
             cube_resolutions_3d=_given(args.resolutions_3d, [4] if tiny else [4, 8, 16]),
-            plate_resolutions=plate, plate_clamps=["pysph"] if tiny else ["pysph", "sphinxsys"],
+            plate_resolutions=plate,
+            plate_clamps=["pysph"] if tiny else (args.plate_clamps or ["pysph", "sphinxsys"]),
             plate_t_end=0.1 if tiny else args.plate_t_end, peers=not args.no_peers,
             peer_t_end=0.01 if tiny else args.peer_t_end, rounds=1 if tiny else args.rounds,
             threads=args.threads or 1, peer_names=args.peers, plate_cfls=args.plate_cfls)

@@ -68,6 +68,8 @@ def _parser():
     b.add_argument("--plate-resolutions", type=_int_list, default=None, metavar="N,N,...",
                    help="work-precision: plate resolutions H/dx (default 4,6,10; empty: no plate)")
     b.add_argument("--plate-t-end", type=float, default=1.0, help="work-precision: our plate runs' end time (s)")
+    b.add_argument("--plate-clamps", type=lambda s: [x for x in s.split(",") if x], default=None,
+                   metavar="pysph,sphinxsys", help="work-precision: clamp variants of our plate runs")
     b.add_argument("--plate-cfls", type=_float_list, default=[0.3], metavar="X,X",
                    help="work-precision: CFL numbers of our plate runs (default 0.3, the presets' value)")
     b.add_argument("--rounds", type=int, default=2, help="work-precision: alternating rounds ours/peers")

@@ -236,7 +236,9 @@ def _plate(data, figs, resolutions, clamps, t_end, peers, peer_t_end, rounds, pe
                 fn = PE.run_pysph if name == "pysph" else PE.run_lammps
                 res, why = fn(py, peer_t, workdir / f"{name}-round{rnd}", log)
                 if res is None:
-                    notes.append(f"{name} round {rnd}: {why}")
+                    why = " ".join(str(why).split())
+                    notes.append(f"{name} round {rnd}: {why[:160]} ... {why[-200:]}" if len(why) > 400
+                                 else f"{name} round {rnd}: {why}")
                     continue
                 res.update(plate_metrics(res["t"], res["tip_y"]))
                 res["t_end"] = peer_t
