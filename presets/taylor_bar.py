@@ -6,6 +6,9 @@ wall, rho0 = 8930, E = 117 GPa, nu = 0.35, yield 0.4 GPa, hardening 0.1 GPa; qua
 with symmetry planes x = 0 and y = 0; end time 80 us. The wall is a separating contact
 (particles press against it and may leave), not a symmetry plane. The bar's length is a
 whole number of spacings (exactly L0 when 81 / 8 * resolution is an integer).
+The Barth-Jespersen limiter is off by default: measured at R0/dx = 4 it doubled the
+numerical dissipation (21 % against 9 % of the initial kinetic energy) and shrank the
+impact-face radius from 5.99 to 4.78 mm; `--set stabilisation.limiter=true` turns it on.
 Expected: at 80 us final length about 21.4-21.5 mm, impact-face radius about 7.0-7.1 mm,
 peak equivalent plastic strain about 2.9-3.2; initial kinetic energy 239.8 J (59.95 J in
 the quarter model) = kinetic + elastic + plastic work + numerical dissipation.
@@ -22,7 +25,7 @@ from solver.scene import RigidWall, Scene, Symmetry
 
 PARAMETERS = standard_parameters(
     resolution=4, resolution_help="particles across the bar radius R0 (R0 / dx)", t_end=80e-6,
-    frames=21, resolution_lo=2, resolution_hi=40, angular_projection=False, limiter=True,
+    frames=21, resolution_lo=2, resolution_hi=40, angular_projection=False, limiter=False,
 ) + material_parameters(model="hencky_von_mises", density=8930.0, youngs_modulus=117e9,
                         poisson_ratio=0.35, yield_stress=0.4e9, hardening_modulus=0.1e9) + [
     Param("impact_velocity", 227.0, "float", "m s-1", "initial speed towards the wall",

@@ -17,7 +17,7 @@ from solver.presets import material_parameters, standard_parameters
 
 PARAMETERS = standard_parameters(
     resolution=4, resolution_help="particles across the bar radius R0 (R0 / dx)", t_end=80e-6,
-    frames=21, resolution_lo=2, resolution_hi=40, angular_projection=False, limiter=True,
+    frames=21, resolution_lo=2, resolution_hi=40, angular_projection=False, limiter=False,
 ) + material_parameters(model="hencky_von_mises", density=8930.0, youngs_modulus=124e9,
                         poisson_ratio=0.34, yield_stress=90e6, hardening_modulus=292e6) + [
     Param("impact_velocity", 227.0, "float", "m s-1", "initial speed towards the wall",
