@@ -72,6 +72,18 @@ class Constant(NamedTuple):
     unused: float
 
 
+class Space3(NamedTuple):
+    """Three dimensions."""
+
+    unused: float
+
+
+class Plane2(NamedTuple):
+    """Plane strain: out-of-plane velocity components and gradients are zero."""
+
+    unused: float
+
+
 class SpatialNormal(NamedTuple):
     """Upwind normal ``n ∝ H̄_ab N_ab`` (large strain)."""
 
@@ -104,6 +116,7 @@ is_upwind = _flag(Upwind)
 is_reconstructed = _flag(Reconstruct, ReconstructLimited)
 is_limited = _flag(ReconstructLimited)
 is_spatial = _flag(SpatialNormal)
+is_3d = _flag(Space3)
 
 
 # neo-Hookean reads the cofactor but does not carry it (formed from F); Mooney–Rivlin carries H
@@ -175,7 +188,7 @@ def ghost_scalars(n_real, src, u):
 
 
 @njit(parallel=True, nogil=True, cache=True)
-def gradient_pass(mat, indptr, nbr, Xab, vol, v_ext, F, H, G_ext, dF, dH, dJ):
+def gradient_pass(mat, space, indptr, nbr, Xab, vol, v_ext, F, H, G_ext, dF, dH, dJ):
     """Velocity gradient ``G_a`` and the geometric rates ``dF = G``, ``dH = F⨯G``, ``dJ = H:G``.
 
     ``dH``/``dJ`` are written only when the material carries ``H``/``J`` (their arrays are
@@ -183,6 +196,7 @@ def gradient_pass(mat, indptr, nbr, Xab, vol, v_ext, F, H, G_ext, dF, dH, dJ):
     """
     n = indptr.shape[0] - 1
     carry_J = dJ.shape[0] == n
+    D3 = is_3d(space)
     for a in prange(n):
         g00 = g01 = g02 = g10 = g11 = g12 = g20 = g21 = g22 = 0.0
         va0 = v_ext[a, 0]
@@ -192,19 +206,20 @@ def gradient_pass(mat, indptr, nbr, Xab, vol, v_ext, F, H, G_ext, dF, dH, dJ):
             b = nbr[k]
             d0 = v_ext[b, 0] - va0
             d1 = v_ext[b, 1] - va1
-            d2 = v_ext[b, 2] - va2
             x0 = Xab[k, 0]
             x1 = Xab[k, 1]
-            x2 = Xab[k, 2]
             g00 += d0 * x0
             g01 += d0 * x1
-            g02 += d0 * x2
             g10 += d1 * x0
             g11 += d1 * x1
-            g12 += d1 * x2
-            g20 += d2 * x0
-            g21 += d2 * x1
-            g22 += d2 * x2
+            if D3:
+                d2 = v_ext[b, 2] - va2
+                x2 = Xab[k, 2]
+                g02 += d0 * x2
+                g12 += d1 * x2
+                g20 += d2 * x0
+                g21 += d2 * x1
+                g22 += d2 * x2
         w = 1.0 / vol[a]
         G = G_ext[a]
         G[0, 0] = g00 * w
@@ -287,16 +302,18 @@ def limiter_pass(indptr, nbr, Xall, v_ext, G_ext, phi):
 
 
 @njit(parallel=True, nogil=True, cache=True)
-def momentum_pass(stab, recon, normal, indptr, nbr, Xab, Xba, Xall, vol, v_ext, P_ext,
+def momentum_pass(stab, recon, normal, space, indptr, nbr, Xab, Xba, Xall, vol, v_ext, P_ext,
                   G_ext, Hn_ext, phi, fext, force, fdiss):
     """Pair forces ``Σ_b (P_a X_ab − P_b X_ba) + Σ_b D_ab + fext_a`` into ``force`` (N).
 
-    ``fdiss`` receives the upwind part alone when it has N rows (for the angular-momentum
-    projection); it is a one-row dummy otherwise. ``phi`` (the limiter) is read only when
-    ``recon`` is `ReconstructLimited`.
+    ``space`` is `Space3` or `Plane2`: in plane strain every out-of-plane term is zero and
+    is compiled out. ``fdiss`` receives the upwind part alone when it has N rows (for the
+    angular-momentum projection); it is a one-row dummy otherwise. ``phi`` (the limiter) is
+    read only when ``recon`` is `ReconstructLimited`.
     """
     n = indptr.shape[0] - 1
     keep_diss = fdiss.shape[0] == n
+    D3 = is_3d(space)
     for a in prange(n):
         f0 = fext[a, 0]
         f1 = fext[a, 1]
@@ -308,16 +325,22 @@ def momentum_pass(stab, recon, normal, indptr, nbr, Xab, Xba, Xall, vol, v_ext, 
             Pb = P_ext[b]
             xa0 = Xab[k, 0]
             xa1 = Xab[k, 1]
-            xa2 = Xab[k, 2]
             xb0 = Xba[k, 0]
             xb1 = Xba[k, 1]
-            xb2 = Xba[k, 2]
-            f0 += Pa[0, 0] * xa0 + Pa[0, 1] * xa1 + Pa[0, 2] * xa2
-            f0 -= Pb[0, 0] * xb0 + Pb[0, 1] * xb1 + Pb[0, 2] * xb2
-            f1 += Pa[1, 0] * xa0 + Pa[1, 1] * xa1 + Pa[1, 2] * xa2
-            f1 -= Pb[1, 0] * xb0 + Pb[1, 1] * xb1 + Pb[1, 2] * xb2
-            f2 += Pa[2, 0] * xa0 + Pa[2, 1] * xa1 + Pa[2, 2] * xa2
-            f2 -= Pb[2, 0] * xb0 + Pb[2, 1] * xb1 + Pb[2, 2] * xb2
+            xa2 = 0.0
+            xb2 = 0.0
+            if D3:
+                xa2 = Xab[k, 2]
+                xb2 = Xba[k, 2]
+                f0 += Pa[0, 0] * xa0 + Pa[0, 1] * xa1 + Pa[0, 2] * xa2
+                f0 -= Pb[0, 0] * xb0 + Pb[0, 1] * xb1 + Pb[0, 2] * xb2
+                f1 += Pa[1, 0] * xa0 + Pa[1, 1] * xa1 + Pa[1, 2] * xa2
+                f1 -= Pb[1, 0] * xb0 + Pb[1, 1] * xb1 + Pb[1, 2] * xb2
+                f2 += Pa[2, 0] * xa0 + Pa[2, 1] * xa1 + Pa[2, 2] * xa2
+                f2 -= Pb[2, 0] * xb0 + Pb[2, 1] * xb1 + Pb[2, 2] * xb2
+            else:
+                f0 += Pa[0, 0] * xa0 + Pa[0, 1] * xa1 - Pb[0, 0] * xb0 - Pb[0, 1] * xb1
+                f1 += Pa[1, 0] * xa0 + Pa[1, 1] * xa1 - Pb[1, 0] * xb0 - Pb[1, 1] * xb1
             if is_upwind(stab):
                 c0 = xa0 - xb0
                 c1 = xa1 - xb1
@@ -329,23 +352,27 @@ def momentum_pass(stab, recon, normal, indptr, nbr, Xab, Xba, Xall, vol, v_ext, 
                     n2 = c2 / cn
                     if is_spatial(normal):
                         # n ∝ H̄_ab N_ab
-                        m0 = m1 = m2 = 0.0
-                        for j in range(3):
-                            nj = n0 if j == 0 else (n1 if j == 1 else n2)
-                            m0 += 0.5 * (Hn_ext[a, 0, j] + Hn_ext[b, 0, j]) * nj
-                            m1 += 0.5 * (Hn_ext[a, 1, j] + Hn_ext[b, 1, j]) * nj
-                            m2 += 0.5 * (Hn_ext[a, 2, j] + Hn_ext[b, 2, j]) * nj
+                        m0 = 0.5 * ((Hn_ext[a, 0, 0] + Hn_ext[b, 0, 0]) * n0 + (Hn_ext[a, 0, 1] + Hn_ext[b, 0, 1]) * n1)
+                        m1 = 0.5 * ((Hn_ext[a, 1, 0] + Hn_ext[b, 1, 0]) * n0 + (Hn_ext[a, 1, 1] + Hn_ext[b, 1, 1]) * n1)
+                        m2 = 0.0
+                        if D3:
+                            m0 += 0.5 * (Hn_ext[a, 0, 2] + Hn_ext[b, 0, 2]) * n2
+                            m1 += 0.5 * (Hn_ext[a, 1, 2] + Hn_ext[b, 1, 2]) * n2
+                            m2 = 0.5 * ((Hn_ext[a, 2, 0] + Hn_ext[b, 2, 0]) * n0
+                                        + (Hn_ext[a, 2, 1] + Hn_ext[b, 2, 1]) * n1
+                                        + (Hn_ext[a, 2, 2] + Hn_ext[b, 2, 2]) * n2)
                         mn = np.sqrt(m0 * m0 + m1 * m1 + m2 * m2)
                         n0 = m0 / mn
                         n1 = m1 / mn
                         n2 = m2 / mn
                     j0 = v_ext[b, 0] - v_ext[a, 0]
                     j1 = v_ext[b, 1] - v_ext[a, 1]
-                    j2 = v_ext[b, 2] - v_ext[a, 2]
+                    j2 = 0.0
+                    if D3:
+                        j2 = v_ext[b, 2] - v_ext[a, 2]
                     if is_reconstructed(recon):
                         d0 = 0.5 * (Xall[b, 0] - Xall[a, 0])
                         d1 = 0.5 * (Xall[b, 1] - Xall[a, 1])
-                        d2 = 0.5 * (Xall[b, 2] - Xall[a, 2])
                         pa = 1.0
                         pb = 1.0
                         if is_limited(recon):
@@ -353,17 +380,20 @@ def momentum_pass(stab, recon, normal, indptr, nbr, Xab, Xba, Xall, vol, v_ext, 
                             pb = phi[b]
                         Ga = G_ext[a]
                         Gb = G_ext[b]
-                        j0 -= pb * (Gb[0, 0] * d0 + Gb[0, 1] * d1 + Gb[0, 2] * d2)
-                        j0 -= pa * (Ga[0, 0] * d0 + Ga[0, 1] * d1 + Ga[0, 2] * d2)
-                        j1 -= pb * (Gb[1, 0] * d0 + Gb[1, 1] * d1 + Gb[1, 2] * d2)
-                        j1 -= pa * (Ga[1, 0] * d0 + Ga[1, 1] * d1 + Ga[1, 2] * d2)
-                        j2 -= pb * (Gb[2, 0] * d0 + Gb[2, 1] * d1 + Gb[2, 2] * d2)
-                        j2 -= pa * (Ga[2, 0] * d0 + Ga[2, 1] * d1 + Ga[2, 2] * d2)
+                        j0 -= pb * (Gb[0, 0] * d0 + Gb[0, 1] * d1) + pa * (Ga[0, 0] * d0 + Ga[0, 1] * d1)
+                        j1 -= pb * (Gb[1, 0] * d0 + Gb[1, 1] * d1) + pa * (Ga[1, 0] * d0 + Ga[1, 1] * d1)
+                        if D3:
+                            d2 = 0.5 * (Xall[b, 2] - Xall[a, 2])
+                            j0 -= pb * Gb[0, 2] * d2 + pa * Ga[0, 2] * d2
+                            j1 -= pb * Gb[1, 2] * d2 + pa * Ga[1, 2] * d2
+                            j2 -= pb * (Gb[2, 0] * d0 + Gb[2, 1] * d1 + Gb[2, 2] * d2)
+                            j2 -= pa * (Ga[2, 0] * d0 + Ga[2, 1] * d1 + Ga[2, 2] * d2)
                     jn = j0 * n0 + j1 * n1 + j2 * n2
                     s = 0.5 * stab.scale * stab.rho * cn
                     e0 += s * (stab.cs * j0 + (stab.cp - stab.cs) * jn * n0)
                     e1 += s * (stab.cs * j1 + (stab.cp - stab.cs) * jn * n1)
-                    e2 += s * (stab.cs * j2 + (stab.cp - stab.cs) * jn * n2)
+                    if D3:
+                        e2 += s * (stab.cs * j2 + (stab.cp - stab.cs) * jn * n2)
         force[a, 0] = f0 + e0
         force[a, 1] = f1 + e1
         force[a, 2] = f2 + e2

@@ -26,9 +26,11 @@ from solver.reference import MirrorPlane, build_reference
 from solver.rhs import (
     Constant,
     NoUpwind,
+    Plane2,
     Reconstruct,
     ReconstructLimited,
     ReferenceNormal,
+    Space3,
     SpatialNormal,
     Upwind,
     angular_projection,
@@ -220,6 +222,7 @@ class Simulation:
         if spatial is None:
             spatial = not isinstance(mat, M.LinearElastic)
         self._normal = SpatialNormal(0.0) if (spatial and st.kind == "upwind") else ReferenceNormal(0.0)
+        self._space = Space3(0.0) if self.dim == 3 else Plane2(0.0)
         NG = ref.Xall.shape[0]
         self._v_ext = np.zeros((NG, 3))
         self._P_ext = np.zeros((NG, 3, 3))
@@ -518,7 +521,7 @@ class Simulation:
             ghost_tensors(N, src, Sg, Tg, self._P_ext)
             if self._Hn_ext.shape[0] > 1:
                 ghost_tensors(N, src, Tg, Tg, self._Hn_ext)
-        gradient_pass(mat, ref.indptr, ref.nbr, ref.Xab, ref.volume, self._v_ext, S["F"], H,
+        gradient_pass(mat, self._space, ref.indptr, ref.nbr, ref.Xab, ref.volume, self._v_ext, S["F"], H,
                       self._G_ext, R["F"], dH, dJ)
         if has_ghosts and not isinstance(self._recon, Constant):
             ghost_tensors(N, src, Sg, Tg, self._G_ext)
@@ -530,7 +533,7 @@ class Simulation:
             fext = self._external_forces(t)
         else:
             fext = self._fext
-        momentum_pass(self._stab, self._recon, self._normal, ref.indptr, ref.nbr, ref.Xab, ref.Xba,
+        momentum_pass(self._stab, self._recon, self._normal, self._space, ref.indptr, ref.nbr, ref.Xab, ref.Xba,
                       ref.Xall, ref.volume, self._v_ext, self._P_ext, self._G_ext, self._Hn_ext,
                       self._phi, fext, self._force, self._fdiss)
         if self._sJ is not None:
