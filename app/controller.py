@@ -512,14 +512,9 @@ class RunController:
         from solver import cli, presets
 
         try:
-            pr = cli._load_preset(name)
+            pr = cli.load_preset(name)
         except cli.InputError as e:
             raise EditRefused(str(e), name="PRESET", value=name) from None
-        except AttributeError:  # pragma: no cover - CLI helper renamed
-            try:
-                pr = presets.load(name)
-            except Exception as e:
-                raise EditRefused(str(e), name="PRESET", value=name) from None
         arg = pr.name if pr.name in presets.available() and \
             Path(presets.available()[pr.name]).resolve() == Path(pr.path).resolve() else str(pr.path)
         return pr, arg
@@ -528,22 +523,14 @@ class RunController:
     def _cli_resolve(preset, preset_arg, sets):
         """Resolve ``--set`` items exactly as ``solidsph run`` does (its messages)."""
         from solver import cli
-        from solver.params import ParameterError
 
         try:
             args = argparse.Namespace(preset=preset_arg, sets=list(sets), params=None)
-            _, P, _ = cli._resolve(args)
+            _, P, _ = cli.resolve_args(args)
             return P
         except cli.InputError as e:
             name = sets[0].partition("=")[0].strip() if len(sets) == 1 else None
             raise EditRefused(str(e), name=name) from None
-        except AttributeError:  # pragma: no cover - CLI helper renamed: same messages
-            from solver.params import parse_set_args
-
-            try:
-                return preset.resolve(parse_set_args(sets))
-            except ParameterError as e:
-                raise EditRefused(e.message, name=e.name, value=e.value) from None
 
     def _resolve_all(self, preset, overrides, arg=None):
         """Validate a whole set of overrides (CLI messages); returns `Params`."""
@@ -606,12 +593,7 @@ class RunController:
         self._update_status()
         overrides = self._non_default(preset, P)
         try:
-            try:
-                sim = cli._build(preset, P, overrides)
-            except AttributeError:  # pragma: no cover - CLI helper renamed
-                from solver.simulation import Simulation
-
-                sim = Simulation(preset.build(P))
+            sim = cli.build_simulation(preset, P, overrides)
         except cli.InputError as e:
             refused = EditRefused(str(e))
             self._last_error = refused.cli_line

@@ -107,8 +107,8 @@ def _fmt(value):
     return str(value)
 
 
-def _load_preset(name):
-    """`solver.presets.load`, with every failure an `InputError` naming PRESET and the value."""
+def load_preset(name):
+    """Public seam (CLI and workbench): `solver.presets.load`, with every failure an `InputError` naming PRESET and the value."""
     from solver import presets
     from solver.params import ParameterError
 
@@ -158,10 +158,12 @@ def _load_params_file(path):
         raise InputError(f"parameter '--params': value {path!r}: {msg}") from None
 
 
-def _resolve(args):
+def resolve_args(args):
+    """Public seam (CLI and workbench): ``(preset, P, overrides)`` from parsed arguments
+    (``preset``, ``sets``, ``params``); every failure an `InputError` with the CLI's message."""
     from solver.params import ParameterError, UnknownParameterError, merge_overrides
 
-    preset = _load_preset(args.preset)
+    preset = load_preset(args.preset)
     sets = _parse_sets(args.sets)
     toml = _load_params_file(args.params) if args.params else {}
     overrides = merge_overrides(toml, sets)
@@ -180,7 +182,8 @@ def _resolve(args):
     return preset, P, overrides
 
 
-def _build(preset, P, overrides=None):
+def build_simulation(preset, P, overrides=None):
+    """Public seam (CLI and workbench): the `Simulation`, build failures as `InputError`."""
     from solver.materials import MaterialError
     from solver.params import ParameterError
     from solver.simulation import SceneError, Simulation
@@ -210,7 +213,7 @@ def cmd_presets(args):
 
 
 def cmd_show(args):
-    pr = _load_preset(args.preset)
+    pr = load_preset(args.preset)
     print(pr.doc)
     print()
     for line in pr.params.describe():
@@ -219,8 +222,8 @@ def cmd_show(args):
 
 
 def cmd_check(args):
-    preset, P, overrides = _resolve(args)
-    sim = _build(preset, P, overrides)
+    preset, P, overrides = resolve_args(args)
+    sim = build_simulation(preset, P, overrides)
     print(f"ok: preset {preset.name}: {sim.n} particles, {sim.ref.Xall.shape[0] - sim.n} ghosts, "
           f"{sim.ref.n_pairs} pairs, dim {sim.dim}, dt {sim.stable_dt():.4g} s, "
           f"fields {', '.join(n for n, _ in sim.layout)}")
@@ -264,10 +267,10 @@ def cmd_run(args):
     from solver.export.vtk import VTKWriter
     from solver.simulation import Callback, NumericalFailure
 
-    preset, P, overrides = _resolve(args)
+    preset, P, overrides = resolve_args(args)
     out = Path(args.out) if args.out else _default_out(preset.name)
     _check_outputs(out, args.vtk, preset.name, args.overwrite)
-    sim = _build(preset, P, overrides)
+    sim = build_simulation(preset, P, overrides)
     t_end, nframes = P["t_end"], P["frames"]
     times = np.linspace(0.0, t_end, nframes)
     probes = dict(sim.scene.probes)
