@@ -114,12 +114,19 @@ def run_ours_plate(resolution, clamp, t_end, frames_per_s=400, cfl=0.3):
         ts.append(s.t)
         ys.append(probe(s))
 
+    from solver.simulation import NumericalFailure
+
     times = np.linspace(0.0, t_end, max(3, int(round(t_end * frames_per_s)) + 1))
+    failure = None
     t0 = time.perf_counter()
-    sim.run(t_end, [Callback(rec, times=times)])
+    try:
+        sim.run(t_end, [Callback(rec, times=times)])
+    except NumericalFailure as e:
+        failure = str(e)
     wall = time.perf_counter() - t0
     return {"code": "solidsph", "resolution": resolution, "clamp": clamp, "t_end": t_end, "cfl": cfl,
-            "wall_s": wall, "particles": sim.n, "steps": sim.step_count, "t": ts, "tip_y": ys}
+            "wall_s": wall, "particles": sim.n, "steps": sim.step_count, "t": ts, "tip_y": ys,
+            "failure": failure}
 
 
 def _warm_plate():
@@ -200,16 +207,20 @@ def _plate(data, figs, resolutions, clamps, t_end, peers, peer_t_end, rounds, pe
     peer_t = peer_t_end or t_end
     _warm_plate()
     ours = []
+    notes = []
     for cfl in cfls:
         for clamp in clamps:
             for n in resolutions:
                 log(f"work-precision plate: ours 1/dx = {n}/H, clamp {clamp}, cfl {cfl}, t_end {t_end}")
                 r = run_ours_plate(n, clamp, t_end, cfl=cfl)
                 r.update(plate_metrics(r["t"], r["tip_y"]))
+                if r["failure"]:
+                    r.update(period_zero=None, period_peak=None, amp_kept=None, periods_between=None)
+                    notes.append(f"ours H/{n} {clamp} CFL {cfl}: numerical failure at t = "
+                                 f"{r['t'][-1]:.3g} s: {r['failure'][:160]}")
                 ours.append(r)
     data["plate_ours"] = ours
     # ---- peers, alternating with ours (same thread count: one), several rounds
-    notes = []
     rounds_out = []
     avail = {}
     if peers:
@@ -269,7 +280,8 @@ def _plate(data, figs, resolutions, clamps, t_end, peers, peer_t_end, rounds, pe
                "differ from it by -6 to +14 %).\n\n")
     rows = []
     for r in ours:
-        rows.append([r["clamp"], f"H/{r['resolution']}", r["cfl"], r["particles"], r["steps"], r["wall_s"],
+        rows.append([r["clamp"] + (" (failed)" if r.get("failure") else ""), f"H/{r['resolution']}",
+                     r["cfl"], r["particles"], r["steps"], r["wall_s"],
                      _per_ps(r), r["period_zero"], r["period_peak"],
                      _pct(r["period_zero"], THIN_PLATE_PERIOD), r["amp_kept"], r["periods_between"]])
     out[-1] += md_table(["clamp", "dx", "CFL", "particles", "steps", "wall s", "us per particle-step",
