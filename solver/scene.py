@@ -143,7 +143,11 @@ class Stabilisation:
     kind : 'upwind' (acoustic Riemann, default) or 'none'
     reconstruction : linear reconstruction of velocities at pair midpoints (second order)
     limiter : Barth–Jespersen limiter on the reconstruction (shocks, impact)
-    j_dissipation : the ``J``/pressure dissipation for near incompressibility
+    j_dissipation : the ``J``/pressure dissipation for near incompressibility. Experimental:
+        it smooths the pressure (swinging cube, nu = 0.499: smoothness 0.04 against 0.19)
+        but lets the carried ``J`` drift from ``det F`` (twisting column, nu = 0.45, 1/dx = 4:
+        ``|J - det F|`` reached 2.7 and the column collapsed at t = 0.18 s), so it is off by
+        default; see ``bench stability``
     spatial_normal : upwind normal from the current cofactor; None = automatic (on for
         finite-strain materials, off for linear elasticity)
     scale : multiplier of the upwind dissipation (1 = the acoustic Riemann value)
