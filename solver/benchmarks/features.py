@@ -4,7 +4,9 @@ Time per RK2 step of the same 3-D block (free, random smooth initial velocity) f
 combination of
 
 * material: ``linear_elastic`` (carries neither ``H`` nor ``J``), ``neo_hookean`` (``J``),
-  ``mooney_rivlin`` (``H`` and ``J``);
+  ``mooney_rivlin`` (``H`` and ``J``), ``hencky_von_mises`` (plasticity: a return map per
+  particle and stage, internal variables committed once per step; yield 10 kPa so the
+  block really yields);
 * stabilisation: none (central), upwind piecewise constant, upwind reconstructed,
   + Barth–Jespersen limiter, + ``J`` dissipation;
 * angular-momentum projection off / on.
@@ -12,8 +14,10 @@ combination of
 Features are compile-time records (`solver.rhs`), so a feature that is off should cost
 nothing; two checks of that are in the table: ``J`` dissipation requested for a material that
 does not carry ``J`` (linear elastic: the kernel is not run) against not requested, and the
-projection requested with no upwind dissipation (it is skipped). Plasticity and fracture do
-not exist in this build yet, so they are not in the table.
+projection requested with no upwind dissipation (it is skipped). Elastic materials compile
+kernels without the return map (`solver.materials.stress_with_state` dispatches at compile
+time), so their rows are what a scene without plasticity pays. Fracture does not exist in
+this build yet.
 """
 
 from __future__ import annotations
@@ -24,7 +28,7 @@ import numpy as np
 
 from solver.benchmarks.common import Report, figure, fmt, log, md_table, set_threads
 
-MATERIALS = ("linear_elastic", "neo_hookean", "mooney_rivlin")
+MATERIALS = ("linear_elastic", "neo_hookean", "mooney_rivlin", "hencky_von_mises")
 STABS = {
     "none": dict(kind="none"),
     "upwind constant": dict(kind="upwind", reconstruction=False),
@@ -44,7 +48,8 @@ def _sim(particles, model, stab, projection):
     dx = 1.0 / n
     X, vol = box_particles([0, 0, 0], [1, 1, 1], dx, 3)
     rng = np.random.default_rng(0)
-    mat = make_material(model, 1100.0, 17e6, 0.45)
+    plastic = dict(yield_stress=1e4, hardening_modulus=1e5) if model == "hencky_von_mises" else {}
+    mat = make_material(model, 1100.0, 17e6, 0.45, **plastic)
 
     def v0(X):
         return 0.5 * np.sin(np.pi * X[:, [1, 2, 0]]) + 0.01 * rng.standard_normal(X.shape)
