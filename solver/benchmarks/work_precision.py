@@ -311,8 +311,8 @@ def _plate(data, figs, resolutions, clamps, t_end, peers, peer_t_end, rounds, pe
                 if name in rec:
                     p = rec[name]
                     prow.append([str(rec["round"]), p["code"], p["particles"], p["steps"], p["wall_s"],
-                                 _loop_s(p), _per_ps(p), _loop_s(p) * t_end / p["t_end"],
-                                 o["wall_s"], _per_ps(o), o["wall_s"] * t_end / o["t_end"],
+                                 _loop_s(p), _per_ps(p), _loop_s(p) / p["t_end"],
+                                 o["wall_s"], _per_ps(o), o["wall_s"] / o["t_end"],
                                  _per_ps(p) / _per_ps(o),
                                  (_loop_s(p) / p["t_end"]) / (o["wall_s"] / o["t_end"]),
                                  p["period_zero"], o["period_zero"]])
