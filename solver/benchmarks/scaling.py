@@ -35,7 +35,7 @@ def sizes_up_to(max_particles, tiny=False):
     if tiny:
         return [6, 8]
     ns = [10, 16, 24, 32, 40, 48, 64, 80, 100]
-    return [n for n in ns if n ** 3 <= max_particles * 1.0001] or [10]
+    return [n for n in ns if n ** 3 <= max_particles * 1.01] or [10]  # 64^3 = 262144 ~ 2.6e5
 
 
 def run(max_particles=2.6e5, steps=5, tiny=False):
