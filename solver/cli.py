@@ -391,9 +391,12 @@ def cmd_bench(args):
     out = Path(args.out) if args.out else Path("bench-out") / args.name
     if out.exists() and not out.is_dir():
         raise InputError(f"parameter '--out': value {str(out)!r} is a file; allowed: a directory")
+    from solver.benchmarks.common import machine
+
     started = time.perf_counter()
+    info = machine()  # the commit and the load when the benchmark starts
     report = bench.run_named(args)
-    paths = report.save(out, argv=_bench_argv(args), started=started)
+    paths = report.save(out, argv=_bench_argv(args), started=started, info=info)
     print(report.markdown)
     print(f"written: {', '.join(str(p) for p in paths)}")
     return report.status

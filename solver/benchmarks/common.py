@@ -138,11 +138,15 @@ class Report:
     figures: dict = field(default_factory=dict)
     status: int = 0
 
-    def save(self, out_dir, argv=None, started=None):
-        """Write ``<name>.md``, ``<name>.json`` and the figures into ``out_dir``; return paths."""
+    def save(self, out_dir, argv=None, started=None, info=None):
+        """Write ``<name>.md``, ``<name>.json`` and the figures into ``out_dir``; return paths.
+
+        ``info``: `machine()` taken when the benchmark started (the commit and the load then);
+        taken now when not given.
+        """
         out = Path(out_dir)
         out.mkdir(parents=True, exist_ok=True)
-        info = machine()
+        info = dict(info) if info else machine()
         info["loadavg_1min_at_end"] = loadavg()
         if started is not None:
             info["wall_s"] = round(time.perf_counter() - started, 1)
