@@ -197,6 +197,7 @@ class Simulation:
         self._rate_views = {}
         self.views(self.U, self._views)
         self.views(self._dU, self._rate_views)
+        self._views0 = self.views(self._U0)
         # dummies for fields the material does not read
         self._dummy3x3 = np.zeros((1, 3, 3))
         self._dummy1 = np.ones(1)
@@ -249,7 +250,8 @@ class Simulation:
                 idx = np.nonzero(np.asarray(bc.region(ref.X), bool))[0]
                 comps = np.asarray(bc.components, np.int64)
                 prescribed[np.ix_(idx, comps)] = True
-                self.velocities.append((bc, idx, comps))
+                # the fancy index is made once and used at every stage
+                self.velocities.append((bc, idx, comps, np.ix_(idx, comps)))
             elif isinstance(bc, BodyForce):
                 self.body_forces.append(bc)
             elif isinstance(bc, RigidWall):
@@ -308,6 +310,16 @@ class Simulation:
         self._apply_velocity(self.U, 0.0)
 
     # ------------------------------------------------------------------ layout
+    def _views_of(self, buf):
+        """Views of the persistent buffers are made once (per-stage overhead, small scenes)."""
+        if buf is self.U:
+            return self._views
+        if buf is self._dU:
+            return self._rate_views
+        if buf is self._U0:
+            return self._views0
+        return self.views(buf)
+
     def views(self, buf, out=None):
         """Named views of a flat buffer laid out like the state (dict name -> array)."""
         out = {} if out is None else out
@@ -452,7 +464,7 @@ class Simulation:
         Returns the work of this correction's impulse, ``v_wall · Σ_a Ω_a Δp_a`` (J): the
         contact points move with the wall, so that is what the wall does on the body.
         """
-        V = self.views(U)
+        V = self._views_of(U)
         rho = self.material.rho
         work = 0.0
         for wall in self.walls:
@@ -479,10 +491,10 @@ class Simulation:
     def _apply_velocity(self, U, t):
         if not self.velocities:
             return
-        p = self.views(U)["p"]
-        for bc, idx, comps in self.velocities:
+        p = self._views_of(U)["p"]
+        for bc, _, comps, ix in self.velocities:
             val = self.material.rho * np.asarray(bc.value, float) * bc.time(t)
-            p[np.ix_(idx, comps)] = val[comps]
+            p[ix] = val[comps]
 
     def _external_forces(self, t):
         fext = self._fext
@@ -505,8 +517,8 @@ class Simulation:
         """
         ref = self.ref
         N = self.n
-        S = self.views(U)
-        R = self.views(dU)
+        S = self._views_of(U)
+        R = self._views_of(dU)
         mat = self.material
         H = S.get("H", self._dummy3x3)
         J = S.get("J", self._dummy1)
@@ -553,7 +565,7 @@ class Simulation:
             power = float(np.einsum("ij,ij->", self._v_ext[:N], fext))
         if self.velocities:
             # reaction power of the constraints: v̄ · (Ω ṗ̄ − R_int), with ṗ̄ from the table
-            for bc, idx, comps in self.velocities:
+            for bc, idx, comps, _ in self.velocities:
                 vv = np.asarray(bc.value, float)
                 eps = 1e-9 * max(1e-6, abs(t))
                 dv = (bc.time(t + eps) - bc.time(t - eps)) / (2 * eps) if t > eps else (bc.time(t + eps) - bc.time(t)) / eps
@@ -616,7 +628,7 @@ class Simulation:
             wall_work1 = self._apply_walls(U, t + dt) if self.walls else 0.0
             x_hat = None
             if self.angular:
-                V0 = self.views(U0)
+                V0 = self._views_of(U0)
                 x_hat = V0["x"] + 0.5 * dt * (V0["p"] + self.p) / rho
             w2 = self.rhs(U, t + dt, dU, x_hat)
             U += dt * dU  # U**
