@@ -254,7 +254,7 @@ def read_pvd(path):
 
 @pytest.mark.parametrize("dim", [2, 3])
 def test_vtk_series(tmp_path, dim):
-    pv = pytest.importorskip("pyvista")
+    import pyvista as pv
     out = tmp_path / "vtk"
     with VTKWriter(out, static={"body": np.arange(N) % 2}) as w:
         for k in range(3):
@@ -286,7 +286,7 @@ def test_vtk_series(tmp_path, dim):
 
 
 def test_vtk_append_plain(tmp_path):
-    pv = pytest.importorskip("pyvista")
+    import pyvista as pv
     w = VTKWriter(tmp_path, prefix="run")
     w.append(0.5, np.zeros((4, 2)), {"T": np.arange(4.0)})
     w.close()

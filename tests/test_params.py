@@ -107,7 +107,7 @@ def test_bool_rejected_for_numbers(kind, default):
 
 
 def test_numpy_bool_rejected_for_float():
-    np = pytest.importorskip("numpy")
+    import numpy as np
     with pytest.raises(ParameterError, match="boolean"):
         Param("x", 1.0).validate(np.bool_(True))
     assert Param("x", 1.0).validate(np.float32(2.5)) == 2.5
