@@ -121,13 +121,18 @@ def _cell_keys(Xall, lo, cell, ncell):
 
 
 @njit(parallel=True, nogil=True, cache=True)
-def _count_neighbours(Xall, n_real, order, start, lo, cell, ncell, radius, counts):
+def _neighbour_pass(Xall, n_real, order, start, lo, cell, ncell, radius, fill, counts, indptr, nbr):
+    """One cell-list sweep: count neighbours into ``counts`` or (``fill``) write them to ``nbr``.
+
+    Run twice (count, then fill into the CSR slots); a run-time flag is fine here, this is
+    built once per scene, not a stage kernel.
+    """
     r2 = radius * radius
     for a in prange(n_real):
         c0 = min(max(int((Xall[a, 0] - lo[0]) / cell), 0), ncell[0] - 1)
         c1 = min(max(int((Xall[a, 1] - lo[1]) / cell), 0), ncell[1] - 1)
         c2 = min(max(int((Xall[a, 2] - lo[2]) / cell), 0), ncell[2] - 1)
-        cnt = 0
+        k = indptr[a] if fill else 0
         for i0 in range(max(c0 - 1, 0), min(c0 + 2, ncell[0])):
             for i1 in range(max(c1 - 1, 0), min(c1 + 2, ncell[1])):
                 for i2 in range(max(c2 - 1, 0), min(c2 + 2, ncell[2])):
@@ -140,34 +145,14 @@ def _count_neighbours(Xall, n_real, order, start, lo, cell, ncell, radius, count
                         d1 = Xall[b, 1] - Xall[a, 1]
                         d2 = Xall[b, 2] - Xall[a, 2]
                         if d0 * d0 + d1 * d1 + d2 * d2 < r2:
-                            cnt += 1
-        counts[a] = cnt
-
-
-@njit(parallel=True, nogil=True, cache=True)
-def _fill_neighbours(Xall, n_real, order, start, lo, cell, ncell, radius, indptr, nbr):
-    r2 = radius * radius
-    for a in prange(n_real):
-        c0 = min(max(int((Xall[a, 0] - lo[0]) / cell), 0), ncell[0] - 1)
-        c1 = min(max(int((Xall[a, 1] - lo[1]) / cell), 0), ncell[1] - 1)
-        c2 = min(max(int((Xall[a, 2] - lo[2]) / cell), 0), ncell[2] - 1)
-        k = indptr[a]
-        for i0 in range(max(c0 - 1, 0), min(c0 + 2, ncell[0])):
-            for i1 in range(max(c1 - 1, 0), min(c1 + 2, ncell[1])):
-                for i2 in range(max(c2 - 1, 0), min(c2 + 2, ncell[2])):
-                    key = (i0 * ncell[1] + i1) * ncell[2] + i2
-                    for s in range(start[key], start[key + 1]):
-                        b = order[s]
-                        if b == a:
-                            continue
-                        d0 = Xall[b, 0] - Xall[a, 0]
-                        d1 = Xall[b, 1] - Xall[a, 1]
-                        d2 = Xall[b, 2] - Xall[a, 2]
-                        if d0 * d0 + d1 * d1 + d2 * d2 < r2:
-                            nbr[k] = b
+                            if fill:
+                                nbr[k] = b
                             k += 1
-        # sorted neighbour order makes sums deterministic and memory access monotone
-        nbr[indptr[a] : indptr[a + 1]].sort()
+        if fill:
+            # sorted neighbour order makes sums deterministic and memory access monotone
+            nbr[indptr[a] : indptr[a + 1]].sort()
+        else:
+            counts[a] = k
 
 
 def neighbour_search(Xall, n_real, radius):
@@ -186,11 +171,12 @@ def neighbour_search(Xall, n_real, radius):
     ncells_total = int(np.prod(ncell))
     start = np.searchsorted(key[order], np.arange(ncells_total + 1)).astype(np.int64)
     counts = np.zeros(n_real, np.int64)
-    _count_neighbours(Xall, n_real, order, start, lo, float(radius), ncell, float(radius), counts)
     indptr = np.zeros(n_real + 1, np.int64)
+    args = (Xall, n_real, order, start, lo, float(radius), ncell, float(radius))
+    _neighbour_pass(*args, False, counts, indptr, np.empty(0, np.int64))
     np.cumsum(counts, out=indptr[1:])
     nbr = np.empty(indptr[-1], np.int64)
-    _fill_neighbours(Xall, n_real, order, start, lo, float(radius), ncell, float(radius), indptr, nbr)
+    _neighbour_pass(*args, True, counts, indptr, nbr)
     return indptr, nbr
 
 
