@@ -23,16 +23,23 @@ from solver.presets import material_from, material_parameters, scene_options, st
 from solver.reference import box_particles
 from solver.scene import RigidWall, Scene, Symmetry
 
-PARAMETERS = standard_parameters(
-    resolution=4, resolution_help="particles across the bar radius R0 (R0 / dx)", t_end=80e-6,
-    frames=21, resolution_lo=2, resolution_hi=40, angular_projection=False, limiter=False,
-) + material_parameters(model="hencky_von_mises", density=8930.0, youngs_modulus=117e9,
-                        poisson_ratio=0.35, yield_stress=0.4e9, hardening_modulus=0.1e9) + [
-    Param("impact_velocity", 227.0, "float", "m s-1", "initial speed towards the wall",
-          lo=0.0, hi=2000.0),
-    Param("length", 32.4e-3, "float", "m", "bar length L0", lo=1e-3, hi=1.0),
-    Param("radius", 3.2e-3, "float", "m", "bar radius R0", lo=1e-4, hi=0.1),
-]
+
+def bar_parameters(**material):
+    """The Taylor-bar parameters with the given material defaults (shared by the variants)."""
+    return standard_parameters(
+        resolution=4, resolution_help="particles across the bar radius R0 (R0 / dx)",
+        t_end=80e-6, frames=21, resolution_lo=2, resolution_hi=40, angular_projection=False,
+        limiter=False,
+    ) + material_parameters(model="hencky_von_mises", **material) + [
+        Param("impact_velocity", 227.0, "float", "m s-1", "initial speed towards the wall",
+              lo=0.0, hi=2000.0),
+        Param("length", 32.4e-3, "float", "m", "bar length L0", lo=1e-3, hi=1.0),
+        Param("radius", 3.2e-3, "float", "m", "bar radius R0", lo=1e-4, hi=0.1),
+    ]
+
+
+PARAMETERS = bar_parameters(density=8930.0, youngs_modulus=117e9, poisson_ratio=0.35,
+                            yield_stress=0.4e9, hardening_modulus=0.1e9)
 
 
 def build(P):

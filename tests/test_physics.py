@@ -23,7 +23,7 @@ from solver import observers as O
 from solver.materials import first_piola_py, make_material, wave_speeds
 from solver.reference import box_particles
 from solver.scene import Scene, SkewSymmetry, Stabilisation, Symmetry, Traction, Velocity
-from solver.simulation import Callback, NumericalFailure, Simulation
+from solver.simulation import Callback, Simulation
 
 RUBBER = dict(density=1100.0, youngs_modulus=17e6, poisson_ratio=0.45)
 LE = make_material("linear_elastic", **RUBBER)
