@@ -16,6 +16,8 @@ Per particle: `cauchy_stress` (N,3,3), `pressure`, `von_mises` (both at once, fu
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 from numba import njit, prange
 
@@ -181,6 +183,144 @@ GLOBAL = {
 }
 
 
+# ----------------------------------------------------------------------------- fracture
+def fracture_dissipation(sim) -> float:
+    """Energy dissipated at crack insertions (J, J m-1 in 2-D); 0 without fracture."""
+    return float(sim.fracture_dissipation) if getattr(sim, "fracture", None) is not None else 0.0
+
+
+def crack_length(sim) -> float:
+    """Crack length (2-D, m) or area (3-D, m²): cracked particles × ``Δx^(d−1)``.
+
+    The same measure the insertion charges ``G_f`` against, so
+    ``fracture_dissipation / (G_f · crack_length)`` is the share of the fracture energy paid
+    at insertion (1 when every release covered ``G_f``). Pre-cracks are not counted.
+    """
+    return float(np.count_nonzero(sim.crack)) * sim.ref.dx ** (sim.dim - 1)
+
+
+def crack_origin(sim) -> np.ndarray:
+    """Reference point crack-tip distances are measured from: ``Fracture.origin``, else the
+    end of the first pre-crack, else the first cracked particle (else the body's centre)."""
+    fr = sim.fracture
+    if fr.origin is not None:
+        o = np.zeros(3)
+        o[: len(fr.origin)] = fr.origin
+        return o
+    if fr.precracks:
+        o = np.zeros(3)
+        o[:2] = np.asarray(fr.precracks[0][1], float)[:2]
+        return o
+    c = np.nonzero(sim.crack)[0]
+    if c.size:
+        first = c[np.nanargmin(sim.crack_time[c])]
+        return sim.X[first].copy()
+    return sim.X.mean(axis=0)
+
+
+def crack_tip(sim):
+    """``(X_tip (3,), distance)``: the cracked particle farthest from `crack_origin` that is
+    connected to it through the main crack (`main_crack`); the origin and 0 when none."""
+    o = crack_origin(sim)
+    idx = main_crack(sim)
+    if idx.size == 0:
+        return o, 0.0
+    d = np.linalg.norm(sim.X[idx] - o, axis=1)
+    k = int(np.argmax(d))
+    return sim.X[idx[k]].copy(), float(d[k])
+
+
+def _clusters(P, link):
+    """Single-link clusters of points ``P`` (n, 3) with link length ``link``: labels (n,)."""
+    n = P.shape[0]
+    lab = -np.ones(n, np.int64)
+    cur = 0
+    for s in range(n):
+        if lab[s] >= 0:
+            continue
+        lab[s] = cur
+        stack = [s]
+        while stack:
+            i = stack.pop()
+            near = np.nonzero((lab < 0) & (np.sum((P - P[i]) ** 2, axis=1) <= link * link))[0]
+            lab[near] = cur
+            stack.extend(near.tolist())
+        cur += 1
+    return lab
+
+
+def main_crack(sim) -> np.ndarray:
+    """Indices of the cracked particles connected (links ≤ 2.5 Δx) to the one nearest the
+    crack origin, within ``3 Δx`` of it; empty if no crack has started there."""
+    c = np.nonzero(sim.crack)[0]
+    if c.size == 0:
+        return c
+    o = crack_origin(sim)
+    P = sim.X[c]
+    lab = _clusters(P, 2.5 * sim.ref.dx)
+    d = np.linalg.norm(P - o, axis=1)
+    k = int(np.argmin(d))
+    if d[k] > 3.0 * sim.ref.dx:
+        return c[:0]
+    return c[lab == lab[k]]
+
+
+def crack_branches(sim) -> int:
+    """Number of arms of the main crack: the most separate groups (links ≤ 2.5 Δx) found on
+    any ring ``r ± Δx`` around the origin beyond ``r = 6 Δx``. 1: a single crack; ≥ 2:
+    branched (the first frame with 2 gives the branching time)."""
+    idx = main_crack(sim)
+    if idx.size == 0:
+        return 0
+    dx = sim.ref.dx
+    o = crack_origin(sim)
+    P = sim.X[idx]
+    r = np.linalg.norm(P - o, axis=1)
+    best = 1
+    for rr in np.arange(6.0 * dx, r.max() + dx, dx):
+        ring = np.abs(r - rr) <= dx
+        if np.count_nonzero(ring) < 2:
+            continue
+        best = max(best, int(_clusters(P[ring], 2.5 * dx).max()) + 1)
+    return best
+
+
+def crack_angle(sim, r_min, r_max) -> float:
+    """Angle (degrees) between ``Fracture.reference_direction`` and the mean direction from
+    the origin to the main crack's particles at distances ``r_min .. r_max`` (m); nan if
+    none. Kalthoff–Winkler: about 70° from the notch line."""
+    idx = main_crack(sim)
+    o = crack_origin(sim)
+    if idx.size == 0:
+        return math.nan
+    d = sim.X[idx] - o
+    r = np.linalg.norm(d, axis=1)
+    sel = (r >= r_min) & (r <= r_max)
+    if not sel.any():
+        return math.nan
+    m = (d[sel] / r[sel, None]).mean(axis=0)
+    ref = np.zeros(3)
+    rd = sim.fracture.reference_direction
+    ref[: len(rd)] = rd
+    ref /= np.linalg.norm(ref)
+    c = float(np.dot(m, ref) / np.linalg.norm(m))
+    return math.degrees(math.acos(max(-1.0, min(1.0, c))))
+
+
+def tip_speed(times, distances, window=5):
+    """Crack-tip speed (m s-1) per frame: least-squares slope of the tip distance over
+    ``window`` frames centred on each (fewer at the ends); nan before the crack moves."""
+    t = np.asarray(times, float)
+    d = np.asarray(distances, float)
+    out = np.full(t.shape, np.nan)
+    h = window // 2
+    for i in range(len(t)):
+        lo, hi = max(0, i - h), min(len(t), i + h + 1)
+        if hi - lo >= 2 and d[hi - 1] > 0:
+            out[i] = np.polyfit(t[lo:hi], d[lo:hi], 1)[0]
+    return out
+
+
 def frame(sim, fields=None) -> dict:
     """Everything the result set stores for one frame, as a dict of arrays/scalars."""
     sigma = cauchy_stress(sim)
@@ -207,6 +347,14 @@ def frame(sim, fields=None) -> dict:
     if sim.plastic:
         out["plastic_strain"] = plastic_strain(sim)
         out["plastic_work"] = plastic_work(sim)
+    if getattr(sim, "fracture", None) is not None:
+        tip, dist = crack_tip(sim)
+        out["crack"] = sim.crack.copy()
+        out["crack_length"] = crack_length(sim)
+        out["fracture_dissipation"] = fracture_dissipation(sim)
+        out["crack_tip"] = tip
+        out["crack_tip_distance"] = dist
+        out["crack_branches"] = crack_branches(sim)
     if fields is not None:
         out = {k: v for k, v in out.items() if k in fields or k in ("time", "step", "dt")}
     return out

@@ -162,6 +162,63 @@ class Stabilisation:
 
 
 @dataclass
+class PrescribedCrack:
+    """A crack driven open along a line at a chosen speed (the slides' transonic and
+    intersonic teaching case): particles within ``dx/2`` of the segment from ``start``
+    along ``direction`` (length ``length``) are cracked, with reference crack normal
+    ``normal``, when the front ``start + V (t − t_start) direction`` passes them. No
+    stress criterion is used for them; the jump conditions are.
+    """
+
+    start: Sequence[float]
+    direction: Sequence[float]
+    speed: float
+    length: float
+    normal: Sequence[float]
+    t_start: float = 0.0
+
+
+@dataclass
+class Fracture:
+    """Dynamic fracture by crack insertion (method.md §7; `solver.fracture`).
+
+    A particle cracks when its maximum principal Cauchy stress reaches the strength
+    ``sigma_max`` and, with ``fracture_energy`` ``G_f > 0``, the energy-release estimate
+    ``G ≈ π (Δx/2) σ1² / E'`` of a crack tip resolved by one particle reaches ``G_f`` (so
+    the critical tip stress grows like ``Δx^-1/2``, as the singular field does, and
+    propagation does not hinge on the spacing). At insertion ``G_f`` times the particle's
+    share of crack area (``Δx^(d-1)``) is dissipated; the rest of the released strain
+    energy becomes the face's velocity jump. ``sigma_max`` and ``fracture_energy`` may be
+    edited while a run is paused between two steps.
+
+    Parameters
+    ----------
+    sigma_max : strength, Pa (``inf``: no stress-driven insertion, e.g. a prescribed crack).
+    fracture_energy : ``G_f`` (J m-2); 0 = strength criterion only.
+    precracks : 2-D segments ``((x0, y0), (x1, y1))`` (m): pairs crossing them are cut at
+        the start (notches and initial cracks); no particle is flagged for them.
+    region : where insertion is allowed (default: every particle without a prescribed
+        velocity).
+    origin : reference point (m) the crack-tip observers measure from (a notch tip);
+        default the first precrack's end.
+    reference_direction : direction (reference) crack angles are measured from.
+    prescribed : an optional `PrescribedCrack`.
+    face_extent : half-size, in ``Δx``, of the square (cube) of the crack plane a particle's
+        crack covers; 0.75 makes neighbouring crack faces overlap so no pair bridges a gap.
+    """
+
+    sigma_max: float
+    fracture_energy: float = 0.0
+    precracks: Sequence = ()
+    region: Region | None = None
+    origin: Sequence[float] | None = None
+    reference_direction: Sequence[float] = (1.0, 0.0, 0.0)
+    prescribed: PrescribedCrack | None = None
+    face_extent: float = 0.75
+    name: str = "fracture"
+
+
+@dataclass
 class Scene:
     """Everything needed to build a simulation.
 
@@ -180,6 +237,8 @@ class Scene:
     initial_F : optional callable ``X -> (N,3,3)`` overriding that.
     body : (N,) int body index, default 0.
     probes : name -> callable(sim) -> float, scalar series a preset wants recorded.
+    fracture : optional `Fracture`; absent, the scene carries no crack state and pays
+        nothing for it.
     """
 
     X: np.ndarray
@@ -199,6 +258,7 @@ class Scene:
     body: np.ndarray | None = None
     probes: dict = field(default_factory=dict)
     name: str = "scene"
+    fracture: Fracture | None = None
 
 
 def region_all(X):

@@ -21,6 +21,17 @@ import numpy as np
 from numba import njit, prange
 
 from solver import materials as M
+from solver.fracture import (
+    critical_stress,
+    cut_by_segment,
+    insert_cracks,
+    mate_slots,
+    principal_pass,
+    rebuild_all_pairs,
+    rebuild_local,
+    select_local_maxima,
+    slot_owners,
+)
 from solver.materials.plasticity import plastic_commit
 from solver.reference import MirrorPlane, build_reference
 from solver.rhs import (
@@ -177,6 +188,10 @@ class Simulation:
         ref = self.ref
         N = ref.n
         self.n = N
+        # fracture: notches and pre-cracks cut pairs before anything reads the pair vectors
+        self.fracture = scene.fracture
+        if self.fracture is not None:
+            self._setup_fracture()
         self.body = np.zeros(N, np.int64) if scene.body is None else np.asarray(scene.body, np.int64)
         self.mass = mat.rho * ref.volume
         # ---- state layout: only the fields the material reads
@@ -391,6 +406,167 @@ class Simulation:
             bad("X", X.shape, "an (N, 3) array with N >= 2")
         if not np.all(np.isfinite(X)):
             bad("X", "non-finite", "finite positions")
+
+    # ------------------------------------------------------------------ fracture
+    def _setup_fracture(self):
+        """Crack state (flags, normals, insertion times, cut-pair mask) and the pre-cracks."""
+        fr = self.fracture
+        ref = self.ref
+        mat = self.material
+        N = ref.n
+
+        def bad(name, value, allowed):
+            raise SceneError(f"parameter '{name}': value {value!r} is not allowed; allowed: {allowed}")
+
+        if M.is_plastic(mat):
+            bad("fracture", "with " + type(mat).__name__, "an elastic material (fracture with "
+                "plasticity is not implemented)")
+        if not (fr.sigma_max > 0) or math.isnan(fr.sigma_max):
+            bad("fracture.sigma_max", fr.sigma_max, "value > 0 (inf: no stress-driven cracks)")
+        if not (math.isfinite(fr.fracture_energy) and fr.fracture_energy >= 0):
+            bad("fracture.fracture_energy", fr.fracture_energy, "finite value >= 0")
+        if not (0.5 <= fr.face_extent <= 1.0):
+            bad("fracture.face_extent", fr.face_extent, "0.5 <= value <= 1.0")
+        if fr.precracks and self.dim != 2:
+            bad("fracture.precracks", "in 3-D", "segments in 2-D scenes only")
+        mu = M.shear_modulus(mat)
+        K = M.bulk_modulus(mat)
+        nu = (3 * K - 2 * mu) / (2 * (3 * K + mu))
+        #: E' = E / (1 − ν²) = 2μ / (1 − ν) (plane strain; a 3-D crack front is locally so)
+        self.E_prime = 2 * mu / (1 - nu)
+        self.poisson_ratio = nu
+        self.crack = np.zeros(N, np.int8)
+        self.crack_normal = np.zeros((N, 3))
+        self.crack_time = np.full(N, np.nan)
+        self.cut = np.zeros(ref.n_pairs, np.int8)
+        self._mate = mate_slots(ref.indptr, ref.nbr, N)
+        self._owner = slot_owners(ref.indptr)
+        self.fracture_energies = np.zeros(3)  # released, dissipated, kinetic (J or J m-1)
+        self.fracture_log = []  # (step, t, particles inserted, pairs cut, slots rebuilt)
+        allowed = np.ones(N, bool) if fr.region is None else np.asarray(fr.region(ref.X), bool)
+        self._crack_allowed = allowed
+        if self.dim == 2:
+            self.crack_normal[:, 2] = 0.0
+        affected = np.zeros(N, bool)
+        for seg in fr.precracks:
+            p0 = np.asarray(seg[0], float)[:2]
+            p1 = np.asarray(seg[1], float)[:2]
+            if not (np.all(np.isfinite(p0)) and np.all(np.isfinite(p1))) or np.allclose(p0, p1):
+                bad("fracture.precracks", [list(p0), list(p1)], "two distinct finite points")
+            cut_by_segment(p0, p1, ref.Xall, ref.indptr, ref.nbr, N, self._mate, self._owner,
+                           self.cut, affected)
+        if affected.any():
+            self._rebuild(affected)
+        self.precut_pairs = int(self.cut.sum())
+        # prescribed-speed crack: the particles on its line and their arrival times
+        self._path = None
+        pc = fr.prescribed
+        if pc is not None:
+            d = np.asarray(pc.direction, float)
+            d = d / np.linalg.norm(d)
+            nX = np.asarray(pc.normal, float)
+            nX = nX / np.linalg.norm(nX)
+            rel = ref.X - np.asarray(pc.start, float)[None, :]
+            s_along = rel @ d
+            off = np.linalg.norm(rel - s_along[:, None] * d[None, :], axis=1)
+            on = (off <= 0.5 * ref.dx + 1e-9 * ref.dx) & (s_along >= -0.5 * ref.dx) & (s_along <= pc.length)
+            if not (pc.speed > 0 and math.isfinite(pc.speed)):
+                bad("fracture.prescribed.speed", pc.speed, "finite value > 0")
+            idx = np.nonzero(on)[0]
+            # one row of the line: the side the normal points away from keeps the faces
+            arrival = pc.t_start + np.maximum(s_along[idx], 0.0) / pc.speed
+            self._path = (idx, arrival, nX)
+
+    def _rebuild(self, affected):
+        ref = self.ref
+        N = ref.n
+        rebuild_local(affected, ref.Xall, ref.vol_all, ref.indptr, ref.nbr, self._mate, self.cut,
+                      ref.h, self.dim, N, ref.L, ref.Xab, ref.Xba, ref.A)
+        n_slots = int(np.sum(np.diff(ref.indptr)[affected]))
+        src = ref.ghost_src
+        if src.shape[0] and affected[src].any():
+            # a ghost's stencil mirrors its source's: refresh them and every pair vector
+            T = ref.ghost_T
+            ref.L[N:] = np.einsum("gij,gjk,glk->gil", T, ref.L[src], T)
+            rebuild_all_pairs(ref.Xall, ref.vol_all, ref.L, ref.indptr, ref.nbr, self.cut, ref.h,
+                              self.dim, ref.Xab, ref.Xba, ref.A)
+            n_slots = ref.n_pairs
+        return n_slots
+
+    @property
+    def crack_threshold(self):
+        """Critical principal stress ``max(σ_max, sqrt(E' G_f / (π Δx)))`` (Pa) in use now."""
+        fr = self.fracture
+        return critical_stress(fr.sigma_max, fr.fracture_energy, self.E_prime, self.ref.dx)
+
+    def insert_cracks_at(self, indices, normals, forced=False, affected=None):
+        """Insert cracks at particles ``indices`` now (jump state, velocity jump, pair cuts).
+
+        ``normals`` (N,3): spatial principal directions (the reference normal is ``Fᵀn``
+        normalised) or, with ``forced``, the reference crack normals themselves. Without
+        ``affected`` the corrections are rebuilt at once; with it (a (N,) bool array) the
+        caller rebuilds. Returns the number of pairs cut.
+        """
+        fr = self.fracture
+        ref = self.ref
+        N = self.n
+        idx = np.asarray(indices, np.int64)
+        own = affected is None
+        if own:
+            affected = np.zeros(N, bool)
+        ncut = insert_cracks(self.material, idx, np.ascontiguousarray(normals, float), bool(forced),
+                             self.F, self._views.get("H", self._dummy3x3),
+                             self._views.get("J", self._dummy1), self.p, self.carry_H, self.carry_J,
+                             ref.Xall, ref.volume, ref.indptr, ref.nbr, self._mate, self._owner,
+                             self.cut, self.dim, ref.dx, fr.face_extent * ref.dx,
+                             float(fr.fracture_energy), self.material.rho, self.crack,
+                             self.crack_normal, affected, self.fracture_energies)
+        self.crack_time[idx] = self.t
+        if own and idx.size:
+            n_slots = self._rebuild(affected)
+            self.fracture_log.append((self.step_count, self.t, int(idx.size), int(ncut), n_slots))
+            self._scan_cache = None
+        return ncut
+
+    def _fracture_step(self):
+        """Insert the cracks this step calls for (`solver.fracture`), then rebuild locally."""
+        N = self.n
+        affected = np.zeros(N, bool)
+        inserted = 0
+        ncut = 0
+        if self._path is not None:
+            idx, arrival, nX = self._path
+            due = idx[(arrival <= self.t * (1 + 1e-12)) & (self.crack[idx] == 0)]
+            if due.size:
+                normals = np.zeros((N, 3))
+                normals[due] = nX
+                ncut += self.insert_cracks_at(due, normals, True, affected)
+                inserted += due.size
+        thr = self.crack_threshold
+        if math.isfinite(thr):
+            ref = self.ref
+            H = self._views.get("H", self._dummy3x3)
+            J = self._views.get("J", self._dummy1)
+            eligible = (self.crack == 0) & self._crack_allowed & self.free
+            sig1 = np.empty(N)
+            nrm = np.zeros((N, 3))
+            principal_pass(self.material, isinstance(self.material, M.LinearElastic), self.dim,
+                           self.F, H, J, self.carry_H, self.carry_J, eligible, sig1, nrm)
+            cand = np.nonzero(sig1 >= thr)[0]
+            if cand.size:
+                order = cand[np.argsort(-sig1[cand], kind="stable")].astype(np.int64)
+                acc = select_local_maxima(order, ref.indptr, ref.nbr, N, np.zeros(N, bool))
+                ncut += self.insert_cracks_at(acc, nrm, False, affected)
+                inserted += acc.size
+        if inserted:
+            n_slots = self._rebuild(affected)
+            self.fracture_log.append((self.step_count, self.t, inserted, ncut, n_slots))
+            self._scan_cache = None
+
+    @property
+    def fracture_dissipation(self):
+        """Energy dissipated at crack insertions so far (J, J m-1 in 2-D)."""
+        return 0.0 if self.fracture is None else float(self.fracture_energies[1])
 
     # ------------------------------------------------------------------ boundary conditions
     def _traction_weights(self, bc):
@@ -648,6 +824,8 @@ class Simulation:
         self.step_count += 1
         self.dt = dt
         self.external_work += work
+        if self.fracture is not None:
+            self._fracture_step()
         self.wall_time += _time.perf_counter() - t0
         self.check()
         return dt

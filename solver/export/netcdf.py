@@ -73,6 +73,16 @@ FIELDS: dict[str, tuple[str, str, str, str, str, bool]] = {
                          "ballistic energy, kinetic plus strain energy", True),
     "external_work": ("scalar", "f8", "J", "J m-1", "work of external forces", True),
     "plastic_work": ("scalar", "f8", "J", "J m-1", "plastic work (only with plasticity)", True),
+    "fracture_dissipation": ("scalar", "f8", "J", "J m-1",
+                             "energy dissipated at crack insertions (only with fracture)", True),
+    "crack_length": ("scalar", "f8", "m2", "m", "crack length (area in 3-D): cracked particles "
+                     "times dx^(dim-1) (only with fracture)", False),
+    "crack_tip": ("component", "f8", "m", "m", "reference position of the crack tip, the "
+                  "cracked particle farthest from the crack origin (only with fracture)", False),
+    "crack_tip_distance": ("scalar", "f8", "m", "m", "distance of the crack tip from the crack "
+                           "origin (only with fracture)", False),
+    "crack_branches": ("scalar", "i8", "1", "1", "number of crack arms of the main crack "
+                       "(2 or more: branched; only with fracture)", False),
     "linear_momentum": ("component", "f8", "kg m s-1", "kg m s-1", "linear momentum", True),
     "angular_momentum": ("axis", "f8", "kg m2 s-1", "kg m2 s-1",
                          "angular momentum about the origin", True),

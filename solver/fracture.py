@@ -1,0 +1,586 @@
+"""Dynamic fracture by crack insertion with jump conditions (method.md §7, slides 27–28).
+
+What happens when a particle ``a`` cracks (`insert_cracks`, once per step, after the RK2
+update):
+
+1. **Criterion.** The maximum principal Cauchy stress ``σ1`` with direction ``n`` (in 2-D
+   the in-plane pair) reaches the threshold ``σ_c = max(σ_max, σ_G)``, where
+   ``σ_G = sqrt(E' G_f / (π Δx))`` is the tip stress at which the near-tip field
+   ``σ = K / sqrt(2π r)`` sampled at ``r = Δx/2`` gives an energy release rate
+   ``G = K²/E' = G_f`` (``E' = E/(1−ν²)``, plane strain or 3-D). With ``G_f = 0`` it is the
+   plain strength criterion. Of several over-stressed particles within one neighbourhood
+   only the most stressed cracks in a step (a local-maximum rule; the tip advances, it does
+   not smear).
+2. **Crack plane.** Normal ``N_X ∝ Fᵀ n`` (the principal direction pulled back to the
+   reference configuration, Nanson's formula), through ``X_a``.
+3. **Jump state.** ``F_a⁺ = F_a − β ⊗ N_X`` with ``β`` solved (Newton, finite-difference
+   Jacobian; one step for linear elasticity) from the traction-free condition
+   ``P(F_a⁺) N_X = 0``; ``H⁺ = cof F⁺`` and ``J⁺ = det F⁺`` when the material carries them.
+   The released strain energy ``Ω_a (W(F_a) − W(F_a⁺))`` pays the fracture energy
+   ``G_f Δx^(d−1)`` (dissipated, counted in ``fracture_dissipation``); what is left becomes a
+   velocity jump ``Δv n_a`` with ``½ ρ0 Ω_a (|v + Δv n_a|² − |v|²)`` equal to it, directed away
+   from the opening (``n_a ∝ cof(F⁺) N_X``). When the release is smaller than
+   ``G_f Δx^(d−1)`` all of it is dissipated and ``Δv = 0``.
+4. **Connectivity.** ``a`` stays with the side of the plane where it has more intact
+   neighbours (particles on the plane count with it); a pair ``(b, c)`` is cut when its
+   endpoints lie on opposite sides and its segment crosses the plane inside the square
+   (cube) of half-size ``face_extent · Δx`` around ``X_a``. Cut pairs get zero pair
+   vectors, so every stage kernel skips them without a branch (a scene without fracture
+   runs exactly the same kernels). The correction matrices ``L`` of the particles that lost
+   a pair, their pair vectors (and the mates' that use them), and the boundary area
+   vectors of their neighbourhoods are rebuilt; nothing else is touched.
+
+Mirror ghosts: pairs to ghosts are cut like any other, but a ghost's own stencil is its
+source's mirror image; a crack reaching a mirror plane is not mirrored (the presets keep
+cracks away from their symmetry planes).
+
+Energy: every insertion lowers the ballistic energy by exactly the dissipated share
+(tests/test_fracture.py); the global balance is ``B + D_frac + D_num = B0 + W_ext`` with
+``D_num ≥ 0`` the upwind dissipation.
+"""
+
+from __future__ import annotations
+
+import math
+import warnings
+
+import numpy as np
+from numba import njit, prange
+from numba.core.errors import NumbaIRAssumptionWarning
+
+from solver.kernels import wendland_c2_dr
+from solver.materials import first_piola, strain_energy
+from solver.materials.plasticity import jacobi_eig3
+from solver.tensor import cofactor3, det3
+
+# numba's pedantic SSA check warns (harmlessly) about the inlined linear-elastic energy
+# overload when it is compiled into these kernels; keep the run output clean.
+warnings.filterwarnings("ignore", category=NumbaIRAssumptionWarning)
+
+
+# ----------------------------------------------------------------------------- wave speeds
+def rayleigh_speed(cp: float, cs: float) -> float:
+    """Rayleigh wave speed (m s-1) from the exact Rayleigh equation.
+
+    ``(2 − ξ²)² = 4 sqrt(1 − ξ²) sqrt(1 − ξ² c_s²/c_p²)``, ``ξ = c_R/c_s`` in (0, 1), solved by
+    bisection. Pass the plane-strain ``c_p = sqrt((λ+2μ)/ρ)`` for plane strain, or the
+    plane-stress ``c_p = sqrt(E / (ρ (1−ν²)))`` for plane stress.
+    """
+    k2 = (cs / cp) ** 2
+
+    def f(x):
+        x2 = x * x
+        return (2.0 - x2) ** 2 - 4.0 * math.sqrt(1.0 - x2) * math.sqrt(1.0 - x2 * k2)
+
+    # f ≈ −2(1 − k2) ξ² < 0 near 0 and f(1) = 1 > 0: one root in (0, 1); bracket, then bisect
+    xs = np.linspace(0.01, 1.0 - 1e-12, 2001)
+    vals = np.array([f(x) for x in xs])
+    idx = np.nonzero(np.sign(vals[:-1]) != np.sign(vals[1:]))[0]
+    if len(idx) == 0:
+        raise ValueError(f"no Rayleigh root for c_s/c_p = {cs / cp}")
+    lo, hi = xs[idx[-1]], xs[idx[-1] + 1]
+    flo = f(lo)
+    for _ in range(200):
+        mid = 0.5 * (lo + hi)
+        fm = f(mid)
+        if (fm > 0) == (flo > 0):
+            lo, flo = mid, fm
+        else:
+            hi = mid
+    return 0.5 * (lo + hi) * cs
+
+
+def plane_wave_speeds(E: float, nu: float, rho: float, plane: str = "strain"):
+    """``(c_p, c_s, c_R)`` (m s-1) for plane strain (``plane='strain'``) or plane stress."""
+    mu = E / (2.0 * (1.0 + nu))
+    if plane == "strain":
+        lam = E * nu / ((1.0 + nu) * (1.0 - 2.0 * nu))
+        cp = math.sqrt((lam + 2.0 * mu) / rho)
+    elif plane == "stress":
+        cp = math.sqrt(E / (rho * (1.0 - nu * nu)))
+    else:
+        raise ValueError(f"plane: {plane!r}; allowed: 'strain', 'stress'")
+    cs = math.sqrt(mu / rho)
+    return cp, cs, rayleigh_speed(cp, cs)
+
+
+def critical_stress(sigma_max: float, G_f: float, E_prime: float, dx: float) -> float:
+    """``σ_c = max(σ_max, sqrt(E' G_f / (π Δx)))`` (Pa), see the module docstring."""
+    if G_f <= 0.0:
+        return float(sigma_max)
+    return max(float(sigma_max), math.sqrt(E_prime * G_f / (math.pi * dx)))
+
+
+# ----------------------------------------------------------------------------- pair bookkeeping
+@njit(nogil=True, cache=True)
+def mate_slots(indptr, nbr, n_real):
+    """``mate[k]``: the slot of pair ``(b, a)`` for slot ``k`` = ``(a, b)``; −1 for ghosts."""
+    M = nbr.shape[0]
+    mate = np.full(M, -1, np.int64)
+    for a in range(n_real):
+        for k in range(indptr[a], indptr[a + 1]):
+            b = nbr[k]
+            if b >= n_real:
+                continue
+            lo = indptr[b]
+            hi = indptr[b + 1]
+            while lo < hi:  # b's neighbours are sorted
+                mid = (lo + hi) // 2
+                if nbr[mid] < a:
+                    lo = mid + 1
+                else:
+                    hi = mid
+            if lo < indptr[b + 1] and nbr[lo] == a:
+                mate[k] = lo
+    return mate
+
+
+@njit(nogil=True, cache=True)
+def _cut_slot(k, mate, cut, n_real, owner_of, nbr, affected, n_aff):
+    if cut[k]:
+        return n_aff
+    cut[k] = 1
+    m = mate[k]
+    if m >= 0:
+        cut[m] = 1
+    a = owner_of[k]
+    b = nbr[k]
+    if not affected[a]:
+        affected[a] = True
+        n_aff += 1
+    if b < n_real and not affected[b]:
+        affected[b] = True
+        n_aff += 1
+    return n_aff
+
+
+@njit(nogil=True, cache=True)
+def slot_owners(indptr):
+    """Owner particle of every slot (M,) int64."""
+    n = indptr.shape[0] - 1
+    own = np.empty(indptr[n], np.int64)
+    for a in range(n):
+        for k in range(indptr[a], indptr[a + 1]):
+            own[k] = a
+    return own
+
+
+@njit(nogil=True, cache=True)
+def cut_by_plane(a, N, side, Xall, indptr, nbr, n_real, mate, owner_of, cut, half, dim, affected):
+    """Cut the pairs the crack plane of particle ``a`` crosses (module docstring, step 4).
+
+    Scans the slots of ``a`` and of its real neighbours: a crossing pair has an endpoint
+    within ``h + half·sqrt(d) < 2h`` of ``X_a``, which these lists hold.
+    Returns the number of particles newly marked in ``affected``.
+    """
+    tol = 1e-9 * half
+    n_aff = 0
+    xa0 = Xall[a, 0]
+    xa1 = Xall[a, 1]
+    xa2 = Xall[a, 2]
+    for q in range(indptr[a] - 1, indptr[a + 1]):
+        b = a if q < indptr[a] else nbr[q]
+        if b >= n_real:
+            continue
+        sb = side * (N[0] * (Xall[b, 0] - xa0) + N[1] * (Xall[b, 1] - xa1) + N[2] * (Xall[b, 2] - xa2))
+        for k in range(indptr[b], indptr[b + 1]):
+            if cut[k]:
+                continue
+            c = nbr[k]
+            sc = side * (N[0] * (Xall[c, 0] - xa0) + N[1] * (Xall[c, 1] - xa1) + N[2] * (Xall[c, 2] - xa2))
+            if (sb >= -tol) == (sc >= -tol):
+                continue  # same side (the plane itself counts with a's side)
+            den = sb - sc
+            t = sb / den if den != 0.0 else 0.0
+            if sb >= -tol and sb <= tol:
+                t = 0.0
+            if sc >= -tol and sc <= tol:
+                t = 1.0
+            inside = True
+            for i in range(dim):
+                y = Xall[b, i] + t * (Xall[c, i] - Xall[b, i])
+                if abs(y - Xall[a, i]) > half + tol:
+                    inside = False
+            if inside:
+                n_aff = _cut_slot(k, mate, cut, n_real, owner_of, nbr, affected, n_aff)
+    return n_aff
+
+
+@njit(nogil=True, cache=True)
+def cut_by_segment(p0, p1, Xall, indptr, nbr, n_real, mate, owner_of, cut, affected):
+    """2-D: cut every pair whose segment properly crosses the segment ``p0–p1`` (a notch or a
+    pre-crack). An endpoint exactly on the line counts with the side ``(p1−p0)×(X−p0) ≥ 0``."""
+    n_aff = 0
+    ex = p1[0] - p0[0]
+    ey = p1[1] - p0[1]
+    L2 = ex * ex + ey * ey
+    for a in range(n_real):
+        sa = ex * (Xall[a, 1] - p0[1]) - ey * (Xall[a, 0] - p0[0])
+        for k in range(indptr[a], indptr[a + 1]):
+            if cut[k]:
+                continue
+            b = nbr[k]
+            sb = ex * (Xall[b, 1] - p0[1]) - ey * (Xall[b, 0] - p0[0])
+            if (sa >= 0.0) == (sb >= 0.0):
+                continue
+            t = sa / (sa - sb)
+            y0 = Xall[a, 0] + t * (Xall[b, 0] - Xall[a, 0])
+            y1 = Xall[a, 1] + t * (Xall[b, 1] - Xall[a, 1])
+            s = ((y0 - p0[0]) * ex + (y1 - p0[1]) * ey) / L2
+            if s >= 0.0 and s <= 1.0:
+                n_aff = _cut_slot(k, mate, cut, n_real, owner_of, nbr, affected, n_aff)
+    return n_aff
+
+
+# ----------------------------------------------------------------------------- rebuild
+@njit(inline="always", nogil=True, cache=True)
+def _masked_L(a, Xall, vol, indptr, nbr, cut, h, dim, L):
+    m = np.zeros((3, 3))
+    for k in range(indptr[a], indptr[a + 1]):
+        if cut[k]:
+            continue
+        b = nbr[k]
+        d0 = Xall[b, 0] - Xall[a, 0]
+        d1 = Xall[b, 1] - Xall[a, 1]
+        d2 = Xall[b, 2] - Xall[a, 2]
+        r = np.sqrt(d0 * d0 + d1 * d1 + d2 * d2)
+        w = -vol[b] * wendland_c2_dr(r, h, dim) / r
+        g = (w * d0, w * d1, w * d2)
+        dd = (d0, d1, d2)
+        for i in range(3):
+            for j in range(3):
+                m[i, j] += g[i] * dd[j]
+    if dim == 2:
+        m[0, 2] = m[1, 2] = m[2, 0] = m[2, 1] = 0.0
+        m[2, 2] = 1.0
+    det = det3(m)
+    for i in range(3):
+        for j in range(3):
+            L[a, i, j] = 1.0 if i == j else 0.0
+    # a particle left with a degenerate stencil (a splinter) keeps the plain kernel gradient:
+    # the moment matrix of a full stencil is ≈ I (det ≈ 1), of a half stencil ≈ 0.5
+    if abs(det) > 1e-3:
+        c = np.empty((3, 3))
+        cofactor3(m, c)
+        for i in range(3):
+            for j in range(3):
+                L[a, i, j] = c[j, i] / det
+
+
+@njit(inline="always", nogil=True, cache=True)
+def _pair(a, k, Xall, vol, L, nbr, cut, h, dim, Xab, Xba):
+    if cut[k]:
+        for i in range(3):
+            Xab[k, i] = 0.0
+            Xba[k, i] = 0.0
+        return
+    b = nbr[k]
+    d0 = Xall[b, 0] - Xall[a, 0]
+    d1 = Xall[b, 1] - Xall[a, 1]
+    d2 = Xall[b, 2] - Xall[a, 2]
+    r = np.sqrt(d0 * d0 + d1 * d1 + d2 * d2)
+    w = vol[a] * vol[b] * wendland_c2_dr(r, h, dim) / r
+    g0 = -w * d0
+    g1 = -w * d1
+    g2 = -w * d2
+    for i in range(3):
+        Xab[k, i] = L[a, i, 0] * g0 + L[a, i, 1] * g1 + L[a, i, 2] * g2
+        Xba[k, i] = -(L[b, i, 0] * g0 + L[b, i, 1] * g1 + L[b, i, 2] * g2)
+
+
+@njit(inline="always", nogil=True, cache=True)
+def _area(a, indptr, Xab, Xba, A):
+    s0 = s1 = s2 = 0.0
+    for k in range(indptr[a], indptr[a + 1]):
+        s0 += Xab[k, 0] - Xba[k, 0]
+        s1 += Xab[k, 1] - Xba[k, 1]
+        s2 += Xab[k, 2] - Xba[k, 2]
+    A[a, 0] = -s0
+    A[a, 1] = -s1
+    A[a, 2] = -s2
+
+
+@njit(nogil=True, cache=True)
+def rebuild_local(affected, Xall, vol, indptr, nbr, mate, cut, h, dim, n_real, L, Xab, Xba, A):
+    """Rebuild ``L`` of the ``affected`` particles, every pair vector that reads one of them,
+    and the area vectors of their neighbourhoods. Returns the number of slots rewritten."""
+    n_slots = 0
+    for a in range(n_real):
+        if affected[a]:
+            _masked_L(a, Xall, vol, indptr, nbr, cut, h, dim, L)
+    for a in range(n_real):
+        if affected[a]:
+            for k in range(indptr[a], indptr[a + 1]):
+                _pair(a, k, Xall, vol, L, nbr, cut, h, dim, Xab, Xba)
+                n_slots += 1
+                m = mate[k]
+                if m >= 0:
+                    _pair(nbr[k], m, Xall, vol, L, nbr, cut, h, dim, Xab, Xba)
+                    n_slots += 1
+    for a in range(n_real):
+        if affected[a]:
+            _area(a, indptr, Xab, Xba, A)
+            for k in range(indptr[a], indptr[a + 1]):
+                b = nbr[k]
+                if b < n_real:
+                    _area(b, indptr, Xab, Xba, A)
+    return n_slots
+
+
+@njit(parallel=True, nogil=True, cache=True)
+def rebuild_all_pairs(Xall, vol, L, indptr, nbr, cut, h, dim, Xab, Xba, A):
+    """Every pair vector and area vector from ``L`` and the cut mask (ghost ``L`` changed)."""
+    n = indptr.shape[0] - 1
+    for a in prange(n):
+        for k in range(indptr[a], indptr[a + 1]):
+            _pair(a, k, Xall, vol, L, nbr, cut, h, dim, Xab, Xba)
+    for a in prange(n):
+        _area(a, indptr, Xab, Xba, A)
+
+
+# ----------------------------------------------------------------------------- criterion
+@njit(inline="always", nogil=True, cache=True)
+def _cauchy(mat, small, F, H, J, P, s):
+    first_piola(mat, F, H, J, P)
+    if small:
+        for i in range(3):
+            for j in range(3):
+                s[i, j] = 0.5 * (P[i, j] + P[j, i])
+    else:
+        Jd = det3(F)
+        for i in range(3):
+            for j in range(3):
+                acc = 0.0
+                for k in range(3):
+                    acc += P[i, k] * F[j, k]
+                s[i, j] = acc / Jd
+        for i in range(3):
+            for j in range(i + 1, 3):
+                m = 0.5 * (s[i, j] + s[j, i])
+                s[i, j] = m
+                s[j, i] = m
+
+
+@njit(parallel=True, nogil=True, cache=True)
+def principal_pass(mat, small, dim, F, H, J, carry_H, carry_J, eligible, sig1, nrm):
+    """Largest principal Cauchy stress ``sig1 (N,)`` and its direction ``nrm (N,3)`` of the
+    eligible particles (others get ``−inf``); 2-D: the in-plane pair only."""
+    n = F.shape[0]
+    for a in prange(n):
+        if not eligible[a]:
+            sig1[a] = -np.inf
+            continue
+        P = np.empty((3, 3))
+        s = np.empty((3, 3))
+        Hc = np.empty((3, 3))
+        Fa = F[a]
+        if carry_H:
+            Ha = H[a]
+        else:
+            cofactor3(Fa, Hc)
+            Ha = Hc
+        Ja = J[a] if carry_J else det3(Fa)
+        _cauchy(mat, small, Fa, Ha, Ja, P, s)
+        if dim == 2:
+            m = 0.5 * (s[0, 0] + s[1, 1])
+            d = 0.5 * (s[0, 0] - s[1, 1])
+            r = np.sqrt(d * d + s[0, 1] * s[0, 1])
+            sig1[a] = m + r
+            # eigenvector of the larger eigenvalue
+            if r <= 1e-300:
+                nrm[a, 0] = 0.0
+                nrm[a, 1] = 1.0
+            else:
+                th = 0.5 * np.arctan2(s[0, 1], d)
+                nrm[a, 0] = np.cos(th)
+                nrm[a, 1] = np.sin(th)
+            nrm[a, 2] = 0.0
+        else:
+            w = np.empty(3)
+            V = np.empty((3, 3))
+            jacobi_eig3(s, w, V)
+            i1 = 0
+            for i in range(1, 3):
+                if w[i] > w[i1]:
+                    i1 = i
+            sig1[a] = w[i1]
+            for i in range(3):
+                nrm[a, i] = V[i, i1]
+
+
+@njit(nogil=True, cache=True)
+def select_local_maxima(order, indptr, nbr, n_real, blocked):
+    """Greedy local maxima: walk ``order`` (most stressed first), accept a particle unless a
+    neighbour was accepted before it this step. Returns the accepted indices."""
+    out = np.empty(order.shape[0], np.int64)
+    m = 0
+    for a in order:
+        if blocked[a]:
+            continue
+        out[m] = a
+        m += 1
+        blocked[a] = True
+        for k in range(indptr[a], indptr[a + 1]):
+            b = nbr[k]
+            if b < n_real:
+                blocked[b] = True
+    return out[:m]
+
+
+# ----------------------------------------------------------------------------- jump state
+@njit(inline="always", nogil=True, cache=True)
+def _face_traction(mat, F, beta, N, Fp, Hp, P, t):
+    for i in range(3):
+        for j in range(3):
+            Fp[i, j] = F[i, j] - beta[i] * N[j]
+    cofactor3(Fp, Hp)
+    first_piola(mat, Fp, Hp, det3(Fp), P)
+    for i in range(3):
+        t[i] = P[i, 0] * N[0] + P[i, 1] * N[1] + P[i, 2] * N[2]
+
+
+@njit(nogil=True, cache=True)
+def jump_state(mat, F, N, dim, Fp):
+    """Solve ``P(F − β⊗N) N = 0`` for ``β``; writes ``F⁺`` into ``Fp``; returns ``|P(F⁺)N|``
+    relative to ``|P(F)N|`` (Newton with a finite-difference Jacobian; 2-D: β_z = 0)."""
+    beta = np.zeros(3)
+    Hp = np.empty((3, 3))
+    P = np.empty((3, 3))
+    t0 = np.empty(3)
+    t1 = np.empty(3)
+    Jm = np.zeros((3, 3))
+    _face_traction(mat, F, beta, N, Fp, Hp, P, t0)
+    ref = np.sqrt(t0[0] ** 2 + t0[1] ** 2 + t0[2] ** 2) + 1e-300
+    nd = 2 if dim == 2 else 3
+    res = 1.0
+    for _it in range(40):
+        for j in range(nd):
+            eps = 1e-7 * (1.0 + abs(beta[j]))
+            beta[j] += eps
+            _face_traction(mat, F, beta, N, Fp, Hp, P, t1)
+            beta[j] -= eps
+            for i in range(nd):
+                Jm[i, j] = (t1[i] - t0[i]) / eps
+        # solve Jm d = -t0 (Cramer)
+        d = np.zeros(3)
+        if nd == 2:
+            det = Jm[0, 0] * Jm[1, 1] - Jm[0, 1] * Jm[1, 0]
+            d[0] = (-t0[0] * Jm[1, 1] + t0[1] * Jm[0, 1]) / det
+            d[1] = (-t0[1] * Jm[0, 0] + t0[0] * Jm[1, 0]) / det
+        else:
+            c = np.empty((3, 3))
+            cofactor3(Jm, c)
+            det = det3(Jm)
+            for i in range(3):
+                d[i] = -(c[0, i] * t0[0] + c[1, i] * t0[1] + c[2, i] * t0[2]) / det
+        for i in range(nd):
+            beta[i] += d[i]
+        _face_traction(mat, F, beta, N, Fp, Hp, P, t0)
+        res = np.sqrt(t0[0] ** 2 + t0[1] ** 2 + t0[2] ** 2) / ref
+        if res < 1e-13:
+            break
+    return res
+
+
+@njit(nogil=True, cache=True)
+def insert_cracks(mat, accepted, normals, forced, F, H, J, p, carry_H, carry_J, Xall, vol, indptr,
+                  nbr, mate, owner_of, cut, dim, dx, half, G_f, rho, crack, crack_normal, affected,
+                  energies):
+    """Insert a crack at each ``accepted`` particle (module docstring, steps 2–4).
+
+    ``normals (N,3)``: spatial principal directions (or, where ``forced``, the reference
+    crack normal to use as is). ``energies`` (3,) accumulates: released strain energy,
+    dissipated energy, kinetic energy given to the faces (J, or J m-1 in 2-D).
+    Returns the number of pairs cut.
+    """
+    n_real = F.shape[0]
+    Fp = np.empty((3, 3))
+    Hc = np.empty((3, 3))
+    Hp = np.empty((3, 3))
+    N = np.empty(3)
+    ncut0 = 0
+    for k in range(cut.shape[0]):
+        ncut0 += cut[k]
+    for q in range(accepted.shape[0]):
+        a = accepted[q]
+        Fa = F[a]
+        if forced:
+            for i in range(3):
+                N[i] = normals[a, i]
+        else:
+            for i in range(3):  # N ∝ Fᵀ n
+                N[i] = Fa[0, i] * normals[a, 0] + Fa[1, i] * normals[a, 1] + Fa[2, i] * normals[a, 2]
+        if dim == 2:
+            N[2] = 0.0
+        nn = np.sqrt(N[0] ** 2 + N[1] ** 2 + N[2] ** 2)
+        for i in range(3):
+            N[i] /= nn
+        # energy before (with the carried H, J) and the traction-free jump state
+        if carry_H:
+            Ha = H[a]
+        else:
+            cofactor3(Fa, Hc)
+            Ha = Hc
+        Ja = J[a] if carry_J else det3(Fa)
+        W0 = strain_energy(mat, Fa, Ha, Ja)
+        jump_state(mat, Fa, N, dim, Fp)
+        cofactor3(Fp, Hp)
+        Jp = det3(Fp)
+        W1 = strain_energy(mat, Fp, Hp, Jp)
+        released = vol[a] * (W0 - W1)
+        if released < 0.0:
+            released = 0.0  # cannot happen for a convex W at a stress-free face; guard only
+        share = G_f * dx ** (dim - 1)
+        diss = share if share < released else released
+        e_kin = released - diss
+        # side: a stays where it keeps more intact neighbours
+        plus = 0
+        minus = 0
+        for k in range(indptr[a], indptr[a + 1]):
+            if cut[k]:
+                continue
+            b = nbr[k]
+            s = N[0] * (Xall[b, 0] - Xall[a, 0]) + N[1] * (Xall[b, 1] - Xall[a, 1]) + N[2] * (Xall[b, 2] - Xall[a, 2])
+            if s > 1e-9 * dx:
+                plus += 1
+            elif s < -1e-9 * dx:
+                minus += 1
+        side = 1.0 if plus >= minus else -1.0
+        # the new state
+        for i in range(3):
+            for j in range(3):
+                F[a, i, j] = Fp[i, j]
+        if carry_H:
+            for i in range(3):
+                for j in range(3):
+                    H[a, i, j] = Hp[i, j]
+        if carry_J:
+            J[a] = Jp
+        if e_kin > 0.0:
+            # spatial face normal n ∝ cof(F⁺) N, pointing from the opening into a's side
+            nsp = np.empty(3)
+            for i in range(3):
+                nsp[i] = side * (Hp[i, 0] * N[0] + Hp[i, 1] * N[1] + Hp[i, 2] * N[2])
+            if dim == 2:
+                nsp[2] = 0.0
+            ln = np.sqrt(nsp[0] ** 2 + nsp[1] ** 2 + nsp[2] ** 2)
+            vn = 0.0
+            for i in range(3):
+                nsp[i] /= ln
+                vn += p[a, i] / rho * nsp[i]
+            # ½ ρ Ω (s² + 2 s v·n) = e_kin, s ≥ 0
+            s = -vn + np.sqrt(vn * vn + 2.0 * e_kin / (rho * vol[a]))
+            for i in range(3):
+                p[a, i] += rho * s * nsp[i]
+        energies[0] += released
+        energies[1] += diss
+        energies[2] += e_kin
+        crack[a] = 1
+        for i in range(3):
+            crack_normal[a, i] = N[i]
+        cut_by_plane(a, N, side, Xall, indptr, nbr, n_real, mate, owner_of, cut, half, dim, affected)
+    ncut1 = 0
+    for k in range(cut.shape[0]):
+        ncut1 += cut[k]
+    return ncut1 - ncut0
+

@@ -1,0 +1,298 @@
+"""Dynamic fracture (solver/fracture.py): Rayleigh speed, jump state, pair cutting, local
+rebuild of the corrections, energy at insertion, crack growth, result-set fields."""
+
+import math
+
+import numpy as np
+import pytest
+
+from solver import materials as M
+from solver import observers as O
+from solver.fracture import jump_state, plane_wave_speeds, rayleigh_speed
+from solver.kernels import wendland_c2_dr
+from solver.reference import box_particles
+from solver.scene import Fracture, PrescribedCrack, Scene, Traction
+from solver.simulation import SceneError, Simulation
+
+GLASS = dict(density=2450.0, youngs_modulus=32e9, poisson_ratio=0.2)
+
+
+def _plate(dx=1e-3, W=0.02, Hh=0.01, fracture=None, model="linear_elastic", stress=None, dim=2):
+    if dim == 2:
+        X, vol = box_particles([0, 0], [W, Hh], dx, 2)
+    else:
+        X, vol = box_particles([0, 0, 0], [W, Hh, 4 * dx], dx, 3)
+    mat = M.make_material(model, **GLASS)
+    F0 = None
+    if stress is not None:
+        F0 = stress
+    sc = Scene(X, vol, dx, dim, mat, [], initial_F=F0,
+               fracture=fracture if fracture is not None else Fracture(sigma_max=math.inf))
+    return Simulation(sc)
+
+
+def _uniaxial_F(eps_xx=0.0, eps_yy=1e-4, gamma=0.0):
+    def F(X):
+        out = np.broadcast_to(np.eye(3), (len(X), 3, 3)).copy()
+        out[:, 0, 0] += eps_xx
+        out[:, 1, 1] += eps_yy
+        out[:, 0, 1] += gamma
+        return out
+    return F
+
+
+# ----------------------------------------------------------------------------- wave speeds
+def test_rayleigh_speed_solves_the_rayleigh_equation():
+    cp, cs, cr = plane_wave_speeds(32e9, 0.2, 2450.0, "strain")
+    assert cr == pytest.approx(2125.0, abs=3.0)  # benchmarks.md §9 [derived]
+    k2 = (cs / cp) ** 2
+    x = cr / cs
+    resid = (2 - x * x) ** 2 - 4 * math.sqrt(1 - x * x) * math.sqrt(1 - x * x * k2)
+    assert abs(resid) < 1e-10
+    # Viktorov's approximation (0.862 + 1.14ν)/(1 + ν) is good to about 0.5 %
+    assert cr / cs == pytest.approx((0.862 + 1.14 * 0.2) / 1.2, rel=5e-3)
+    # plane stress has the smaller c_p and so the smaller c_R
+    assert plane_wave_speeds(32e9, 0.2, 2450.0, "stress")[2] < cr
+    assert rayleigh_speed(cp, cs) == cr
+
+
+# ----------------------------------------------------------------------------- jump state
+@pytest.mark.parametrize("model", ["linear_elastic", "neo_hookean", "mooney_rivlin",
+                                   "saint_venant_kirchhoff"])
+@pytest.mark.parametrize("dim", [2, 3])
+def test_jump_state_is_traction_free_and_releases_energy(model, dim):
+    rng = np.random.default_rng(3)
+    mat = M.make_material(model, density=1000.0, youngs_modulus=1e7, poisson_ratio=0.3)
+    for _ in range(5):
+        F = np.eye(3) + 0.05 * rng.standard_normal((3, 3))
+        N = rng.standard_normal(3)
+        if dim == 2:
+            F[2, :2] = F[:2, 2] = 0.0
+            F[2, 2] = 1.0
+            N[2] = 0.0
+        N /= np.linalg.norm(N)
+        Fp = np.empty((3, 3))
+        res = jump_state(mat, F, N, dim, Fp)
+        P0 = M.first_piola_py(mat, F)
+        P1 = M.first_piola_py(mat, Fp)
+        assert res < 1e-10
+        assert np.linalg.norm(P1 @ N) < 1e-9 * np.linalg.norm(P0 @ N)
+        # the jump is rank one along N: (F − F⁺) t = 0 for every t ⊥ N
+        t = np.cross(N, [0.3, 0.1, 1.0] if dim == 3 else [0, 0, 1.0])
+        assert np.linalg.norm((F - Fp) @ t) < 1e-14
+        assert M.strain_energy_py(mat, Fp) <= M.strain_energy_py(mat, F) + 1e-12
+
+
+# ----------------------------------------------------------------------------- pair cutting
+def _expected_cuts(sim, a, N, side, half):
+    """Brute force over every slot: endpoints on opposite sides, crossing inside the square."""
+    ref = sim.ref
+    Xa = ref.X[a]
+    tol = 1e-9 * half
+    exp = np.zeros(ref.n_pairs, bool)
+    for b in range(sim.n):
+        for k in range(ref.indptr[b], ref.indptr[b + 1]):
+            c = ref.nbr[k]
+            sb = side * N @ (ref.Xall[b] - Xa)
+            sc = side * N @ (ref.Xall[c] - Xa)
+            if (sb >= -tol) == (sc >= -tol):
+                continue
+            t = 0.0 if abs(sb) <= tol else (1.0 if abs(sc) <= tol else sb / (sb - sc))
+            y = ref.Xall[b] + t * (ref.Xall[c] - ref.Xall[b])
+            exp[k] = np.all(np.abs(y[: sim.dim] - Xa[: sim.dim]) <= half + tol)
+    return exp
+
+
+@pytest.mark.parametrize("angle", [0.0, 30.0, 45.0, 73.0])
+def test_cut_pairs_are_exactly_those_crossing_the_crack_plane(angle):
+    sim = _plate(dx=1e-3, W=0.012, Hh=0.012)
+    a = int(np.argmin(np.linalg.norm(sim.X - [0.0065, 0.0055, 0], axis=1)))
+    th = math.radians(angle)
+    N = np.array([math.sin(th), math.cos(th), 0.0])
+    normals = np.zeros((sim.n, 3))
+    normals[a] = N
+    sim.insert_cracks_at([a], normals, forced=True)
+    # a stays with the side where it has more intact neighbours (ties: +N)
+    plus = sum(1 for b in sim.ref.nbr[sim.ref.indptr[a]:sim.ref.indptr[a + 1]]
+               if N @ (sim.ref.Xall[b] - sim.X[a]) > 1e-12)
+    minus = sum(1 for b in sim.ref.nbr[sim.ref.indptr[a]:sim.ref.indptr[a + 1]]
+                if N @ (sim.ref.Xall[b] - sim.X[a]) < -1e-12)
+    side = 1.0 if plus >= minus else -1.0
+    exp = _expected_cuts(sim, a, N, side, 0.75 * sim.ref.dx)
+    assert exp.sum() > 0
+    np.testing.assert_array_equal(sim.cut.astype(bool), exp)
+    # symmetric: slot (a, b) is cut iff slot (b, a) is
+    m = sim._mate >= 0
+    np.testing.assert_array_equal(sim.cut[m], sim.cut[sim._mate[m]])
+    assert sim.crack[a] == 1 and sim.crack.sum() == 1
+
+
+def test_precrack_cuts_exactly_the_pairs_crossing_the_segment():
+    p0, p1 = np.array([-1e-3, 5e-3]), np.array([8e-3, 5e-3])
+    sim = _plate(dx=1e-3, fracture=Fracture(sigma_max=math.inf, precracks=[(p0, p1)]))
+    ref = sim.ref
+    exp = np.zeros(ref.n_pairs, bool)
+    for a in range(sim.n):
+        for k in range(ref.indptr[a], ref.indptr[a + 1]):
+            A, B = ref.Xall[a, :2], ref.Xall[ref.nbr[k], :2]
+            if (A[1] - 5e-3) * (B[1] - 5e-3) < 0:
+                x = A[0] + (5e-3 - A[1]) / (B[1] - A[1]) * (B[0] - A[0])
+                exp[k] = p0[0] <= x <= p1[0]
+    assert exp.sum() > 0
+    np.testing.assert_array_equal(sim.cut.astype(bool), exp)
+    assert sim.crack.sum() == 0  # a notch flags no particle
+
+
+def _full_rebuild(sim):
+    """L, pair vectors and area vectors of every particle from scratch with the cut mask."""
+    ref = sim.ref
+    n, d, h = sim.n, sim.dim, ref.h
+    L = np.zeros((n, 3, 3))
+    for a in range(n):
+        m = np.zeros((3, 3))
+        for k in range(ref.indptr[a], ref.indptr[a + 1]):
+            if sim.cut[k]:
+                continue
+            b = ref.nbr[k]
+            dd = ref.Xall[b] - ref.Xall[a]
+            r = np.linalg.norm(dd)
+            m += np.outer(-ref.vol_all[b] * wendland_c2_dr(r, h, d) / r * dd, dd)
+        if d == 2:
+            m[2, :] = m[:, 2] = 0.0
+            m[2, 2] = 1.0
+        L[a] = np.linalg.inv(m) if abs(np.linalg.det(m)) > 1e-3 else np.eye(3)
+    Xab = np.zeros((ref.n_pairs, 3))
+    Xba = np.zeros((ref.n_pairs, 3))
+    for a in range(n):
+        for k in range(ref.indptr[a], ref.indptr[a + 1]):
+            if sim.cut[k]:
+                continue
+            b = ref.nbr[k]
+            dd = ref.Xall[b] - ref.Xall[a]
+            r = np.linalg.norm(dd)
+            g = -ref.vol_all[a] * ref.vol_all[b] * wendland_c2_dr(r, h, d) / r * dd
+            Xab[k] = L[a] @ g
+            Xba[k] = -L[b] @ g
+    A = -np.add.reduceat(Xab - Xba, ref.indptr[:-1], axis=0)
+    return L, Xab, Xba, A
+
+
+def test_corrections_are_rebuilt_where_needed_and_only_there():
+    sim = _plate(dx=1e-3, W=0.014, Hh=0.014)
+    ref = sim.ref
+    L0, Xab0 = ref.L[: sim.n].copy(), ref.Xab.copy()
+    a = int(np.argmin(np.linalg.norm(sim.X - [0.0075, 0.0075, 0], axis=1)))
+    normals = np.zeros((sim.n, 3))
+    normals[a] = [0.0, 1.0, 0.0]
+    sim.insert_cracks_at([a], normals, forced=True)
+    L, Xab, Xba, A = _full_rebuild(sim)
+    np.testing.assert_allclose(ref.L[: sim.n], L, atol=1e-12)
+    np.testing.assert_allclose(ref.Xab, Xab, atol=1e-18)
+    np.testing.assert_allclose(ref.Xba, Xba, atol=1e-18)
+    np.testing.assert_allclose(ref.A, A, atol=1e-18)
+    # only the particles that lost a pair got a new L; every other L is bit-identical
+    lost = np.zeros(sim.n, bool)
+    owners = np.repeat(np.arange(sim.n), np.diff(ref.indptr))
+    lost[owners[sim.cut.astype(bool)]] = True
+    changed = np.any(ref.L[: sim.n] != L0, axis=(1, 2))
+    assert changed.any()
+    assert not np.any(changed & ~lost)
+    log = sim.fracture_log[-1]
+    assert log[4] < 0.25 * ref.n_pairs  # slots rewritten: a neighbourhood, not the whole set
+    untouched = ~np.isin(owners, np.nonzero(lost)[0]) & ~np.isin(ref.nbr, np.nonzero(lost)[0])
+    np.testing.assert_array_equal(ref.Xab[untouched], Xab0[untouched])
+
+
+# ----------------------------------------------------------------------------- energy
+@pytest.mark.parametrize("G_f", [0.0, 1e-3, 50.0])
+def test_energy_is_accounted_for_at_insertion(G_f):
+    sim = _plate(dx=1e-3, W=0.012, Hh=0.012, stress=_uniaxial_F(1e-4, 3e-4, 5e-5),
+                 fracture=Fracture(sigma_max=math.inf, fracture_energy=G_f))
+    sim.p[:] = 2450.0 * np.array([0.3, -0.2, 0.0])  # a moving body: the jump sees v·n
+    B0, K0 = O.ballistic_energy(sim), O.kinetic_energy(sim)
+    a = int(np.argmin(np.linalg.norm(sim.X - [0.0065, 0.0065, 0], axis=1)))
+    normals = np.zeros((sim.n, 3))
+    normals[a] = [0.0, 1.0, 0.0]
+    sim.insert_cracks_at([a], normals, forced=True)
+    released, diss, kin = sim.fracture_energies
+    assert released > 0
+    assert diss == pytest.approx(min(released, G_f * sim.ref.dx), rel=1e-12)
+    assert released == pytest.approx(diss + kin, rel=1e-12)
+    assert O.kinetic_energy(sim) - K0 == pytest.approx(kin, rel=1e-9, abs=1e-12 * B0)
+    assert B0 - O.ballistic_energy(sim) == pytest.approx(diss, rel=1e-9, abs=1e-12 * B0)
+    # the cracked particle's face is traction-free
+    P = sim.first_piola()[a]
+    assert np.linalg.norm(P @ [0, 1, 0]) < 1e-9 * np.linalg.norm(P)
+
+
+# ----------------------------------------------------------------------------- growth
+def _strip(dx, sigma, G_f=0.0, t_end=12e-6):
+    W, Hh = 0.04, 0.02
+    X, vol = box_particles([0, 0], [W, Hh], dx, 2)
+    mat = M.make_material("linear_elastic", **GLASS)
+    fr = Fracture(sigma_max=3e6, fracture_energy=G_f,
+                  precracks=[((-dx, Hh / 2), (0.3 * W, Hh / 2))],
+                  region=lambda X: np.abs(X[:, 1] - Hh / 2) < Hh / 4)  # away from the loaded edges
+    bcs = [Traction(point=(0, Hh, 0), normal=(0, 1, 0), value=(0, sigma, 0), name="top"),
+           Traction(point=(0, 0, 0), normal=(0, -1, 0), value=(0, -sigma, 0), name="bottom")]
+    sim = Simulation(Scene(X, vol, dx, 2, mat, bcs, fracture=fr))
+    frames = []
+    sim.run(t_end, [__import__("solver.simulation", fromlist=["Callback"]).Callback(
+        fn=lambda s: frames.append(O.frame(s)), times=np.linspace(0, t_end, 7))])
+    return sim, frames
+
+
+def test_mode_one_crack_grows_from_the_notch_along_its_line():
+    sim, frames = _strip(1e-3, 1.5e6, G_f=3.0)
+    c = np.nonzero(sim.crack)[0]
+    assert c.size >= 5
+    # it starts at the notch tip and stays on the notch line (within a spacing)
+    assert np.all(np.abs(sim.X[c, 1] - 0.01) <= sim.ref.dx)
+    assert sim.X[c, 0].min() <= 0.012 + 1.5 * sim.ref.dx
+    d = [f["crack_tip_distance"] for f in frames]
+    assert d[-1] > d[0] and np.all(np.diff(d) >= 0)
+    assert frames[-1]["crack_branches"] == 1
+    assert frames[-1]["crack_length"] == pytest.approx(c.size * sim.ref.dx)
+    _, _, cR = plane_wave_speeds(32e9, 0.2, 2450.0)
+    v = O.tip_speed([f["time"] for f in frames], d)
+    assert np.nanmax(v) < 1.2 * cR
+    # energy: B + dissipation never exceeds the initial energy plus the external work
+    for f in frames:
+        assert f["ballistic_energy"] + f["fracture_dissipation"] <= f["external_work"] * (1 + 1e-6) + 1e-12
+
+
+def test_no_crack_below_the_threshold_and_scenes_without_fracture_carry_nothing():
+    sim, frames = _strip(1e-3, 0.2e6, t_end=4e-6)
+    assert sim.crack.sum() == 0
+    X, vol = box_particles([0, 0], [0.01, 0.01], 1e-3, 2)
+    plain = Simulation(Scene(X, vol, 1e-3, 2, M.make_material("linear_elastic", **GLASS)))
+    assert plain.fracture is None and not hasattr(plain, "crack")
+    fr = O.frame(plain)
+    assert "crack" not in fr and "crack_length" not in fr
+
+
+def test_prescribed_speed_crack_advances_at_its_speed():
+    dx = 1e-3
+    V = 1500.0
+    fr = Fracture(sigma_max=math.inf, prescribed=PrescribedCrack(
+        start=(0.0, 0.0105, 0), direction=(1, 0, 0), speed=V, length=0.03, normal=(0, 1, 0)))
+    sim = _plate(dx=dx, W=0.04, Hh=0.02, stress=_uniaxial_F(0, 1e-4), fracture=fr)
+    sim.run(10e-6)
+    c = np.nonzero(sim.crack)[0]
+    # one row, from x = 0 to V t (within a spacing)
+    assert np.all(np.abs(sim.X[c, 1] - 0.0105) < 0.5 * dx + 1e-12)
+    assert sim.X[c, 0].max() == pytest.approx(V * 10e-6, abs=1.01 * dx)
+    assert np.all(sim.crack_time[c] <= sim.X[c, 0] / V + 2 * sim.dt)
+
+
+def test_fracture_input_errors_name_the_parameter():
+    with pytest.raises(SceneError, match="fracture.sigma_max"):
+        _plate(fracture=Fracture(sigma_max=-1.0))
+    with pytest.raises(SceneError, match="fracture.fracture_energy"):
+        _plate(fracture=Fracture(sigma_max=1e6, fracture_energy=-2.0))
+    with pytest.raises(SceneError, match="fracture.precracks"):
+        _plate(fracture=Fracture(sigma_max=1e6, precracks=[((0, 0), (0, 0))]))
+    with pytest.raises(SceneError, match="plasticity"):
+        X, vol = box_particles([0, 0], [0.01, 0.01], 1e-3, 2)
+        mat = M.make_material("hencky_von_mises", yield_stress=1e6, **GLASS)
+        Simulation(Scene(X, vol, 1e-3, 2, mat, fracture=Fracture(sigma_max=1e6)))
