@@ -689,6 +689,8 @@ class RunController:
     #: Fields of a boundary condition that may change between two steps (the rest, its
     #: geometry, is fixed when the simulation is built).
     LIVE_BC_FIELDS = ("value", "velocity", "time")
+    #: Fields of the scene's `Fracture` a live edit may change.
+    LIVE_FRACTURE_FIELDS = ("sigma_max", "fracture_energy")
 
     def _do_live(self, name, value):
         """Apply a live edit between two steps.
@@ -738,6 +740,24 @@ class RunController:
                     refuse(f"it changes the {f.name} of boundary condition "
                            f"'{getattr(ob, 'name', type(ob).__name__)}'")
                 updates.append((ob, f.name, b))
+        # fracture strength and energy: read by the simulation at every step
+        of, nf = getattr(sim.scene, "fracture", None), getattr(new, "fracture", None)
+        if (of is None) != (nf is None):
+            refuse("it switches fracture on or off")
+        if of is not None:
+            for f in dataclasses.fields(of):
+                a, b = getattr(of, f.name), getattr(nf, f.name)
+                if callable(a) or callable(b) or f.name == "prescribed":
+                    continue
+                try:
+                    same = bool(np.array_equal(np.asarray(a, float), np.asarray(b, float)))
+                except (TypeError, ValueError):
+                    same = a == b
+                if same:
+                    continue
+                if f.name not in self.LIVE_FRACTURE_FIELDS:
+                    refuse(f"it changes the fracture {f.name}")
+                updates.append((of, f.name, b))
         changed = []
         for ob, field_name, b in updates:
             setattr(ob, field_name, b)

@@ -101,6 +101,27 @@ def material_from(P, prefix="material"):
         raise ParameterError(str(e)) from None
 
 
+def fracture_parameters(*, sigma_max, fracture_energy, prefix="fracture"):
+    """The fracture parameters (live: they may be edited while a run goes on)."""
+    return [
+        Param(f"{prefix}.sigma_max", sigma_max, "float", "Pa",
+              "strength: maximum principal stress at which a particle cracks", lo=0.0,
+              lo_open=True, live=True, rebuild=False),
+        Param(f"{prefix}.fracture_energy", fracture_energy, "float", "J m-2",
+              "fracture energy G_f: the tip also needs G = pi dx sigma1^2 / E' >= G_f, and G_f dx "
+              "is dissipated per cracked particle (0: strength criterion only)", lo=0.0,
+              live=True, rebuild=False),
+    ]
+
+
+def fracture_from(P, prefix="fracture", **kw):
+    """`solver.scene.Fracture` from resolved parameters (``kw``: geometry, region, origin...)."""
+    from solver.scene import Fracture
+
+    return Fracture(sigma_max=P[f"{prefix}.sigma_max"],
+                    fracture_energy=P[f"{prefix}.fracture_energy"], **kw)
+
+
 def scene_options(P):
     """Keyword arguments of `solver.scene.Scene` from the standard parameters."""
     return dict(

@@ -354,3 +354,37 @@ def test_live_stress_fields_match_the_observers(name, model, tmp_path):
         np.testing.assert_allclose(fr.fields["von_mises"], vm.astype(np.float32))
     finally:
         c.close()
+
+
+def test_fracture_threshold_edited_while_running_and_cracks_streamed(tmp_path):
+    """crack_branching: the strength is live; cracked particles reach the live frames."""
+    c = RunController("crack_branching", {"resolution": 40, "t_end": 40e-6, "frames": 5,
+                                          "traction": 3e6},
+                      export_dir=tmp_path / "exports").ready(120)
+    try:
+        c.step(2).result(60)
+        sim = c._sim
+        thr0 = sim.crack_threshold
+        r = c.set_param("fracture.sigma_max", "2e7")
+        assert r["live"] is True
+        applied = r["future"].result(10)
+        assert applied["boundaries"] == ["fracture"] and applied["step"] == 2
+        assert sim.fracture.sigma_max == 2e7 and sim.crack_threshold > thr0
+        with pytest.raises(EditRefused, match="fracture.sigma_max"):
+            c.set_param("fracture.sigma_max", "-1")
+        c.set_param("fracture.sigma_max", "7.3485e6")["future"].result(10)
+        c.set_live_fields(["crack", "von_mises"])
+        c.run().result(10)
+        c.wait_for(lambda s: s["state"] == "finished", 300)
+        assert sim.crack.sum() > 0
+        lf = c._live_frame()
+        assert lf.crack is not None and lf.crack.sum() == sim.crack.sum()
+        assert "crack" in lf.fields
+        out = c.export(vtk=False)
+        import xarray as xr
+
+        with xr.open_dataset(out["netcdf"]) as ds:
+            assert int(ds["crack"].isel(time=-1).sum()) == int(sim.crack.sum())
+            assert "crack_tip_distance" in ds and "fracture_dissipation" in ds
+    finally:
+        c.close()
