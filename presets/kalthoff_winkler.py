@@ -18,8 +18,6 @@ phase-field and peridynamics studies quoting about 70 deg).
 
 import math
 
-import numpy as np
-
 from solver.observers import crack_angle as _crack_angle
 from solver.params import Param
 from solver.presets import (

@@ -1,0 +1,91 @@
+"""Prescribed-speed crack: a crack driven open at a chosen speed through a pre-stressed plate.
+
+Purpose: the teaching and verification case for the slides' analytical transonic and
+intersonic cracks (Bonet & Gil, Int J Fract 2021): a crack forced open along a line at speed
+V through a uniformly pre-stressed plate produces Mach fronts at sin(alpha) = c / V (c = c_s
+for V > c_s, and c = c_p as well for V > c_p) with piecewise-constant states between them.
+Plate 100 x 50 mm (plane strain), linear elastic E = 32 GPa, nu = 0.2, rho = 2450 kg m-3
+(c_p = 3810, c_s = 2333, c_R = 2119 m s-1). The plate holds a uniform stress, sigma_yy =
+`prestress` (`mode=I`) or sigma_xy = `prestress` (`mode=II`), kept by the matching tractions
+on all four edges. From t = 0 the particles of the mid-height row crack, with the crack plane
+normal to y, when the front x = V t reaches them (no stress criterion: `fracture.sigma_max`
+is inf), up to 80 % of the width; their faces are made traction-free by the jump conditions.
+Expected: behind the tip a wedge bounded by the shear Mach front at alpha_s = asin(c_s / V)
+from the crack line (51.0 deg at the default V = 3000 m s-1, mode II); probe
+`mach_angle` measures it from the particle-velocity field, `mach_angle_exact` gives asin(c_s/V).
+Reference: ../shared/reference/benchmarks.md section 9; the talk, slides 19-21.
+"""
+
+import math
+
+import numpy as np
+
+from solver.params import Param
+from solver.presets import material_from, material_parameters, scene_options, standard_parameters
+from solver.reference import box_particles
+from solver.scene import Fracture, PrescribedCrack, Scene, Traction
+
+WIDTH, HEIGHT = 0.1, 0.05
+
+PARAMETERS = standard_parameters(
+    resolution=100, resolution_help="particles across the 100 mm width (0.1 m / dx)",
+    t_end=25e-6, frames=26, resolution_lo=20, resolution_hi=2000, angular_projection=False,
+) + material_parameters(model="linear_elastic", density=2450.0, youngs_modulus=32e9,
+                        poisson_ratio=0.2) + [
+    Param("mode", "II", "choice", "", "pre-stress: I = sigma_yy (opening), II = sigma_xy (shear)",
+          choices=("I", "II")),
+    Param("prestress", 5e6, "float", "Pa", "uniform pre-stress released by the crack",
+          lo=0.0, lo_open=True, hi=1e9),
+    Param("crack_speed", 3000.0, "float", "m s-1", "speed V of the prescribed crack front",
+          lo=0.0, lo_open=True, hi=1e5),
+]
+
+
+def _geometry(P):
+    dx = WIDTH / P["resolution"]
+    ny = max(5, round(HEIGHT / dx))
+    if ny % 2 == 0:
+        ny += 1  # odd: one row sits on the mid-height line
+    return dx, ny * dx
+
+
+def build(P):
+    dx, H = _geometry(P)
+    X, vol = box_particles([0.0, 0.0], [WIDTH, H], dx, 2)
+    E, nu = P["material.youngs_modulus"], P["material.poisson_ratio"]
+    mu = E / (2 * (1 + nu))
+    s = P["prestress"]
+    eps = np.zeros((3, 3))
+    if P["mode"] == "I":
+        sxx, syy, sxy = 0.0, s, 0.0
+        eps[0, 0] = (-nu * (1 + nu) * syy) / E
+        eps[1, 1] = ((1 - nu * nu) * syy) / E
+    else:
+        sxx, syy, sxy = 0.0, 0.0, s
+        eps[0, 1] = eps[1, 0] = sxy / (2 * mu)
+    bcs = [Traction(point=(0, H, 0), normal=(0, 1, 0), value=(sxy, syy, 0), name="top"),
+           Traction(point=(0, 0, 0), normal=(0, -1, 0), value=(-sxy, -syy, 0), name="bottom"),
+           Traction(point=(0, 0, 0), normal=(-1, 0, 0), value=(-sxx, -sxy, 0), name="left"),
+           Traction(point=(WIDTH, 0, 0), normal=(1, 0, 0), value=(sxx, sxy, 0), name="right")]
+    fr = Fracture(sigma_max=math.inf, origin=(0.0, H / 2),
+                  prescribed=PrescribedCrack(start=(0.0, H / 2, 0.0), direction=(1, 0, 0),
+                                             speed=P["crack_speed"], length=0.8 * WIDTH,
+                                             normal=(0, 1, 0)))
+    return Scene(X, vol, dx, 2, material_from(P), bcs, initial_displacement=lambda X: X @ eps.T,
+                 fracture=fr, **scene_options(P))
+
+
+def mach_angle_exact(sim):
+    """asin(c_s / V) (deg) for the shear Mach front, nan for a subsonic crack (V <= c_s)."""
+    mat = sim.material
+    cs = math.sqrt(mat.mu / mat.rho)
+    V = sim.fracture.prescribed.speed
+    return math.degrees(math.asin(cs / V)) if V > cs else math.nan
+
+
+PROBES = {"mach_angle_exact": mach_angle_exact}
+
+if __name__ == "__main__":
+    from solver.cli import main
+
+    main(["run", __file__])
