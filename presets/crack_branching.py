@@ -8,7 +8,7 @@ edges, either a step (`loading=step`) or the slides' ramp t_y = 1 MPa t / t0 wit
 t0 = 0.515 us (`loading=ramp`); 80 us. Cracks may start anywhere except within three
 spacings of the loaded edges (traction edge effects). Plane-strain c_R = 2119 m s-1 (exact
 Rayleigh equation; benchmarks.md quotes 2125).
-Expected (references, second hand): initiation about 10 us, branching about 30-35 us, tip
+Expected: (references, second hand) initiation about 10 us, branching about 30-35 us, tip
 speed below c_R (phase-field plateaus near 0.5-0.6 c_R), branch angle about 30 deg, two arms
 reaching the right edge by about 75-80 us; higher load (2, 3 MPa) branches earlier.
 Reference: ../shared/reference/benchmarks.md section 9; method.md section 7.

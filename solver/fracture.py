@@ -111,6 +111,11 @@ def critical_stress(sigma_max: float, G_f: float, E_prime: float, dx: float) -> 
     return max(float(sigma_max), math.sqrt(E_prime * G_f / (math.pi * dx)))
 
 
+#: Smallest eigenvalue of a particle's moment matrix below which its stencil counts as
+#: degenerate after cracking (see `_masked_L`).
+SPLINTER = 0.1
+
+
 # ----------------------------------------------------------------------------- pair bookkeeping
 @njit(nogil=True, cache=True)
 def mate_slots(indptr, nbr, n_real):
@@ -253,18 +258,30 @@ def _masked_L(a, Xall, vol, indptr, nbr, cut, h, dim, L):
     if dim == 2:
         m[0, 2] = m[1, 2] = m[2, 0] = m[2, 1] = 0.0
         m[2, 2] = 1.0
-    det = det3(m)
-    for i in range(3):
-        for j in range(3):
-            L[a, i, j] = 1.0 if i == j else 0.0
-    # a particle left with a degenerate stencil (a splinter) keeps the plain kernel gradient:
-    # the moment matrix of a full stencil is ≈ I (det ≈ 1), of a half stencil ≈ 0.5
-    if abs(det) > 1e-3:
+        tr = 0.5 * (m[0, 0] + m[1, 1])
+        dd = 0.5 * (m[0, 0] - m[1, 1])
+        lmin = tr - np.sqrt(dd * dd + 0.25 * (m[0, 1] + m[1, 0]) ** 2)
+    else:
+        w = np.empty(3)
+        V = np.empty((3, 3))
+        jacobi_eig3(m, w, V)
+        lmin = min(w[0], min(w[1], w[2]))
+    # m = Σ Ω_b |W'|/r d⊗d is symmetric and ≈ I for a full stencil (smallest eigenvalue ≈ 0.5
+    # at a free face, ≈ 0.3 in a corner). A particle left with a degenerate stencil (a
+    # splinter: two or three neighbours in a line) gets L = 0: its F is frozen and it is moved
+    # only by its neighbours' stresses (measured: inverting such an m, det L ~ 50–400, made
+    # F collapse and J < 0 within a few steps on the 3 MPa branching plate).
+    if lmin > SPLINTER:
         c = np.empty((3, 3))
         cofactor3(m, c)
+        det = det3(m)
         for i in range(3):
             for j in range(3):
                 L[a, i, j] = c[j, i] / det
+    else:
+        for i in range(3):
+            for j in range(3):
+                L[a, i, j] = 0.0
 
 
 @njit(inline="always", nogil=True, cache=True)

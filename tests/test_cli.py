@@ -94,6 +94,12 @@ COARSE = {
     "taylor_bar": ["resolution=2"],
     "taylor_bar_slides": ["resolution=2"],
     "coining": ["resolution=8"],
+    "crack_branching": ["resolution=20"],
+    "kalthoff_winkler": ["resolution=20"],
+    "prescribed_speed_crack": ["resolution=20"],
+    "beam_impact_mixed_mode": ["resolution=10"],
+    "notched_plate_hole": ["resolution=20"],
+    "plate_hole_notch_position": ["resolution=20"],
 }
 
 

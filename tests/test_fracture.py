@@ -160,7 +160,8 @@ def _full_rebuild(sim):
         if d == 2:
             m[2, :] = m[:, 2] = 0.0
             m[2, 2] = 1.0
-        L[a] = np.linalg.inv(m) if abs(np.linalg.det(m)) > 1e-3 else np.eye(3)
+        lmin = np.linalg.eigvalsh(m[:d, :d]).min()
+        L[a] = np.linalg.inv(m) if lmin > 0.1 else np.zeros((3, 3))
     Xab = np.zeros((ref.n_pairs, 3))
     Xba = np.zeros((ref.n_pairs, 3))
     for a in range(n):

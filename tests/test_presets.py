@@ -114,8 +114,11 @@ def test_smoke_run(name):
     fr = O.frame(sim)
     for key, value in fr.items():
         assert np.all(np.isfinite(value)), f"{name}: non-finite {key}"
+    uncracked = sim.fracture is not None and not sim.crack.any()
     for pname, fn in (scene.probes or {}).items():
-        assert np.isfinite(fn(sim)), f"{name}: probe {pname} not finite"
+        val = fn(sim)
+        # crack probes (angle, start position, ...) are nan until a crack exists
+        assert np.isfinite(val) or (uncracked and np.isnan(val)), f"{name}: probe {pname} = {val}"
     B, W = O.ballistic_energy(sim), O.external_work(sim)
     assert np.isfinite(B) and np.isfinite(W)
     if not _prescribed_motion(scene):
