@@ -16,8 +16,13 @@ nothing; two checks of that are in the table: ``J`` dissipation requested for a 
 does not carry ``J`` (linear elastic: the kernel is not run) against not requested, and the
 projection requested with no upwind dissipation (it is skipped). Elastic materials compile
 kernels without the return map (`solver.materials.stress_with_state` dispatches at compile
-time), so their rows are what a scene without plasticity pays. Fracture does not exist in
-this build yet.
+time), so their rows are what a scene without plasticity pays.
+
+Fracture (linear elastic, upwind reconstructed, no projection): off (no crack state at all)
+against on with a strength never reached (``sigma_max = 1e30``: the maximum principal stress
+of every particle is evaluated once per step, nothing cracks). A scene without fracture runs
+exactly the kernels it ran before fracture existed (cut pairs are zero pair vectors, not a
+branch), so "off" is the cost of a scene that does not use it.
 """
 
 from __future__ import annotations
@@ -38,7 +43,7 @@ STABS = {
 }
 
 
-def _sim(particles, model, stab, projection):
+def _sim(particles, model, stab, projection, fracture=None):
     from solver.materials import make_material
     from solver.reference import box_particles
     from solver.scene import Scene, Stabilisation
@@ -55,7 +60,8 @@ def _sim(particles, model, stab, projection):
         return 0.5 * np.sin(np.pi * X[:, [1, 2, 0]]) + 0.01 * rng.standard_normal(X.shape)
 
     return Simulation(Scene(X, vol, dx, 3, mat, [], initial_velocity=v0,
-                            stabilisation=Stabilisation(**stab), angular_projection=projection))
+                            stabilisation=Stabilisation(**stab), angular_projection=projection,
+                            fracture=fracture))
 
 
 def time_per_step(sim, steps, repeats=3):
@@ -95,6 +101,17 @@ def run(particles=32768, steps=10, tiny=False, threads=None):
             rec.update(per_step_s=None, error=f"{type(e).__name__}: {str(e).splitlines()[0][:160]}")
             log(f"features: {model}, {sname}, projection {proj}: {rec['error']}")
         rows.append(rec)
+    # fracture off / on with a strength never reached
+    from solver.scene import Fracture
+
+    frac_rows = []
+    for label, fr in (("off", None), ("criterion every step, nothing cracks", Fracture(sigma_max=1e30))):
+        sim = _sim(particles, "linear_elastic", STABS["upwind reconstructed"], False, fr)
+        per, first = time_per_step(sim, steps)
+        cracked = int(sim.crack.sum()) if fr is not None else 0
+        frac_rows.append(dict(fracture=label, per_step_s=per, first_step_s=first, particles=sim.n,
+                              cracked=cracked))
+        log(f"features: fracture {label}: {per * 1e3:.2f} ms/step")
     base = {}
     for r in rows:
         if r["stabilisation"] == "upwind reconstructed" and not r["projection"] and r.get("per_step_s"):
@@ -130,6 +147,11 @@ def run(particles=32768, steps=10, tiny=False, threads=None):
         a, b = nn.get((m, True)), nn.get((m, False))
         if a and b:
             checks.append(f"{m}, no upwind: projection requested / not: {a / b:.3f}")
+    f0 = frac_rows[0]["per_step_s"]
+    md += ("\nFracture (linear elastic, upwind reconstructed, no projection):\n\n"
+           + md_table(["fracture", "ms/step", "vs off", "cracked"],
+                      [[r["fracture"], r["per_step_s"] * 1e3, r["per_step_s"] / f0, r["cracked"]]
+                       for r in frac_rows]) + "\n")
     if checks:
         md += "\nAbsent-feature checks (1.00 = costs nothing): " + "; ".join(checks) + ".\n"
     fig, ax = figure(1, 1, w=9.0, h=4.0)
@@ -142,7 +164,7 @@ def run(particles=32768, steps=10, tiny=False, threads=None):
     ax[0, 0].set_ylabel("ms per RK2 step")
     ax[0, 0].grid(alpha=0.3, axis="y")
     fig.tight_layout()
-    return Report("features", md, {"rows": rows, "threads": nthreads, "checks": checks,
+    return Report("features", md, {"rows": rows, "fracture_rows": frac_rows, "threads": nthreads, "checks": checks,
                                    "particles": particles}, {"features.png": fig})
 
 
