@@ -297,3 +297,27 @@ def test_fracture_input_errors_name_the_parameter():
         X, vol = box_particles([0, 0], [0.01, 0.01], 1e-3, 2)
         mat = M.make_material("hencky_von_mises", yield_stress=1e6, **GLASS)
         Simulation(Scene(X, vol, 1e-3, 2, mat, fracture=Fracture(sigma_max=1e6)))
+
+
+def test_cli_run_writes_the_crack_fields_to_netcdf_and_paraview(tmp_path):
+    import pyvista as pv
+    import xarray as xr
+
+    from solver.cli import run_cli
+
+    out, vtk = tmp_path / "cb.nc", tmp_path / "vtk"
+    sets = ["resolution=40", "t_end=4e-5", "frames=3", "traction=3e6"]
+    assert run_cli(["run", "crack_branching", *[x for s in sets for x in ("--set", s)],
+                    "--out", str(out), "--vtk", str(vtk), "--quiet"]) == 0
+    with xr.open_dataset(out) as ds:
+        assert ds.attrs["status"] == "complete"
+        assert ds["crack"].dtype == np.int8 and ds["crack"].dims == ("time", "particle")
+        n = int(ds["crack"].isel(time=-1).sum())
+        assert n > 0 and int(ds["crack"].isel(time=0).sum()) == 0
+        assert float(ds["crack_length"][-1]) == pytest.approx(n * 0.1 / 40)
+        assert ds["crack_tip"].dims == ("time", "component")
+        assert ds["fracture_dissipation"].attrs["units"] == "J m-1"
+        assert np.all(np.diff(ds["crack_tip_distance"].values) >= 0)
+    last = pv.read(sorted(vtk.glob("*.vtp"))[-1])
+    assert int(last.point_data["crack"].sum()) == n
+    assert "crack_length" in last.field_data

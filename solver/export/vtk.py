@@ -18,12 +18,15 @@ from xml.sax.saxutils import quoteattr
 
 import numpy as np
 
+from solver.export.netcdf import FIELDS
+
 __all__ = ["VTKWriter"]
 
 # Keys of a result frame (solver.export.netcdf.FIELDS) that are global, not per particle.
-_GLOBAL_KEYS = frozenset({"time", "step", "dt", "kinetic_energy", "strain_energy",
-                          "ballistic_energy", "external_work", "plastic_work", "linear_momentum",
-                          "angular_momentum"})
+# Derived from the result-set schema, so a new global series (fracture's crack_length, ...)
+# goes to field data without being listed twice.
+_GLOBAL_KEYS = frozenset(k for k, spec in FIELDS.items()
+                         if spec[0] not in ("particle", "vector", "tensor"))
 
 
 def _pad3(a: np.ndarray) -> np.ndarray:
