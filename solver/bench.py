@@ -1,6 +1,6 @@
 """``solidsph bench``: `throughput` (here) and the dispatcher `run_named` of the others.
 
-The other benchmarks (convergence, work-precision, stability, scaling, features) live in
+The other benchmarks (convergence, work-precision, stability, scaling, features, fracture) live in
 `solver.benchmarks` and write a table, figures and a JSON into an output folder.
 
 ``solidsph bench throughput``: right-hand-side throughput of a 3-D elastic block.
@@ -238,4 +238,12 @@ def run_named(args):
 
         return features.run(particles=1000 if tiny else args.particles,
                             steps=2 if tiny else args.steps, tiny=tiny, threads=args.threads)
+    if name == "fracture":
+        from solver.benchmarks import fracture
+
+        kw = {}
+        if args.resolutions is not None:
+            kw["branching_resolutions"] = args.resolutions
+            kw["kw_resolutions"] = args.resolutions
+        return fracture.run(tiny=tiny, threads=args.threads, **kw)
     raise ValueError(f"unknown benchmark {name!r}")

@@ -50,7 +50,7 @@ def _parser():
                                    "PNG figures into --out (default bench-out/NAME/) and prints the "
                                    "table. See docs/benchmarks.md.")
     b.add_argument("name", choices=["throughput", "convergence", "work-precision", "stability",
-                                    "scaling", "features"], help="which benchmark")
+                                    "scaling", "features", "fracture"], help="which benchmark")
     b.add_argument("--out", metavar="DIR", help="output folder (default bench-out/NAME/)")
     b.add_argument("--threads", type=int, default=None,
                    help="numba threads (default: all cores; work-precision: 1)")
@@ -60,7 +60,7 @@ def _parser():
     b.add_argument("--steps", type=int, default=10, help="throughput, scaling, features: timed RK2 steps")
     b.add_argument("--resolutions", type=_int_list, default=None, metavar="N,N,...",
                    help="convergence, work-precision: 2-D cube resolutions 1/dx (default 4,8,16,32; "
-                        "work-precision 8,16,32,64)")
+                        "work-precision 8,16,32,64); fracture: the plates' resolutions (default 100,200)")
     b.add_argument("--resolutions-3d", type=_int_list, default=None, metavar="N,N,...",
                    help="convergence, work-precision: 3-D cube resolutions (default 4,8,16; 32 costs ~70 s)")
     b.add_argument("--h-factors", type=_float_list, default=None, metavar="X,X",

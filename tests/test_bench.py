@@ -30,6 +30,7 @@ def _numbers_in(obj):
     ("stability", ["--threads", "1"]),
     ("scaling", []),
     ("features", ["--threads", "1"]),
+    ("fracture", ["--threads", "1"]),
 ])
 def test_bench_writes_table_json_png(tmp_path, capsys, name, extra):
     out = tmp_path / name

@@ -1,0 +1,303 @@
+"""``solidsph bench fracture``: the dynamic-fracture benchmarks against their references.
+
+* **Crack branching plate** (`presets/crack_branching.py`) at each resolution and load:
+  initiation time, branching time (first frame with two arms), tip speed over ``c_R``
+  (plane strain, exact Rayleigh equation: maximum and median while running), time the
+  crack reaches the right edge, the two arms' angles to the crack line, the share of
+  ``G_f`` × crack length paid at insertion, and the final energy balance. References
+  (benchmarks.md §9, second hand): initiation about 10 µs, branching 30–35 µs, tip speed
+  below ``c_R`` (phase field: 0.5–0.6 ``c_R``), branch angle about 30°, arms at the right edge
+  by 75–80 µs.
+* **Kalthoff–Winkler** (`presets/kalthoff_winkler.py`): the crack angle 5–25 mm from the
+  notch tip against about 70°.
+* **Crack paths at two resolutions**: the symmetric mean distance between the final sets of
+  cracked particles (reference positions) of each pair of resolutions of one case, in mm and
+  in spacings of the coarser run.
+* **Prescribed-speed crack** (`presets/prescribed_speed_crack.py`, mode II, intersonic
+  3000 m/s and supersonic 4500 m/s): Mach angles measured from one snapshot (`mach_case`)
+  against ``asin(c_s / V)`` and ``asin(c_p / V)``; the crack tip against ``V t``.
+"""
+
+from __future__ import annotations
+
+import math
+import time
+
+import numpy as np
+
+from solver.benchmarks.common import Report, figure, log, md_table, set_threads
+
+
+def _run_preset(name, overrides, frames=None, every_step=None):
+    from solver import observers as O
+    from solver import presets
+    from solver.simulation import Callback, NumericalFailure, Simulation
+
+    pr = presets.load(name)
+    P = pr.resolve(overrides)
+    sim = Simulation(pr.build(P))
+    rows = []
+    times = np.linspace(0.0, P["t_end"], frames or P["frames"])
+
+    def rec(s):
+        f = O.frame(s, fields=("crack", "crack_tip_distance", "crack_branches", "crack_length",
+                               "fracture_dissipation", "ballistic_energy", "external_work"))
+        f["probes"] = {k: fn(s) for k, fn in (s.scene.probes or {}).items()}
+        rows.append(f)
+
+    cbs = [Callback(fn=rec, times=times)]
+    if every_step is not None:
+        cbs.append(Callback(fn=every_step, every_steps=1))
+    t0 = time.perf_counter()
+    status = "complete"
+    try:
+        sim.run(P["t_end"], cbs)
+    except NumericalFailure as e:
+        status = f"failed: {e}"
+    return sim, P, rows, time.perf_counter() - t0, status
+
+
+def path_distance(A, B):
+    """Symmetric mean nearest-neighbour distance between point sets ``A``, ``B`` (n, 3) (m)."""
+    if len(A) == 0 or len(B) == 0:
+        return math.nan
+
+    def one(P, Q):
+        d = np.empty(len(P))
+        for i in range(0, len(P), 512):
+            blk = P[i:i + 512]
+            d[i:i + 512] = np.sqrt(((blk[:, None, :] - Q[None, :, :]) ** 2).sum(-1)).min(axis=1)
+        return d.mean()
+
+    return 0.5 * (one(A, B) + one(B, A))
+
+
+def _arm_angles(X, origin, x_branch, H_mid):
+    """Angles (deg) to +x of lines fitted through the cracked particles beyond the branch
+    point, above and below the crack line."""
+    out = []
+    for sel in (X[:, 1] > H_mid, X[:, 1] < H_mid):
+        s = sel & (X[:, 0] > x_branch)
+        if np.count_nonzero(s) < 3:
+            out.append(math.nan)
+            continue
+        slope = np.polyfit(X[s, 0], X[s, 1], 1)[0]
+        out.append(math.degrees(math.atan(slope)))
+    return out
+
+
+def branching_case(resolution, traction=1e6, sigma_max=None, t_end=80e-6, frames=41):
+    from solver import observers as O
+    from solver.fracture import plane_wave_speeds
+
+    ov = {"resolution": resolution, "traction": traction, "t_end": t_end, "frames": frames}
+    if sigma_max is not None:
+        ov["fracture.sigma_max"] = sigma_max
+    sim, P, rows, wall, status = _run_preset("crack_branching", ov)
+    cR = plane_wave_speeds(P["material.youngs_modulus"], P["material.poisson_ratio"],
+                           P["material.density"], "strain")[2]
+    t = np.array([r["time"] for r in rows])
+    d = np.array([r["crack_tip_distance"] for r in rows])
+    br = np.array([r["crack_branches"] for r in rows])
+    n = np.array([int(np.count_nonzero(r["crack"])) for r in rows])
+    v = O.tip_speed(t, d)
+    dx = sim.ref.dx
+    started = n > 0
+    i0 = int(np.argmax(started)) if started.any() else None
+    ib = int(np.argmax(br >= 2)) if (br >= 2).any() else None
+    edge = d >= 0.05 - 2 * dx
+    ie = int(np.argmax(edge)) if edge.any() else None
+    running = np.isfinite(v) & started & ~edge
+    X = sim.X[np.nonzero(sim.crack)[0]]
+    origin = O.crack_origin(sim)
+    arms = [math.nan, math.nan]
+    if ib is not None:
+        arms = _arm_angles(X, origin, origin[0] + d[ib], origin[1])
+    Gf = P["fracture.fracture_energy"]
+    last = rows[-1]
+    return dict(case="crack_branching", resolution=resolution, dx_mm=dx * 1e3, traction=traction,
+                sigma_max=P["fracture.sigma_max"], sigma_c=sim.crack_threshold, particles=sim.n,
+                steps=sim.step_count, wall_s=wall, status=status, cR=cR,
+                initiation_us=None if i0 is None else t[i0] * 1e6,
+                branching_us=None if ib is None else t[ib] * 1e6,
+                edge_us=None if ie is None else t[ie] * 1e6,
+                v_max_over_cR=float(np.nanmax(v[running]) / cR) if running.any() else math.nan,
+                v_median_over_cR=float(np.nanmedian(v[running]) / cR) if running.any() else math.nan,
+                arm_angles_deg=arms, cracked=int(n[-1]),
+                dissipation_share=(last["fracture_dissipation"] / (Gf * last["crack_length"])
+                                   if Gf > 0 and last["crack_length"] > 0 else math.nan),
+                energy_residual=(last["ballistic_energy"] + last["fracture_dissipation"]
+                                 - last["external_work"]) / max(last["external_work"], 1e-300),
+                t=t, tip=d, speed=v, branches=br, crackX=X)
+
+
+def kalthoff_case(resolution, t_end=80e-6, frames=41):
+    sim, P, rows, wall, status = _run_preset("kalthoff_winkler",
+                                             {"resolution": resolution, "t_end": t_end,
+                                              "frames": frames})
+    ang = [r["probes"].get("crack_angle", math.nan) for r in rows]
+    t = np.array([r["time"] for r in rows])
+    n = np.array([int(np.count_nonzero(r["crack"])) for r in rows])
+    i0 = int(np.argmax(n > 0)) if (n > 0).any() else None
+    return dict(case="kalthoff_winkler", resolution=resolution, dx_mm=sim.ref.dx * 1e3,
+                sigma_c=sim.crack_threshold, particles=sim.n, steps=sim.step_count, wall_s=wall,
+                status=status, initiation_us=None if i0 is None else t[i0] * 1e6,
+                angle_deg=float(ang[-1]), cracked=int(n[-1]), t=t, angle=np.array(ang),
+                crackX=sim.X[np.nonzero(sim.crack)[0]])
+
+
+def _front_angle(sim, field, rows):
+    """Angle (deg) to the crack line of the front where ``|field|`` peaks on each row
+    (``rows``: heights in spacings above the crack), searched within ``4y`` behind the tip;
+    a line ``x = a − b y`` fitted through the peaks gives ``α = atan(1/b)``."""
+    X = sim.X
+    dx = sim.ref.dx
+    pc = sim.fracture.prescribed
+    y0 = pc.start[1]
+    tip = min(pc.speed * sim.t, pc.length)
+    xs, ys = [], []
+    for k in rows:
+        y = k * dx
+        sel = (np.abs(X[:, 1] - (y0 + y)) < 0.25 * dx) & (X[:, 0] < tip) & (X[:, 0] > tip - 4 * y)
+        if np.count_nonzero(sel) < 5:
+            continue
+        j = int(np.argmax(np.abs(field[sel])))
+        xs.append(X[sel, 0][j])
+        ys.append(y)
+    if len(xs) < 4:
+        return math.nan
+    b = np.polyfit(ys, xs, 1)[0]
+    return math.degrees(math.atan2(1.0, -b))
+
+
+def mach_case(resolution, speed=3000.0, t_end=None):
+    """Mach angles of the prescribed mode-II crack (module docstring): S fronts carry the
+    rotation rate ``∂v_y/∂x − ∂v_x/∂y``, P fronts the dilatation rate ``∂v_x/∂x + ∂v_y/∂y``;
+    on rows ``resolution/12 .. resolution/4`` spacings above the crack (10–25 mm) their peaks
+    behind the tip are fitted by a line."""
+    from solver import presets
+    from solver.simulation import Simulation
+
+    pr = presets.load("prescribed_speed_crack")
+    t_end = t_end if t_end is not None else min(18e-6, 0.07 / speed)
+    P = pr.resolve({"resolution": resolution, "crack_speed": speed, "t_end": t_end, "mode": "II"})
+    sim = Simulation(pr.build(P))
+    t0 = time.perf_counter()
+    sim.run(t_end)
+    wall = time.perf_counter() - t0
+    G = sim.velocity_gradient()
+    rows = range(max(2, resolution // 12), max(6, resolution // 4))
+    s_angle = _front_angle(sim, G[:, 1, 0] - G[:, 0, 1], rows)
+    p_angle = _front_angle(sim, G[:, 0, 0] + G[:, 1, 1], rows)
+    cs = math.sqrt(sim.material.mu / sim.material.rho)
+    cp = sim.cp
+    tips = sim.X[np.nonzero(sim.crack)[0], 0]
+    return dict(case="prescribed_speed_crack", resolution=resolution, dx_mm=sim.ref.dx * 1e3,
+                speed=speed, t_end=t_end, s_angle_deg=s_angle,
+                s_exact_deg=math.degrees(math.asin(cs / speed)) if speed > cs else math.nan,
+                p_angle_deg=p_angle if speed > cp else math.nan,
+                p_exact_deg=math.degrees(math.asin(cp / speed)) if speed > cp else math.nan,
+                wall_s=wall, tip_x_mm=float(tips.max() * 1e3) if tips.size else math.nan,
+                tip_x_expected_mm=min(speed * t_end, 0.8 * 0.1) * 1e3)
+
+
+def _fmt(x, nd=3):
+    if x is None or (isinstance(x, float) and not math.isfinite(x)):
+        return "-"
+    return f"{x:.{nd}g}"
+
+
+def run(branching_resolutions=(100, 200), branching_loads=(1e6,), kw_resolutions=(100, 200),
+        mach_resolutions=(100,), mach_speeds=(3000.0, 4500.0), sigma_max=(None, 1e6), tiny=False,
+        threads=None):
+    """``sigma_max``: strengths of the branching runs (None: the preset's, the slides'
+    7.3485 MPa; 1e6: low enough that the G_f rule governs at every resolution)."""
+    nthreads = set_threads(threads)
+    if tiny:
+        branching_resolutions, kw_resolutions, mach_resolutions = (20, 40), (20,), (40,)
+    t_b = 30e-6 if tiny else 80e-6
+    cases = []
+    for sm in ((None,) if tiny else sigma_max):
+        for load in branching_loads:
+            for res in branching_resolutions:
+                log(f"fracture: crack_branching resolution {res}, {load / 1e6:g} MPa, sigma_max {sm}")
+                cases.append(branching_case(res, load, sm, t_end=t_b, frames=16 if tiny else 41))
+    for res in kw_resolutions:
+        log(f"fracture: kalthoff_winkler resolution {res}")
+        cases.append(kalthoff_case(res, t_end=20e-6 if tiny else 80e-6, frames=6 if tiny else 41))
+    mach = []
+    for res in mach_resolutions:
+        for V in mach_speeds:
+            log(f"fracture: prescribed_speed_crack resolution {res}, V = {V:g} m/s")
+            mach.append(mach_case(res, V, t_end=6e-6 if tiny else None))
+    # tables
+    br = [c for c in cases if c["case"] == "crack_branching"]
+    md = (f"{nthreads} numba threads. Plane strain; `c_R` from the exact Rayleigh equation. "
+          "`sigma_c` = max(sigma_max, sqrt(E' G_f / (pi dx))) is the critical principal stress "
+          "in use.\n\n### Crack branching plate (references: initiation ~10 us, branching 30-35 "
+          "us, v < c_R with 0.5-0.6 c_R plateaus, branch angle ~30 deg, right edge by 75-80 us)\n\n")
+    md += md_table(["load MPa", "dx mm", "particles", "sigma_max MPa", "sigma_c MPa", "initiation us",
+                    "branching us", "v_max/c_R", "v_median/c_R", "edge us", "arm angles deg",
+                    "G_f share at insertion", "(B+D-W)/W", "wall s", "status"],
+                   [[c["traction"] / 1e6, c["dx_mm"], c["particles"], c["sigma_max"] / 1e6,
+                     c["sigma_c"] / 1e6,
+                     _fmt(c["initiation_us"]), _fmt(c["branching_us"]), _fmt(c["v_max_over_cR"]),
+                     _fmt(c["v_median_over_cR"]), _fmt(c["edge_us"]),
+                     " / ".join(_fmt(a, 2) for a in c["arm_angles_deg"]),
+                     _fmt(c["dissipation_share"]), _fmt(c["energy_residual"]), c["wall_s"],
+                     c["status"][:40]] for c in br]) + "\n"
+    kw = [c for c in cases if c["case"] == "kalthoff_winkler"]
+    md += "\n### Kalthoff-Winkler (reference: about 70 deg)\n\n" + md_table(
+        ["dx mm", "particles", "sigma_c GPa", "initiation us", "crack angle deg", "cracked",
+         "wall s", "status"],
+        [[c["dx_mm"], c["particles"], c["sigma_c"] / 1e9, _fmt(c["initiation_us"]),
+          _fmt(c["angle_deg"]), c["cracked"], c["wall_s"], c["status"][:40]] for c in kw]) + "\n"
+    paths = []
+    for group in (br, kw):
+        for i in range(len(group)):
+            for j in range(i + 1, len(group)):
+                a, b = group[i], group[j]
+                if a["case"] == "crack_branching" and (a["traction"], a["sigma_max"]) != \
+                        (b["traction"], b["sigma_max"]):
+                    continue
+                dist = path_distance(a["crackX"], b["crackX"])
+                paths.append(dict(case=a["case"], sigma_max=a.get("sigma_max", math.nan) / 1e6,
+                                  dx_mm=(a["dx_mm"], b["dx_mm"]), distance_mm=dist * 1e3,
+                                  in_coarse_dx=dist * 1e3 / max(a["dx_mm"], b["dx_mm"])))
+    if paths:
+        md += "\n### Crack paths at two resolutions (symmetric mean nearest distance)\n\n" + md_table(
+            ["case", "sigma_max MPa", "dx mm", "distance mm", "in coarse dx"],
+            [[p["case"], p["sigma_max"], " vs ".join(f"{x:g}" for x in p["dx_mm"]), p["distance_mm"],
+              p["in_coarse_dx"]] for p in paths]) + "\n"
+    md += ("\n### Prescribed-speed crack, mode II: Mach angles to the crack line (S from the "
+           "rotation rate, P from the dilatation rate, one snapshot)\n\n" + md_table(
+               ["dx mm", "V m/s", "S measured deg", "asin(c_s/V) deg", "P measured deg",
+                "asin(c_p/V) deg", "tip x mm", "V t mm", "wall s"],
+               [[m["dx_mm"], m["speed"], _fmt(m["s_angle_deg"]), _fmt(m["s_exact_deg"]),
+                 _fmt(m["p_angle_deg"]), _fmt(m["p_exact_deg"]), m["tip_x_mm"],
+                 m["tip_x_expected_mm"], m["wall_s"]] for m in mach]) + "\n")
+    fig, ax = figure(1, 3, w=5.0, h=4.0)
+    for c in br:
+        lab = f"dx {c['dx_mm']:.2g} mm, S {c['sigma_max'] / 1e6:.3g} MPa"
+        ax[0, 0].plot(c["t"] * 1e6, c["speed"] / c["cR"], label=lab)
+        ax[0, 1].scatter(c["crackX"][:, 0] * 1e3, c["crackX"][:, 1] * 1e3, s=4, label=lab)
+    ax[0, 0].axhline(1.0, color="k", lw=0.8, ls="--")
+    ax[0, 0].set_xlabel("t (us)")
+    ax[0, 0].set_ylabel("tip speed / c_R")
+    ax[0, 0].legend(fontsize=7)
+    ax[0, 1].set_xlabel("x (mm)")
+    ax[0, 1].set_ylabel("y (mm)")
+    ax[0, 1].set_title("crack_branching: cracked particles")
+    ax[0, 1].legend(fontsize=7)
+    ax[0, 1].set_aspect("equal")
+    for c in kw:
+        ax[0, 2].scatter(c["crackX"][:, 0] * 1e3, c["crackX"][:, 1] * 1e3, s=4, label=f"dx {c['dx_mm']:.2g} mm")
+    ax[0, 2].plot([0, 50], [25, 25], "k-", lw=1)
+    ax[0, 2].plot([50, 50 + 40 * math.cos(math.radians(70))], [25, 25 + 40 * math.sin(math.radians(70))],
+                  "k--", lw=0.8, label="70 deg")
+    ax[0, 2].set_title("kalthoff_winkler: cracked particles")
+    ax[0, 2].set_aspect("equal")
+    ax[0, 2].legend(fontsize=7)
+    strip = lambda c: {k: v for k, v in c.items() if k not in ("crackX",)}  # noqa: E731
+    data = dict(cases=[strip(c) for c in cases], paths=paths, mach=mach, threads=nthreads)
+    return Report("fracture", md, data, {"fracture.png": fig})
