@@ -5,7 +5,11 @@ Plate 100 x 40 mm (plane strain), pre-crack along mid-height from the left edge 
 centre; E = 32 GPa, nu = 0.2, rho = 2450 kg m-3, G_c = 3 J m-2 (Song 2008, Borden 2012);
 the slides' strength S_max = 7.3485 MPa; traction 1 MPa normal to the top and bottom
 edges, either a step (`loading=step`) or the slides' ramp t_y = 1 MPa t / t0 with
-t0 = 0.515 us (`loading=ramp`); 80 us. Cracks may start anywhere except within three
+t0 = 0.515 us (`loading=ramp`); 80 us. A particle cracks at max(S_max, sqrt(E' G_c / (pi dx))):
+the G_c rule governs for dx below 0.59 mm (resolution above 170, the default 200); at
+resolution 100 the strength governs and the crack did not branch at 1 MPa (measured), while
+`--set fracture.sigma_max=1e6` lets the G_c rule govern at every resolution (branching at
+36 us at resolution 100). Cracks may start anywhere except within three
 spacings of the loaded edges (traction edge effects). Plane-strain c_R = 2119 m s-1 (exact
 Rayleigh equation; benchmarks.md quotes 2125).
 Expected: (references, second hand) initiation about 10 us, branching about 30-35 us, tip
@@ -31,7 +35,7 @@ from solver.scene import Scene, TimeFunction, Traction
 WIDTH, HEIGHT = 0.1, 0.04
 
 PARAMETERS = standard_parameters(
-    resolution=100, resolution_help="particles across the 100 mm width (0.1 m / dx)",
+    resolution=200, resolution_help="particles across the 100 mm width (0.1 m / dx)",
     t_end=80e-6, frames=41, resolution_lo=20, resolution_hi=2000, angular_projection=False,
 ) + material_parameters(model="linear_elastic", density=2450.0, youngs_modulus=32e9,
                         poisson_ratio=0.2) + fracture_parameters(

@@ -72,17 +72,18 @@ def path_distance(A, B):
     return 0.5 * (one(A, B) + one(B, A))
 
 
-def _arm_angles(X, origin, x_branch, H_mid):
-    """Angles (deg) to +x of lines fitted through the cracked particles beyond the branch
-    point, above and below the crack line."""
+def _arm_angles(X, x_branch, y_line, dx):
+    """Mean angle (deg) to the crack line, seen from the branch point, of the cracked
+    particles beyond it that lie more than two spacings above / below the crack line
+    (the straight continuation, if any, is left out); nan for an arm without such points."""
     out = []
-    for sel in (X[:, 1] > H_mid, X[:, 1] < H_mid):
-        s = sel & (X[:, 0] > x_branch)
-        if np.count_nonzero(s) < 3:
+    for sign in (1.0, -1.0):
+        off = sign * (X[:, 1] - y_line)
+        s = (off > 2 * dx) & (X[:, 0] > x_branch)
+        if np.count_nonzero(s) < 2:
             out.append(math.nan)
             continue
-        slope = np.polyfit(X[s, 0], X[s, 1], 1)[0]
-        out.append(math.degrees(math.atan(slope)))
+        out.append(float(np.degrees(np.arctan2(off[s], X[s, 0] - x_branch)).mean()))
     return out
 
 
@@ -112,7 +113,10 @@ def branching_case(resolution, traction=1e6, sigma_max=None, t_end=80e-6, frames
     origin = O.crack_origin(sim)
     arms = [math.nan, math.nan]
     if ib is not None:
-        arms = _arm_angles(X, origin, origin[0] + d[ib], origin[1])
+        off = np.abs(X[:, 1] - origin[1]) > 2 * dx
+        if off.any():  # branch point: where the first particle off the line sits, 2 dx back
+            xb = X[off, 0].min() - 2 * dx
+            arms = _arm_angles(X, xb, origin[1], dx)
     Gf = P["fracture.fracture_energy"]
     last = rows[-1]
     return dict(case="crack_branching", resolution=resolution, dx_mm=dx * 1e3, traction=traction,

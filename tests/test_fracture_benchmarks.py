@@ -1,0 +1,49 @@
+"""Fracture benchmarks against their references (slow: `make test-slow`, minutes on 2 cores).
+
+The same functions as `solidsph bench fracture` (solver/benchmarks/fracture.py); the
+numbers measured with them are in docs/benchmarks.md §6.
+"""
+
+import pytest
+
+from solver.benchmarks.fracture import branching_case, kalthoff_case, mach_case, path_distance
+
+pytestmark = pytest.mark.slow
+
+
+@pytest.fixture(scope="module")
+def branching():
+    fine = branching_case(200)  # the preset's defaults: 1 MPa step, S_max of the slides
+    coarse = branching_case(100, sigma_max=1e6)  # G_c rule governing at dx = 1 mm too
+    return fine, coarse
+
+
+def test_branching_plate_branches_at_1_MPa_below_the_rayleigh_speed(branching):
+    fine, _ = branching
+    assert fine["status"] == "complete"
+    assert 5.0 <= fine["initiation_us"] <= 15.0          # reference: about 10 us
+    assert fine["branching_us"] is not None
+    assert 25.0 <= fine["branching_us"] <= 45.0          # reference: 30-35 us
+    assert fine["v_max_over_cR"] < 1.0                   # below c_R
+    assert 0.3 <= fine["v_median_over_cR"] <= 0.8        # phase field: 0.5-0.6 c_R plateaus
+    assert fine["energy_residual"] <= 1e-6               # B + D_frac <= W_ext
+
+
+def test_branching_crack_paths_agree_at_two_resolutions(branching):
+    fine, coarse = branching
+    assert coarse["branching_us"] is not None
+    assert abs(coarse["branching_us"] - fine["branching_us"]) <= 4.0
+    d = path_distance(fine["crackX"], coarse["crackX"])
+    assert d <= 1.0e-3  # within one coarse spacing (0.54 mm measured)
+
+
+def test_kalthoff_winkler_crack_angle():
+    c = kalthoff_case(100)
+    assert c["status"] == "complete" and c["cracked"] > 10
+    assert 55.0 <= c["angle_deg"] <= 85.0  # reference about 70 deg (69.4 measured at dx = 1 mm)
+
+
+def test_prescribed_supersonic_crack_p_mach_front():
+    m = mach_case(100, speed=4500.0)
+    assert abs(m["p_angle_deg"] - m["p_exact_deg"]) <= 3.0  # asin(c_p / V) = 57.8 deg
+    assert m["tip_x_mm"] == pytest.approx(m["tip_x_expected_mm"], abs=1.01 * m["dx_mm"])
