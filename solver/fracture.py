@@ -237,6 +237,56 @@ def cut_by_segment(p0, p1, Xall, indptr, nbr, n_real, mate, owner_of, cut, affec
     return n_aff
 
 
+@njit(nogil=True, cache=True)
+def cut_by_segment_local(p0, p1, a, Xall, indptr, nbr, n_real, mate, owner_of, cut, affected,
+                         visited):
+    """2-D: `cut_by_segment` restricted to the pairs of ``a``, its neighbours and theirs (two
+    rings, radius 4h): a crack-tip extension of at most ``1.5 Δx`` starting within
+    ``1.5 Δx`` of ``X_a`` is crossed only by pairs with an endpoint there."""
+    n_aff = 0
+    ex = p1[0] - p0[0]
+    ey = p1[1] - p0[1]
+    L2 = ex * ex + ey * ey
+    ring = np.empty(1 + (indptr[a + 1] - indptr[a]) * 40, np.int64)
+    m = 0
+    ring[m] = a
+    m += 1
+    visited[a] = True
+    for k in range(indptr[a], indptr[a + 1]):
+        b = nbr[k]
+        if b < n_real and not visited[b]:
+            visited[b] = True
+            ring[m] = b
+            m += 1
+    m1 = m
+    for q in range(1, m1):
+        b = ring[q]
+        for k in range(indptr[b], indptr[b + 1]):
+            c = nbr[k]
+            if c < n_real and not visited[c] and m < ring.shape[0]:
+                visited[c] = True
+                ring[m] = c
+                m += 1
+    for q in range(m):
+        b = ring[q]
+        visited[b] = False
+        sb = ex * (Xall[b, 1] - p0[1]) - ey * (Xall[b, 0] - p0[0])
+        for k in range(indptr[b], indptr[b + 1]):
+            if cut[k]:
+                continue
+            c = nbr[k]
+            sc = ex * (Xall[c, 1] - p0[1]) - ey * (Xall[c, 0] - p0[0])
+            if (sb >= 0.0) == (sc >= 0.0):
+                continue
+            t = sb / (sb - sc)
+            y0 = Xall[b, 0] + t * (Xall[c, 0] - Xall[b, 0])
+            y1 = Xall[b, 1] + t * (Xall[c, 1] - Xall[b, 1])
+            s = ((y0 - p0[0]) * ex + (y1 - p0[1]) * ey) / L2
+            if s >= 0.0 and s <= 1.0:
+                n_aff = _cut_slot(k, mate, cut, n_real, owner_of, nbr, affected, n_aff)
+    return n_aff
+
+
 # ----------------------------------------------------------------------------- rebuild
 @njit(inline="always", nogil=True, cache=True)
 def _masked_L(a, Xall, vol, indptr, nbr, cut, h, dim, L):
@@ -502,13 +552,15 @@ def jump_state(mat, F, N, dim, Fp):
 @njit(nogil=True, cache=True)
 def insert_cracks(mat, accepted, normals, forced, F, H, J, p, carry_H, carry_J, Xall, vol, indptr,
                   nbr, mate, owner_of, cut, dim, dx, half, G_f, rho, crack, crack_normal, affected,
-                  energies):
+                  energies, segs, use_seg, visited):
     """Insert a crack at each ``accepted`` particle (module docstring, steps 2–4).
 
     ``normals (N,3)``: spatial principal directions (or, where ``forced``, the reference
     crack normal to use as is). ``energies`` (3,) accumulates: released strain energy,
     dissipated energy, kinetic energy given to the faces (J, or J m-1 in 2-D).
-    Returns the number of pairs cut.
+    ``use_seg[q]``: the crack of ``accepted[q]`` is the tip extension ``segs[q, 0] → segs[q, 1]``
+    (2-D crack-tip tracking) instead of the plane through ``X_a`` within the square of
+    half-size ``half``. Returns the number of pairs cut.
     """
     n_real = F.shape[0]
     Fp = np.empty((3, 3))
@@ -550,10 +602,18 @@ def insert_cracks(mat, accepted, normals, forced, F, H, J, p, carry_H, carry_J, 
         share = G_f * dx ** (dim - 1)
         diss = share if share < released else released
         e_kin = released - diss
-        # side: a stays where it keeps more intact neighbours
+        # side: a stays where it keeps more intact neighbours (a tip extension: where it is)
         plus = 0
         minus = 0
+        if use_seg[q]:
+            sg = N[0] * (Xall[a, 0] - segs[q, 0, 0]) + N[1] * (Xall[a, 1] - segs[q, 0, 1])
+            if sg > 1e-9 * dx:
+                plus = 1
+            elif sg < -1e-9 * dx:
+                minus = 1
         for k in range(indptr[a], indptr[a + 1]):
+            if plus + minus > 0 and use_seg[q]:
+                break
             if cut[k]:
                 continue
             b = nbr[k]
@@ -595,7 +655,12 @@ def insert_cracks(mat, accepted, normals, forced, F, H, J, p, carry_H, carry_J, 
         crack[a] = 1
         for i in range(3):
             crack_normal[a, i] = N[i]
-        cut_by_plane(a, N, side, Xall, indptr, nbr, n_real, mate, owner_of, cut, half, dim, affected)
+        if use_seg[q]:
+            cut_by_segment_local(segs[q, 0], segs[q, 1], a, Xall, indptr, nbr, n_real, mate,
+                                 owner_of, cut, affected, visited)
+        else:
+            cut_by_plane(a, N, side, Xall, indptr, nbr, n_real, mate, owner_of, cut, half, dim,
+                         affected)
     ncut1 = 0
     for k in range(cut.shape[0]):
         ncut1 += cut[k]

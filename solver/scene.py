@@ -205,6 +205,9 @@ class Fracture:
     prescribed : an optional `PrescribedCrack`.
     face_extent : half-size, in ``Δx``, of the square (cube) of the crack plane a particle's
         crack covers; 0.75 makes neighbouring crack faces overlap so no pair bridges a gap.
+    tip_tracking : 2-D: a crack grows from its tip along the cracking particle's plane (the
+        crack is a polyline of any direction), instead of a plane through each cracked
+        particle (which snaps paths to the lattice's 0/45/90 degrees).
     """
 
     sigma_max: float
@@ -215,6 +218,7 @@ class Fracture:
     reference_direction: Sequence[float] = (1.0, 0.0, 0.0)
     prescribed: PrescribedCrack | None = None
     face_extent: float = 0.75
+    tip_tracking: bool = True
     name: str = "fracture"
 
 

@@ -447,6 +447,8 @@ class Simulation:
         self._crack_allowed = allowed
         if self.dim == 2:
             self.crack_normal[:, 2] = 0.0
+        self._visited = np.zeros(N, bool)
+        self.crack_tips = []  # 2-D tip tracking: {"pos", "dir", "active"} in the reference
         affected = np.zeros(N, bool)
         for seg in fr.precracks:
             p0 = np.asarray(seg[0], float)[:2]
@@ -455,6 +457,13 @@ class Simulation:
                 bad("fracture.precracks", [list(p0), list(p1)], "two distinct finite points")
             cut_by_segment(p0, p1, ref.Xall, ref.indptr, ref.nbr, N, self._mate, self._owner,
                            self.cut, affected)
+            u = np.zeros(3)
+            u[:2] = (p1 - p0) / np.linalg.norm(p1 - p0)
+            for end, direction in ((p1, u), (p0, -u)):
+                pt = np.zeros(3)
+                pt[:2] = end
+                if self._inside(pt):
+                    self._add_tip(pt, direction)
         if affected.any():
             self._rebuild(affected)
         self.precut_pairs = int(self.cut.sum())
@@ -499,13 +508,16 @@ class Simulation:
         fr = self.fracture
         return critical_stress(fr.sigma_max, fr.fracture_energy, self.E_prime, self.ref.dx)
 
-    def insert_cracks_at(self, indices, normals, forced=False, affected=None):
+    def insert_cracks_at(self, indices, normals, forced=False, affected=None, track=None):
         """Insert cracks at particles ``indices`` now (jump state, velocity jump, pair cuts).
 
         ``normals`` (N,3): spatial principal directions (the reference normal is ``Fᵀn``
-        normalised) or, with ``forced``, the reference crack normals themselves. Without
-        ``affected`` the corrections are rebuilt at once; with it (a (N,) bool array) the
-        caller rebuilds. Returns the number of pairs cut.
+        normalised) or, with ``forced``, the reference crack normals themselves. ``track``
+        (default: the scene's ``Fracture.tip_tracking``, 2-D only): a particle within
+        ``1.5 Δx`` of an active crack tip, not behind it, extends that crack from the tip
+        along its own crack plane (`_tip_segment`); any other starts a crack through itself
+        with two tips. Without ``affected`` the corrections are rebuilt at once; with it (a
+        (N,) bool array) the caller rebuilds. Returns the number of pairs cut.
         """
         fr = self.fracture
         ref = self.ref
@@ -514,19 +526,84 @@ class Simulation:
         own = affected is None
         if own:
             affected = np.zeros(N, bool)
-        ncut = insert_cracks(self.material, idx, np.ascontiguousarray(normals, float), bool(forced),
-                             self.F, self._views.get("H", self._dummy3x3),
+        nrm = np.asarray(normals, float)[idx]
+        if not forced:  # N ∝ Fᵀ n
+            nrm = np.einsum("aji,aj->ai", self.F[idx], nrm)
+        if self.dim == 2:
+            nrm[:, 2] = 0.0
+        nrm /= np.linalg.norm(nrm, axis=1)[:, None]
+        Nref = np.zeros((N, 3))
+        Nref[idx] = nrm
+        segs = np.zeros((idx.size, 2, 3))
+        use = np.zeros(idx.size, bool)
+        if track is None:
+            track = fr.tip_tracking
+        if track and self.dim == 2:
+            for q, a in enumerate(idx):
+                seg = self._tip_segment(int(a), nrm[q])
+                if seg is not None:
+                    segs[q] = seg
+                    use[q] = True
+        ncut = insert_cracks(self.material, idx, Nref, True, self.F,
+                             self._views.get("H", self._dummy3x3),
                              self._views.get("J", self._dummy1), self.p, self.carry_H, self.carry_J,
                              ref.Xall, ref.volume, ref.indptr, ref.nbr, self._mate, self._owner,
                              self.cut, self.dim, ref.dx, fr.face_extent * ref.dx,
                              float(fr.fracture_energy), self.material.rho, self.crack,
-                             self.crack_normal, affected, self.fracture_energies)
+                             self.crack_normal, affected, self.fracture_energies, segs, use,
+                             self._visited)
         self.crack_time[idx] = self.t
         if own and idx.size:
             n_slots = self._rebuild(affected)
             self.fracture_log.append((self.step_count, self.t, int(idx.size), int(ncut), n_slots))
             self._scan_cache = None
         return ncut
+
+    def _tip_segment(self, a, N):
+        """The crack of particle ``a`` (reference normal ``N``) as a tip extension, or None.
+
+        The nearest active tip within ``1.5 Δx`` of ``X_a`` and not behind it (``(X_a − T)·d ≥
+        −Δx/2``) grows along ``a``'s crack plane, forwards: from ``T`` by ``ℓ`` so that it passes
+        ``X_a`` by half a spacing (``Δx/2 ≤ ℓ ≤ 1.5 Δx``); the tip moves to the segment's end.
+        Without such a tip the crack starts at ``a`` (the plane through ``X_a``) and gets two
+        tips at the ends of its face. Tips that leave the body stop.
+        """
+        dx = self.ref.dx
+        Xa = self.X[a]
+        d = np.array([-N[1], N[0], 0.0])
+        best, bd = None, 1.5 * dx + 1e-12
+        for t in self.crack_tips:
+            if not t["active"]:
+                continue
+            r = Xa - t["pos"]
+            dist = float(np.linalg.norm(r[:2]))
+            if dist <= bd and float(r @ t["dir"]) >= -0.5 * dx:
+                best, bd = t, dist
+        if best is None:
+            e = self.fracture.face_extent * dx / max(abs(d[0]), abs(d[1]))
+            for sgn in (1.0, -1.0):
+                self._add_tip(Xa + sgn * e * d, sgn * d)
+            return None
+        if d @ best["dir"] < 0:
+            d = -d
+        ell = float(np.clip((Xa - best["pos"]) @ d + 0.5 * dx, 0.5 * dx, 1.5 * dx))
+        p0 = best["pos"].copy()
+        p1 = p0 + ell * d
+        best["pos"] = p1
+        best["dir"] = d
+        if not self._inside(p1):
+            best["active"] = False
+        return np.stack([p0, p1])
+
+    def _inside(self, point):
+        """Whether a reference point lies within the body (a particle within ``Δx``)."""
+        d2 = np.sum((self.X[:, :2] - point[:2]) ** 2, axis=1)
+        return bool(d2.min() <= self.ref.dx**2)
+
+    def _add_tip(self, pos, direction):
+        self.crack_tips.append({"pos": np.asarray(pos, float).copy(),
+                                "dir": np.asarray(direction, float).copy(),
+                                "active": self._inside(pos)})
 
     def _fracture_step(self):
         """Insert the cracks this step calls for (`solver.fracture`), then rebuild locally."""
@@ -540,7 +617,7 @@ class Simulation:
             if due.size:
                 normals = np.zeros((N, 3))
                 normals[due] = nX
-                ncut += self.insert_cracks_at(due, normals, True, affected)
+                ncut += self.insert_cracks_at(due, normals, True, affected, track=False)
                 inserted += due.size
         thr = self.crack_threshold
         if math.isfinite(thr):

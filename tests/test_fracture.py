@@ -321,3 +321,45 @@ def test_cli_run_writes_the_crack_fields_to_netcdf_and_paraview(tmp_path):
     last = pv.read(sorted(vtk.glob("*.vtp"))[-1])
     assert int(last.point_data["crack"].sum()) == n
     assert "crack_length" in last.field_data
+
+
+def _crosses(A, B, p0, p1):
+    """Brute force: does the pair segment A-B properly cross the segment p0-p1 (2-D)?"""
+    e = p1 - p0
+    sa = e[0] * (A[1] - p0[1]) - e[1] * (A[0] - p0[0])
+    sb = e[0] * (B[1] - p0[1]) - e[1] * (B[0] - p0[0])
+    if (sa >= 0) == (sb >= 0):
+        return False
+    y = A + sa / (sa - sb) * (B - A)
+    s = (y - p0) @ e / (e @ e)
+    return 0.0 <= s <= 1.0
+
+
+@pytest.mark.parametrize("theta", [0.0, 20.0, -35.0])
+def test_a_crack_tip_grows_along_the_cracking_particles_plane(theta):
+    dx = 1e-3
+    p0, p1 = np.array([-dx, 5e-3]), np.array([6.5e-3, 5e-3])
+    sim = _plate(dx=dx, W=0.014, Hh=0.01, fracture=Fracture(sigma_max=math.inf, precracks=[(p0, p1)]))
+    tip = next(t for t in sim.crack_tips if t["active"])
+    np.testing.assert_allclose(tip["pos"][:2], p1)
+    a = int(np.argmin(np.linalg.norm(sim.X - [7.5e-3, 5.5e-3, 0], axis=1)))
+    th = math.radians(theta)
+    N = np.array([math.sin(th), math.cos(th), 0.0])
+    normals = np.zeros((sim.n, 3))
+    normals[a] = N
+    sim.insert_cracks_at([a], normals, forced=True)
+    d = np.array([math.cos(th), -math.sin(th)])  # along the plane, forwards
+    ell = np.clip((sim.X[a, :2] - p1) @ d + 0.5 * dx, 0.5 * dx, 1.5 * dx)
+    q1 = p1 + ell * d
+    np.testing.assert_allclose(tip["pos"][:2], q1, atol=1e-15)
+    ref = sim.ref
+    exp = np.zeros(ref.n_pairs, bool)
+    for b in range(sim.n):
+        for k in range(ref.indptr[b], ref.indptr[b + 1]):
+            A, B = ref.Xall[b, :2], ref.Xall[ref.nbr[k], :2]
+            exp[k] = _crosses(A, B, p0, p1) or _crosses(A, B, p1, q1)
+    np.testing.assert_array_equal(sim.cut.astype(bool), exp)
+    # the corrections are those of the new connectivity
+    L, Xab, _, _ = _full_rebuild(sim)
+    np.testing.assert_allclose(ref.L[: sim.n], L, atol=1e-12)
+    np.testing.assert_allclose(ref.Xab, Xab, atol=1e-18)
