@@ -429,9 +429,10 @@ def _cauchy(mat, small, F, H, J, P, s):
 
 
 @njit(parallel=True, nogil=True, cache=True)
-def principal_pass(mat, small, dim, F, H, J, carry_H, carry_J, eligible, sig1, nrm):
+def principal_pass(mat, small, dim, F, H, J, carry_H, carry_J, eligible, thr, sig1, nrm):
     """Largest principal Cauchy stress ``sig1 (N,)`` and its direction ``nrm (N,3)`` of the
-    eligible particles (others get ``−inf``); 2-D: the in-plane pair only."""
+    eligible particles (others get ``−inf``); 2-D: the in-plane pair only. The eigen-solve is
+    skipped (``sig1 = −inf``) where the Frobenius norm ``|σ| ≥ σ1`` is below ``thr``."""
     n = F.shape[0]
     for a in prange(n):
         if not eligible[a]:
@@ -448,6 +449,13 @@ def principal_pass(mat, small, dim, F, H, J, carry_H, carry_J, eligible, sig1, n
             Ha = Hc
         Ja = J[a] if carry_J else det3(Fa)
         _cauchy(mat, small, Fa, Ha, Ja, P, s)
+        fro = 0.0
+        for i in range(3):
+            for j in range(3):
+                fro += s[i, j] * s[i, j]
+        if fro < thr * thr:
+            sig1[a] = -np.inf
+            continue
         if dim == 2:
             m = 0.5 * (s[0, 0] + s[1, 1])
             d = 0.5 * (s[0, 0] - s[1, 1])

@@ -628,7 +628,7 @@ class Simulation:
             sig1 = np.empty(N)
             nrm = np.zeros((N, 3))
             principal_pass(self.material, isinstance(self.material, M.LinearElastic), self.dim,
-                           self.F, H, J, self.carry_H, self.carry_J, eligible, sig1, nrm)
+                           self.F, H, J, self.carry_H, self.carry_J, eligible, thr, sig1, nrm)
             cand = np.nonzero(sig1 >= thr)[0]
             if cand.size:
                 order = cand[np.argsort(-sig1[cand], kind="stable")].astype(np.int64)
