@@ -12,7 +12,9 @@ normal to y, when the front x = V t reaches them (no stress criterion: `fracture
 is inf), up to 80 % of the width; their faces are made traction-free by the jump conditions.
 Expected: behind the tip a wedge bounded by the shear Mach front at alpha_s = asin(c_s / V)
 from the crack line (51.0 deg at the default V = 3000 m s-1, mode II); probe
-`mach_angle` measures it from the particle-velocity field, `mach_angle_exact` gives asin(c_s/V).
+`mach_angle_exact` gives asin(c_s / V). Measured by `solidsph bench fracture`
+(docs/benchmarks.md section 6): the P front of a supersonic crack (V = 4500 m/s) at 57.5 deg
+against asin(c_p / V) = 57.8 deg; the S-front measurement does not yet find the shear front.
 Reference: ../shared/reference/benchmarks.md section 9; the talk, slides 19-21.
 """
 
