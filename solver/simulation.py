@@ -123,6 +123,46 @@ def _scan(F, J, carry_J, dim):
     return jv[k], k, sv.min()
 
 
+@njit(nogil=True, cache=True)
+def _axpy(U, dU, dt):
+    """``U += dt dU`` in place (no temporary)."""
+    for i in range(U.shape[0]):
+        U[i] += dt * dU[i]
+
+
+@njit(nogil=True, cache=True)
+def _rk2_final(U, U0, dU, dt):
+    """``U = ½ (U0 + U + dt dU)``: the second stage and the TVD-RK2 average in one sweep."""
+    for i in range(U.shape[0]):
+        U[i] = 0.5 * (U0[i] + U[i] + dt * dU[i])
+
+
+@njit(nogil=True, cache=True)
+def _impose_velocity(p, pidx, pcomp, pbc, vals):
+    """Strong prescribed velocity: ``p[i, c] = vals[bc, c]`` for every prescribed entry."""
+    for e in range(pidx.shape[0]):
+        p[pidx[e], pcomp[e]] = vals[pbc[e], pcomp[e]]
+
+
+@njit(nogil=True, cache=True)
+def _finish_rates(force, vol, v, pidx, pcomp, pbc, rates, mass, dp, dx):
+    """Reaction power ``Σ v̄_c (m dv̄_c/dt − R_c)`` of the prescribed entries, whose force is
+    then zeroed; ``dp = force / Ω`` and ``dx = v``. ``rates[bc, c]`` is ``dv̄_c/dt`` of each
+    prescribed-velocity condition. Returns the power (W)."""
+    power = 0.0
+    for e in range(pidx.shape[0]):
+        i = pidx[e]
+        c = pcomp[e]
+        power += v[i, c] * (mass[i] * rates[pbc[e], c] - force[i, c])
+    for e in range(pidx.shape[0]):
+        force[pidx[e], pcomp[e]] = 0.0
+    for a in range(dp.shape[0]):
+        for c in range(3):
+            dp[a, c] = force[a, c] / vol[a]
+            dx[a, c] = v[a, c]
+    return power
+
+
 @njit(parallel=True, nogil=True, cache=True)
 def _energy_density(mat, F, H, J, Cp_inv, eps_p, out):
     n = F.shape[0]
@@ -278,6 +318,12 @@ class Simulation:
                                    "reaction": np.zeros(3)})
         self.prescribed = prescribed
         self.free = ~prescribed.any(axis=1)
+        # flattened (particle, component, condition) entries for the fused numba helpers
+        ent = [(i, c, k) for k, (bc, idx, comps, _) in enumerate(self.velocities)
+               for i in idx for c in comps]
+        arr = np.array(ent, np.int64).reshape(-1, 3)
+        self._pidx, self._pcomp, self._pbc = (np.ascontiguousarray(arr[:, j]) for j in range(3))
+        self._pvals = np.zeros((max(1, len(self.velocities)), 3))
         # Angular-momentum projection (method.md §4). A free body: the whole internal force
         # is made torque-free about x̂ (its rate is then the exact external torque). With
         # prescribed velocities the supports exert an unknown torque through the internal
@@ -745,9 +791,10 @@ class Simulation:
         if not self.velocities:
             return
         p = self._views_of(U)["p"]
-        for bc, _, comps, ix in self.velocities:
-            val = self.material.rho * np.asarray(bc.value, float) * bc.time(t)
-            p[ix] = val[comps]
+        vals = self._pvals
+        for k, (bc, _, _, _) in enumerate(self.velocities):
+            vals[k] = np.asarray(bc.value, float) * (self.material.rho * bc.time(t))
+        _impose_velocity(p, self._pidx, self._pcomp, self._pbc, vals)
 
     def _external_forces(self, t):
         fext = self._fext
@@ -816,20 +863,28 @@ class Simulation:
         power = 0.0
         if self._has_fext:
             power = float(np.einsum("ij,ij->", self._v_ext[:N], fext))
+        rates = self._pvals
         if self.velocities:
             # reaction power of the constraints: v̄ · (Ω ṗ̄ − R_int), with ṗ̄ from the table
-            for bc, idx, comps, _ in self.velocities:
-                vv = np.asarray(bc.value, float)
-                eps = 1e-9 * max(1e-6, abs(t))
-                dv = (bc.time(t + eps) - bc.time(t - eps)) / (2 * eps) if t > eps else (bc.time(t + eps) - bc.time(t)) / eps
-                for c in comps:
-                    fr = self.mass[idx] * vv[c] * dv - self._force[idx, c]
-                    power += float(np.dot(self._v_ext[idx, c], fr))
-            self._force[self.prescribed] = 0.0
-        for wall in self.walls:
-            power += self._wall_forces(wall, S, t)
-        np.divide(self._force, ref.volume[:, None], out=R["p"])
-        R["x"][:] = self._v_ext[:N]
+            eps = 1e-9 * max(1e-6, abs(t))
+            for k, (bc, _, _, _) in enumerate(self.velocities):
+                if t > eps:
+                    dv = (bc.time(t + eps) - bc.time(t - eps)) / (2 * eps)
+                else:
+                    dv = (bc.time(t + eps) - bc.time(t)) / eps
+                rates[k] = np.asarray(bc.value, float) * dv
+        if self.walls:
+            # walls read the constrained forces: zero them first, finish the rates after
+            if self.velocities:
+                power += _finish_rates(self._force, ref.volume, self._v_ext, self._pidx, self._pcomp,
+                                       self._pbc, rates, self.mass, R["p"], R["x"])
+            for wall in self.walls:
+                power += self._wall_forces(wall, S, t)
+            np.divide(self._force, ref.volume[:, None], out=R["p"])
+            R["x"][:] = self._v_ext[:N]
+        else:
+            power += _finish_rates(self._force, ref.volume, self._v_ext, self._pidx, self._pcomp,
+                                   self._pbc, rates, self.mass, R["p"], R["x"])
         return power
 
     def _pressure_like(self, S, out):
@@ -876,7 +931,7 @@ class Simulation:
         else:
             U0[:] = U
             w1 = self.rhs(U, t, dU)
-            U += dt * dU  # U*
+            _axpy(U, dU, dt)  # U*
             self._apply_velocity(U, t + dt)
             wall_work1 = self._apply_walls(U, t + dt) if self.walls else 0.0
             x_hat = None
@@ -884,9 +939,7 @@ class Simulation:
                 V0 = self._views_of(U0)
                 x_hat = V0["x"] + 0.5 * dt * (V0["p"] + self.p) / rho
             w2 = self.rhs(U, t + dt, dU, x_hat)
-            U += dt * dU  # U**
-            U += U0
-            U *= 0.5
+            _rk2_final(U, U0, dU, dt)  # ½ (U^n + U* + dt dU*) = ½ (U^n + U**)
             self._apply_velocity(U, t + dt)
             # the stage-1 correction reaches U^{n+1} with weight ½
             work = 0.5 * dt * (w1 + w2) + 0.5 * wall_work1
