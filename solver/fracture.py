@@ -335,11 +335,13 @@ def _masked_L(a, Xall, vol, indptr, nbr, cut, h, dim, L):
 
 
 @njit(inline="always", nogil=True, cache=True)
-def _pair(a, k, Xall, vol, L, nbr, cut, h, dim, Xab, Xba):
+def _pair(a, k, Xall, vol, L, nbr, cut, h, dim, Xab, Xba, Cn):
     if cut[k]:
         for i in range(3):
             Xab[k, i] = 0.0
             Xba[k, i] = 0.0
+        for i in range(4):
+            Cn[k, i] = 0.0
         return
     b = nbr[k]
     d0 = Xall[b, 0] - Xall[a, 0]
@@ -353,6 +355,15 @@ def _pair(a, k, Xall, vol, L, nbr, cut, h, dim, Xab, Xba):
     for i in range(3):
         Xab[k, i] = L[a, i, 0] * g0 + L[a, i, 1] * g1 + L[a, i, 2] * g2
         Xba[k, i] = -(L[b, i, 0] * g0 + L[b, i, 1] * g1 + L[b, i, 2] * g2)
+    c0 = Xab[k, 0] - Xba[k, 0]
+    c1 = Xab[k, 1] - Xba[k, 1]
+    c2 = Xab[k, 2] - Xba[k, 2]
+    cn = np.sqrt(c0 * c0 + c1 * c1 + c2 * c2)
+    inv = 1.0 / cn if cn > 0.0 else 0.0
+    Cn[k, 0] = c0 * inv
+    Cn[k, 1] = c1 * inv
+    Cn[k, 2] = c2 * inv
+    Cn[k, 3] = cn
 
 
 @njit(inline="always", nogil=True, cache=True)
@@ -368,7 +379,7 @@ def _area(a, indptr, Xab, Xba, A):
 
 
 @njit(nogil=True, cache=True)
-def rebuild_local(affected, Xall, vol, indptr, nbr, mate, cut, h, dim, n_real, L, Xab, Xba, A):
+def rebuild_local(affected, Xall, vol, indptr, nbr, mate, cut, h, dim, n_real, L, Xab, Xba, A, Cn):
     """Rebuild ``L`` of the ``affected`` particles, every pair vector that reads one of them,
     and the area vectors of their neighbourhoods. Returns the number of slots rewritten."""
     n_slots = 0
@@ -378,11 +389,11 @@ def rebuild_local(affected, Xall, vol, indptr, nbr, mate, cut, h, dim, n_real, L
     for a in range(n_real):
         if affected[a]:
             for k in range(indptr[a], indptr[a + 1]):
-                _pair(a, k, Xall, vol, L, nbr, cut, h, dim, Xab, Xba)
+                _pair(a, k, Xall, vol, L, nbr, cut, h, dim, Xab, Xba, Cn)
                 n_slots += 1
                 m = mate[k]
                 if m >= 0:
-                    _pair(nbr[k], m, Xall, vol, L, nbr, cut, h, dim, Xab, Xba)
+                    _pair(nbr[k], m, Xall, vol, L, nbr, cut, h, dim, Xab, Xba, Cn)
                     n_slots += 1
     for a in range(n_real):
         if affected[a]:
@@ -395,12 +406,12 @@ def rebuild_local(affected, Xall, vol, indptr, nbr, mate, cut, h, dim, n_real, L
 
 
 @njit(parallel=True, nogil=True, cache=True)
-def rebuild_all_pairs(Xall, vol, L, indptr, nbr, cut, h, dim, Xab, Xba, A):
+def rebuild_all_pairs(Xall, vol, L, indptr, nbr, cut, h, dim, Xab, Xba, A, Cn):
     """Every pair vector and area vector from ``L`` and the cut mask (ghost ``L`` changed)."""
     n = indptr.shape[0] - 1
     for a in prange(n):
         for k in range(indptr[a], indptr[a + 1]):
-            _pair(a, k, Xall, vol, L, nbr, cut, h, dim, Xab, Xba)
+            _pair(a, k, Xall, vol, L, nbr, cut, h, dim, Xab, Xba, Cn)
     for a in prange(n):
         _area(a, indptr, Xab, Xba, A)
 

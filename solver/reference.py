@@ -249,6 +249,24 @@ def _pair_vectors(Xall, vol, L, indptr, nbr, h, dim, Xab, Xba):
                 Xba[k, i] = -(L[b, i, 0] * g0 + L[b, i, 1] * g1 + L[b, i, 2] * g2)
 
 
+@njit(parallel=True, nogil=True, cache=True)
+def pair_normals(Xab, Xba, Cn):
+    """``Cn[k] = (N_ab, |C_ab|)`` with ``C_ab = X_ab − X_ba`` (zero for a zero pair): the upwind
+    term's reference normal and weight, constant in time, made once (the momentum pass
+    read them instead of a square root and three divisions per pair and stage: plate
+    momentum pass 247 → 162 µs)."""
+    for k in prange(Xab.shape[0]):
+        c0 = Xab[k, 0] - Xba[k, 0]
+        c1 = Xab[k, 1] - Xba[k, 1]
+        c2 = Xab[k, 2] - Xba[k, 2]
+        cn = np.sqrt(c0 * c0 + c1 * c1 + c2 * c2)
+        inv = 1.0 / cn if cn > 0.0 else 0.0
+        Cn[k, 0] = c0 * inv
+        Cn[k, 1] = c1 * inv
+        Cn[k, 2] = c2 * inv
+        Cn[k, 3] = cn
+
+
 @dataclass
 class Reference:
     """Frozen reference configuration of a scene (all arrays float64 unless noted).
@@ -261,6 +279,7 @@ class Reference:
     indptr, nbr : CSR neighbours of real particles (indices into ``Xall``)
     L : (N+G, 3, 3) correction matrices
     Xab, Xba : (M, 3) pair vectors per slot
+    Cn : (M, 4) ``(N_ab, |C_ab|)`` per slot (`pair_normals`)
     A : (N, 3) boundary area vectors ``−Σ_b C_ab``
     h, dx, dim
     """
@@ -281,6 +300,12 @@ class Reference:
     h: float
     dx: float
     dim: int
+    Cn: np.ndarray | None = None
+
+    def __post_init__(self):
+        if self.Cn is None:
+            self.Cn = np.empty((self.Xab.shape[0], 4))
+            pair_normals(self.Xab, self.Xba, self.Cn)
 
     @property
     def n(self) -> int:

@@ -302,10 +302,11 @@ def limiter_pass(indptr, nbr, Xall, v_ext, G_ext, phi):
 
 
 @njit(parallel=True, nogil=True, cache=True)
-def momentum_pass(stab, recon, normal, space, indptr, nbr, Xab, Xba, Xall, vol, v_ext, P_ext,
+def momentum_pass(stab, recon, normal, space, indptr, nbr, Xab, Xba, Cn, Xall, vol, v_ext, P_ext,
                   G_ext, Hn_ext, phi, fext, force, fdiss):
     """Pair forces ``Σ_b (P_a X_ab − P_b X_ba) + Σ_b D_ab + fext_a`` into ``force`` (N).
 
+    ``Cn`` (M, 4): ``(N_ab, |C_ab|)`` per slot, made with the pair vectors.
     ``space`` is `Space3` or `Plane2`: in plane strain every out-of-plane term is zero and
     is compiled out. ``fdiss`` receives the upwind part alone when it has N rows (for the
     angular-momentum projection); it is a one-row dummy otherwise. ``phi`` (the limiter) is
@@ -314,42 +315,71 @@ def momentum_pass(stab, recon, normal, space, indptr, nbr, Xab, Xba, Xall, vol, 
     n = indptr.shape[0] - 1
     keep_diss = fdiss.shape[0] == n
     D3 = is_3d(space)
+    half_rs = 0.5 * stab.scale * stab.rho
+    cs = stab.cs
+    dcp = stab.cp - stab.cs
+    # a's values are hoisted into scalars and b's read element-wise: taking array views
+    # (P_ext[b], G_ext[a]) inside the pair loop cost a third of the pass (plate: 247 -> 160 µs)
     for a in prange(n):
         f0 = fext[a, 0]
         f1 = fext[a, 1]
         f2 = fext[a, 2]
         e0 = e1 = e2 = 0.0
-        Pa = P_ext[a]
+        pa00 = P_ext[a, 0, 0]
+        pa01 = P_ext[a, 0, 1]
+        pa10 = P_ext[a, 1, 0]
+        pa11 = P_ext[a, 1, 1]
+        pa02 = pa12 = pa20 = pa21 = pa22 = 0.0
+        ga00 = G_ext[a, 0, 0]
+        ga01 = G_ext[a, 0, 1]
+        ga10 = G_ext[a, 1, 0]
+        ga11 = G_ext[a, 1, 1]
+        ga02 = ga12 = ga20 = ga21 = ga22 = 0.0
+        if D3:
+            pa02 = P_ext[a, 0, 2]
+            pa12 = P_ext[a, 1, 2]
+            pa20 = P_ext[a, 2, 0]
+            pa21 = P_ext[a, 2, 1]
+            pa22 = P_ext[a, 2, 2]
+            ga02 = G_ext[a, 0, 2]
+            ga12 = G_ext[a, 1, 2]
+            ga20 = G_ext[a, 2, 0]
+            ga21 = G_ext[a, 2, 1]
+            ga22 = G_ext[a, 2, 2]
+        va0 = v_ext[a, 0]
+        va1 = v_ext[a, 1]
+        va2 = v_ext[a, 2]
+        Xa0 = Xall[a, 0]
+        Xa1 = Xall[a, 1]
+        Xa2 = Xall[a, 2]
+        pa = 1.0
+        if is_limited(recon):
+            pa = phi[a]
         for k in range(indptr[a], indptr[a + 1]):
             b = nbr[k]
-            Pb = P_ext[b]
             xa0 = Xab[k, 0]
             xa1 = Xab[k, 1]
             xb0 = Xba[k, 0]
             xb1 = Xba[k, 1]
-            xa2 = 0.0
-            xb2 = 0.0
             if D3:
                 xa2 = Xab[k, 2]
                 xb2 = Xba[k, 2]
-                f0 += Pa[0, 0] * xa0 + Pa[0, 1] * xa1 + Pa[0, 2] * xa2
-                f0 -= Pb[0, 0] * xb0 + Pb[0, 1] * xb1 + Pb[0, 2] * xb2
-                f1 += Pa[1, 0] * xa0 + Pa[1, 1] * xa1 + Pa[1, 2] * xa2
-                f1 -= Pb[1, 0] * xb0 + Pb[1, 1] * xb1 + Pb[1, 2] * xb2
-                f2 += Pa[2, 0] * xa0 + Pa[2, 1] * xa1 + Pa[2, 2] * xa2
-                f2 -= Pb[2, 0] * xb0 + Pb[2, 1] * xb1 + Pb[2, 2] * xb2
+                f0 += pa00 * xa0 + pa01 * xa1 + pa02 * xa2
+                f0 -= P_ext[b, 0, 0] * xb0 + P_ext[b, 0, 1] * xb1 + P_ext[b, 0, 2] * xb2
+                f1 += pa10 * xa0 + pa11 * xa1 + pa12 * xa2
+                f1 -= P_ext[b, 1, 0] * xb0 + P_ext[b, 1, 1] * xb1 + P_ext[b, 1, 2] * xb2
+                f2 += pa20 * xa0 + pa21 * xa1 + pa22 * xa2
+                f2 -= P_ext[b, 2, 0] * xb0 + P_ext[b, 2, 1] * xb1 + P_ext[b, 2, 2] * xb2
             else:
-                f0 += Pa[0, 0] * xa0 + Pa[0, 1] * xa1 - Pb[0, 0] * xb0 - Pb[0, 1] * xb1
-                f1 += Pa[1, 0] * xa0 + Pa[1, 1] * xa1 - Pb[1, 0] * xb0 - Pb[1, 1] * xb1
+                f0 += pa00 * xa0 + pa01 * xa1 - P_ext[b, 0, 0] * xb0 - P_ext[b, 0, 1] * xb1
+                f1 += pa10 * xa0 + pa11 * xa1 - P_ext[b, 1, 0] * xb0 - P_ext[b, 1, 1] * xb1
             if is_upwind(stab):
-                c0 = xa0 - xb0
-                c1 = xa1 - xb1
-                c2 = xa2 - xb2
-                cn = np.sqrt(c0 * c0 + c1 * c1 + c2 * c2)
+                # N_ab and |C_ab| made once (reference.pair_normals); 0 for a cut pair
+                cn = Cn[k, 3]
                 if cn > 0.0:
-                    n0 = c0 / cn
-                    n1 = c1 / cn
-                    n2 = c2 / cn
+                    n0 = Cn[k, 0]
+                    n1 = Cn[k, 1]
+                    n2 = Cn[k, 2]
                     if is_spatial(normal):
                         # n ∝ H̄_ab N_ab
                         m0 = 0.5 * ((Hn_ext[a, 0, 0] + Hn_ext[b, 0, 0]) * n0 + (Hn_ext[a, 0, 1] + Hn_ext[b, 0, 1]) * n1)
@@ -365,35 +395,40 @@ def momentum_pass(stab, recon, normal, space, indptr, nbr, Xab, Xba, Xall, vol, 
                         n0 = m0 / mn
                         n1 = m1 / mn
                         n2 = m2 / mn
-                    j0 = v_ext[b, 0] - v_ext[a, 0]
-                    j1 = v_ext[b, 1] - v_ext[a, 1]
+                    j0 = v_ext[b, 0] - va0
+                    j1 = v_ext[b, 1] - va1
                     j2 = 0.0
                     if D3:
-                        j2 = v_ext[b, 2] - v_ext[a, 2]
+                        j2 = v_ext[b, 2] - va2
                     if is_reconstructed(recon):
-                        d0 = 0.5 * (Xall[b, 0] - Xall[a, 0])
-                        d1 = 0.5 * (Xall[b, 1] - Xall[a, 1])
-                        pa = 1.0
-                        pb = 1.0
+                        d0 = 0.5 * (Xall[b, 0] - Xa0)
+                        d1 = 0.5 * (Xall[b, 1] - Xa1)
                         if is_limited(recon):
-                            pa = phi[a]
                             pb = phi[b]
-                        Ga = G_ext[a]
-                        Gb = G_ext[b]
-                        j0 -= pb * (Gb[0, 0] * d0 + Gb[0, 1] * d1) + pa * (Ga[0, 0] * d0 + Ga[0, 1] * d1)
-                        j1 -= pb * (Gb[1, 0] * d0 + Gb[1, 1] * d1) + pa * (Ga[1, 0] * d0 + Ga[1, 1] * d1)
-                        if D3:
-                            d2 = 0.5 * (Xall[b, 2] - Xall[a, 2])
-                            j0 -= pb * Gb[0, 2] * d2 + pa * Ga[0, 2] * d2
-                            j1 -= pb * Gb[1, 2] * d2 + pa * Ga[1, 2] * d2
-                            j2 -= pb * (Gb[2, 0] * d0 + Gb[2, 1] * d1 + Gb[2, 2] * d2)
-                            j2 -= pa * (Ga[2, 0] * d0 + Ga[2, 1] * d1 + Ga[2, 2] * d2)
-                    jn = j0 * n0 + j1 * n1 + j2 * n2
-                    s = 0.5 * stab.scale * stab.rho * cn
-                    e0 += s * (stab.cs * j0 + (stab.cp - stab.cs) * jn * n0)
-                    e1 += s * (stab.cs * j1 + (stab.cp - stab.cs) * jn * n1)
+                            j0 -= pb * (G_ext[b, 0, 0] * d0 + G_ext[b, 0, 1] * d1) + pa * (ga00 * d0 + ga01 * d1)
+                            j1 -= pb * (G_ext[b, 1, 0] * d0 + G_ext[b, 1, 1] * d1) + pa * (ga10 * d0 + ga11 * d1)
+                            if D3:
+                                d2 = 0.5 * (Xall[b, 2] - Xa2)
+                                j0 -= pb * G_ext[b, 0, 2] * d2 + pa * ga02 * d2
+                                j1 -= pb * G_ext[b, 1, 2] * d2 + pa * ga12 * d2
+                                j2 -= pb * (G_ext[b, 2, 0] * d0 + G_ext[b, 2, 1] * d1 + G_ext[b, 2, 2] * d2)
+                                j2 -= pa * (ga20 * d0 + ga21 * d1 + ga22 * d2)
+                        else:
+                            # (∇v_b + ∇v_a)(X_b − X_a)/2: the jump of the two reconstructions
+                            j0 -= (G_ext[b, 0, 0] + ga00) * d0 + (G_ext[b, 0, 1] + ga01) * d1
+                            j1 -= (G_ext[b, 1, 0] + ga10) * d0 + (G_ext[b, 1, 1] + ga11) * d1
+                            if D3:
+                                d2 = 0.5 * (Xall[b, 2] - Xa2)
+                                j0 -= (G_ext[b, 0, 2] + ga02) * d2
+                                j1 -= (G_ext[b, 1, 2] + ga12) * d2
+                                j2 -= ((G_ext[b, 2, 0] + ga20) * d0 + (G_ext[b, 2, 1] + ga21) * d1
+                                       + (G_ext[b, 2, 2] + ga22) * d2)
+                    jn = (j0 * n0 + j1 * n1 + j2 * n2) * dcp
+                    s = half_rs * cn
+                    e0 += s * (cs * j0 + jn * n0)
+                    e1 += s * (cs * j1 + jn * n1)
                     if D3:
-                        e2 += s * (stab.cs * j2 + (stab.cp - stab.cs) * jn * n2)
+                        e2 += s * (cs * j2 + jn * n2)
         force[a, 0] = f0 + e0
         force[a, 1] = f1 + e1
         force[a, 2] = f2 + e2

@@ -536,7 +536,7 @@ class Simulation:
         ref = self.ref
         N = ref.n
         rebuild_local(affected, ref.Xall, ref.vol_all, ref.indptr, ref.nbr, self._mate, self.cut,
-                      ref.h, self.dim, N, ref.L, ref.Xab, ref.Xba, ref.A)
+                      ref.h, self.dim, N, ref.L, ref.Xab, ref.Xba, ref.A, ref.Cn)
         n_slots = int(np.sum(np.diff(ref.indptr)[affected]))
         src = ref.ghost_src
         if src.shape[0] and affected[src].any():
@@ -544,7 +544,7 @@ class Simulation:
             T = ref.ghost_T
             ref.L[N:] = np.einsum("gij,gjk,glk->gil", T, ref.L[src], T)
             rebuild_all_pairs(ref.Xall, ref.vol_all, ref.L, ref.indptr, ref.nbr, self.cut, ref.h,
-                              self.dim, ref.Xab, ref.Xba, ref.A)
+                              self.dim, ref.Xab, ref.Xba, ref.A, ref.Cn)
             n_slots = ref.n_pairs
         return n_slots
 
@@ -845,7 +845,7 @@ class Simulation:
             fext = self._external_forces(t)
         else:
             fext = self._fext
-        momentum_pass(self._stab, self._recon, self._normal, self._space, ref.indptr, ref.nbr, ref.Xab, ref.Xba,
+        momentum_pass(self._stab, self._recon, self._normal, self._space, ref.indptr, ref.nbr, ref.Xab, ref.Xba, ref.Cn,
                       ref.Xall, ref.volume, self._v_ext, self._P_ext, self._G_ext, self._Hn_ext,
                       self._phi, fext, self._force, self._fdiss)
         if self._sJ is not None:
