@@ -103,12 +103,13 @@ def _expected_cuts(sim, a, N, side, half):
     return exp
 
 
-@pytest.mark.parametrize("angle", [0.0, 30.0, 45.0, 73.0])
-def test_cut_pairs_are_exactly_those_crossing_the_crack_plane(angle):
-    sim = _plate(dx=1e-3, W=0.012, Hh=0.012)
-    a = int(np.argmin(np.linalg.norm(sim.X - [0.0065, 0.0055, 0], axis=1)))
+@pytest.mark.parametrize("angle,dim", [(0.0, 2), (30.0, 2), (45.0, 2), (73.0, 2), (30.0, 3)])
+def test_cut_pairs_are_exactly_those_crossing_the_crack_plane(angle, dim):
+    sim = _plate(dx=1e-3, W=0.012, Hh=0.012, dim=dim)
+    a = int(np.argmin(np.linalg.norm(sim.X - [0.0065, 0.0055, 0.0025 if dim == 3 else 0], axis=1)))
     th = math.radians(angle)
-    N = np.array([math.sin(th), math.cos(th), 0.0])
+    N = np.array([math.sin(th), math.cos(th), 0.3 if dim == 3 else 0.0])
+    N /= np.linalg.norm(N)
     normals = np.zeros((sim.n, 3))
     normals[a] = N
     sim.insert_cracks_at([a], normals, forced=True)
