@@ -218,6 +218,17 @@ def _fmt_set_value(v: Any) -> str:
     return str(v)
 
 
+def _same_value(a, b) -> bool:
+    """Whether two field values of a boundary condition / fracture record are equal (arrays
+    element-wise, None only with None)."""
+    if a is None or b is None:
+        return a is None and b is None
+    try:
+        return bool(np.array_equal(np.asarray(a, float), np.asarray(b, float)))
+    except (TypeError, ValueError):
+        return a == b
+
+
 class RunController:
     """Owns one simulation in a worker thread (see the module docstring).
 
@@ -727,14 +738,7 @@ class RunController:
                 a, b = getattr(ob, f.name), getattr(nb, f.name)
                 if (callable(a) or callable(b)) and not hasattr(a, "times"):
                     continue  # regions: functions, made anew by every build
-                if a is None or b is None:
-                    same = a is None and b is None
-                else:
-                    try:
-                        same = bool(np.array_equal(np.asarray(a, float), np.asarray(b, float)))
-                    except (TypeError, ValueError):
-                        same = a == b
-                if same:
+                if _same_value(a, b):
                     continue
                 if f.name not in self.LIVE_BC_FIELDS:
                     refuse(f"it changes the {f.name} of boundary condition "
@@ -747,13 +751,7 @@ class RunController:
         if of is not None:
             for f in dataclasses.fields(of):
                 a, b = getattr(of, f.name), getattr(nf, f.name)
-                if callable(a) or callable(b) or f.name == "prescribed":
-                    continue
-                try:
-                    same = bool(np.array_equal(np.asarray(a, float), np.asarray(b, float)))
-                except (TypeError, ValueError):
-                    same = a == b
-                if same:
+                if callable(a) or callable(b) or f.name == "prescribed" or _same_value(a, b):
                     continue
                 if f.name not in self.LIVE_FRACTURE_FIELDS:
                     refuse(f"it changes the fracture {f.name}")

@@ -51,6 +51,7 @@ from numba.core.errors import NumbaIRAssumptionWarning
 from solver.kernels import wendland_c2_dr
 from solver.materials import first_piola, strain_energy
 from solver.materials.plasticity import jacobi_eig3
+from solver.reference import pair_normal_one, pair_vector_one
 from solver.tensor import cofactor3, det3
 
 # numba's pedantic SSA check warns (harmlessly) about the inlined linear-elastic energy
@@ -211,6 +212,21 @@ def cut_by_plane(a, N, side, Xall, indptr, nbr, n_real, mate, owner_of, cut, hal
     return n_aff
 
 
+@njit(inline="always", nogil=True, cache=True)
+def _crosses_segment(p0, ex, ey, L2, Xall, a, b):
+    """2-D: does the pair segment ``X_a–X_b`` cross the segment from ``p0`` along ``(ex, ey)``?
+    An endpoint exactly on the line counts with the side ``e×(X−p0) ≥ 0``."""
+    sa = ex * (Xall[a, 1] - p0[1]) - ey * (Xall[a, 0] - p0[0])
+    sb = ex * (Xall[b, 1] - p0[1]) - ey * (Xall[b, 0] - p0[0])
+    if (sa >= 0.0) == (sb >= 0.0):
+        return False
+    t = sa / (sa - sb)
+    y0 = Xall[a, 0] + t * (Xall[b, 0] - Xall[a, 0])
+    y1 = Xall[a, 1] + t * (Xall[b, 1] - Xall[a, 1])
+    s = ((y0 - p0[0]) * ex + (y1 - p0[1]) * ey) / L2
+    return s >= 0.0 and s <= 1.0
+
+
 @njit(nogil=True, cache=True)
 def cut_by_segment(p0, p1, Xall, indptr, nbr, n_real, mate, owner_of, cut, affected):
     """2-D: cut every pair whose segment properly crosses the segment ``p0–p1`` (a notch or a
@@ -220,19 +236,8 @@ def cut_by_segment(p0, p1, Xall, indptr, nbr, n_real, mate, owner_of, cut, affec
     ey = p1[1] - p0[1]
     L2 = ex * ex + ey * ey
     for a in range(n_real):
-        sa = ex * (Xall[a, 1] - p0[1]) - ey * (Xall[a, 0] - p0[0])
         for k in range(indptr[a], indptr[a + 1]):
-            if cut[k]:
-                continue
-            b = nbr[k]
-            sb = ex * (Xall[b, 1] - p0[1]) - ey * (Xall[b, 0] - p0[0])
-            if (sa >= 0.0) == (sb >= 0.0):
-                continue
-            t = sa / (sa - sb)
-            y0 = Xall[a, 0] + t * (Xall[b, 0] - Xall[a, 0])
-            y1 = Xall[a, 1] + t * (Xall[b, 1] - Xall[a, 1])
-            s = ((y0 - p0[0]) * ex + (y1 - p0[1]) * ey) / L2
-            if s >= 0.0 and s <= 1.0:
+            if not cut[k] and _crosses_segment(p0, ex, ey, L2, Xall, a, nbr[k]):
                 n_aff = _cut_slot(k, mate, cut, n_real, owner_of, nbr, affected, n_aff)
     return n_aff
 
@@ -270,19 +275,8 @@ def cut_by_segment_local(p0, p1, a, Xall, indptr, nbr, n_real, mate, owner_of, c
     for q in range(m):
         b = ring[q]
         visited[b] = False
-        sb = ex * (Xall[b, 1] - p0[1]) - ey * (Xall[b, 0] - p0[0])
         for k in range(indptr[b], indptr[b + 1]):
-            if cut[k]:
-                continue
-            c = nbr[k]
-            sc = ex * (Xall[c, 1] - p0[1]) - ey * (Xall[c, 0] - p0[0])
-            if (sb >= 0.0) == (sc >= 0.0):
-                continue
-            t = sb / (sb - sc)
-            y0 = Xall[b, 0] + t * (Xall[c, 0] - Xall[b, 0])
-            y1 = Xall[b, 1] + t * (Xall[c, 1] - Xall[b, 1])
-            s = ((y0 - p0[0]) * ex + (y1 - p0[1]) * ey) / L2
-            if s >= 0.0 and s <= 1.0:
+            if not cut[k] and _crosses_segment(p0, ex, ey, L2, Xall, b, nbr[k]):
                 n_aff = _cut_slot(k, mate, cut, n_real, owner_of, nbr, affected, n_aff)
     return n_aff
 
@@ -343,27 +337,8 @@ def _pair(a, k, Xall, vol, L, nbr, cut, h, dim, Xab, Xba, Cn):
         for i in range(4):
             Cn[k, i] = 0.0
         return
-    b = nbr[k]
-    d0 = Xall[b, 0] - Xall[a, 0]
-    d1 = Xall[b, 1] - Xall[a, 1]
-    d2 = Xall[b, 2] - Xall[a, 2]
-    r = np.sqrt(d0 * d0 + d1 * d1 + d2 * d2)
-    w = vol[a] * vol[b] * wendland_c2_dr(r, h, dim) / r
-    g0 = -w * d0
-    g1 = -w * d1
-    g2 = -w * d2
-    for i in range(3):
-        Xab[k, i] = L[a, i, 0] * g0 + L[a, i, 1] * g1 + L[a, i, 2] * g2
-        Xba[k, i] = -(L[b, i, 0] * g0 + L[b, i, 1] * g1 + L[b, i, 2] * g2)
-    c0 = Xab[k, 0] - Xba[k, 0]
-    c1 = Xab[k, 1] - Xba[k, 1]
-    c2 = Xab[k, 2] - Xba[k, 2]
-    cn = np.sqrt(c0 * c0 + c1 * c1 + c2 * c2)
-    inv = 1.0 / cn if cn > 0.0 else 0.0
-    Cn[k, 0] = c0 * inv
-    Cn[k, 1] = c1 * inv
-    Cn[k, 2] = c2 * inv
-    Cn[k, 3] = cn
+    pair_vector_one(a, nbr[k], k, Xall, vol, L, h, dim, Xab, Xba)
+    pair_normal_one(Xab, Xba, Cn, k)
 
 
 @njit(inline="always", nogil=True, cache=True)
@@ -418,6 +393,18 @@ def rebuild_all_pairs(Xall, vol, L, indptr, nbr, cut, h, dim, Xab, Xba, A, Cn):
 
 # ----------------------------------------------------------------------------- criterion
 @njit(inline="always", nogil=True, cache=True)
+def _carried_HJ(a, Fa, H, J, carry_H, carry_J, Hc):
+    """``(H_a, J_a)``: the carried values, or ``cof F_a`` (into ``Hc``) and ``det F_a``."""
+    if carry_H:
+        Ha = H[a]
+    else:
+        cofactor3(Fa, Hc)
+        Ha = Hc
+    Ja = J[a] if carry_J else det3(Fa)
+    return Ha, Ja
+
+
+@njit(inline="always", nogil=True, cache=True)
 def _cauchy(mat, small, F, H, J, P, s):
     first_piola(mat, F, H, J, P)
     if small:
@@ -453,12 +440,7 @@ def principal_pass(mat, small, dim, F, H, J, carry_H, carry_J, eligible, thr, si
         s = np.empty((3, 3))
         Hc = np.empty((3, 3))
         Fa = F[a]
-        if carry_H:
-            Ha = H[a]
-        else:
-            cofactor3(Fa, Hc)
-            Ha = Hc
-        Ja = J[a] if carry_J else det3(Fa)
+        Ha, Ja = _carried_HJ(a, Fa, H, J, carry_H, carry_J, Hc)
         _cauchy(mat, small, Fa, Ha, Ja, P, s)
         fro = 0.0
         for i in range(3):
@@ -604,12 +586,7 @@ def insert_cracks(mat, accepted, normals, forced, F, H, J, p, carry_H, carry_J, 
         for i in range(3):
             N[i] /= nn
         # energy before (with the carried H, J) and the traction-free jump state
-        if carry_H:
-            Ha = H[a]
-        else:
-            cofactor3(Fa, Hc)
-            Ha = Hc
-        Ja = J[a] if carry_J else det3(Fa)
+        Ha, Ja = _carried_HJ(a, Fa, H, J, carry_H, carry_J, Hc)
         W0 = strain_energy(mat, Fa, Ha, Ja)
         jump_state(mat, Fa, N, dim, Fp)
         cofactor3(Fp, Hp)

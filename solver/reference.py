@@ -229,42 +229,52 @@ def _correction(Xall, vol, indptr, nbr, h, dim, L):
             L[a, 2, 2] = (m00 * m11 - m01 * m10) / det
 
 
+@njit(inline="always", nogil=True, cache=True)
+def pair_vector_one(a, b, k, Xall, vol, L, h, dim, Xab, Xba):
+    """``X_ab = Ω_aΩ_b L_a ∇W_b(X_a)`` and ``X_ba = Ω_aΩ_b L_b ∇W_a(X_b)`` of slot ``k``."""
+    d0 = Xall[b, 0] - Xall[a, 0]
+    d1 = Xall[b, 1] - Xall[a, 1]
+    d2 = Xall[b, 2] - Xall[a, 2]
+    r = np.sqrt(d0 * d0 + d1 * d1 + d2 * d2)
+    w = vol[a] * vol[b] * wendland_c2_dr(r, h, dim) / r
+    g0 = -w * d0  # Ω_a Ω_b ∇W_b(X_a)
+    g1 = -w * d1
+    g2 = -w * d2
+    for i in range(3):
+        Xab[k, i] = L[a, i, 0] * g0 + L[a, i, 1] * g1 + L[a, i, 2] * g2
+        # ∇W_a(X_b) = −∇W_b(X_a)
+        Xba[k, i] = -(L[b, i, 0] * g0 + L[b, i, 1] * g1 + L[b, i, 2] * g2)
+
+
 @njit(parallel=True, nogil=True, cache=True)
 def _pair_vectors(Xall, vol, L, indptr, nbr, h, dim, Xab, Xba):
     n = indptr.shape[0] - 1
     for a in prange(n):
         for k in range(indptr[a], indptr[a + 1]):
-            b = nbr[k]
-            d0 = Xall[b, 0] - Xall[a, 0]
-            d1 = Xall[b, 1] - Xall[a, 1]
-            d2 = Xall[b, 2] - Xall[a, 2]
-            r = np.sqrt(d0 * d0 + d1 * d1 + d2 * d2)
-            w = vol[a] * vol[b] * wendland_c2_dr(r, h, dim) / r
-            g0 = -w * d0  # Ω_a Ω_b ∇W_b(X_a)
-            g1 = -w * d1
-            g2 = -w * d2
-            for i in range(3):
-                Xab[k, i] = L[a, i, 0] * g0 + L[a, i, 1] * g1 + L[a, i, 2] * g2
-                # ∇W_a(X_b) = −∇W_b(X_a)
-                Xba[k, i] = -(L[b, i, 0] * g0 + L[b, i, 1] * g1 + L[b, i, 2] * g2)
+            pair_vector_one(a, nbr[k], k, Xall, vol, L, h, dim, Xab, Xba)
+
+
+@njit(inline="always", nogil=True, cache=True)
+def pair_normal_one(Xab, Xba, Cn, k):
+    """``Cn[k] = (N_ab, |C_ab|)`` for slot ``k`` (zero for a zero pair)."""
+    c0 = Xab[k, 0] - Xba[k, 0]
+    c1 = Xab[k, 1] - Xba[k, 1]
+    c2 = Xab[k, 2] - Xba[k, 2]
+    cn = np.sqrt(c0 * c0 + c1 * c1 + c2 * c2)
+    inv = 1.0 / cn if cn > 0.0 else 0.0
+    Cn[k, 0] = c0 * inv
+    Cn[k, 1] = c1 * inv
+    Cn[k, 2] = c2 * inv
+    Cn[k, 3] = cn
 
 
 @njit(parallel=True, nogil=True, cache=True)
 def pair_normals(Xab, Xba, Cn):
-    """``Cn[k] = (N_ab, |C_ab|)`` with ``C_ab = X_ab − X_ba`` (zero for a zero pair): the upwind
-    term's reference normal and weight, constant in time, made once (the momentum pass
-    read them instead of a square root and three divisions per pair and stage: plate
-    momentum pass 247 → 162 µs)."""
+    """``Cn[k] = (N_ab, |C_ab|)`` with ``C_ab = X_ab − X_ba``: the upwind term's reference
+    normal and weight, constant in time, made once with the pair vectors (the momentum pass
+    reads them instead of a square root and three divisions per pair and stage)."""
     for k in prange(Xab.shape[0]):
-        c0 = Xab[k, 0] - Xba[k, 0]
-        c1 = Xab[k, 1] - Xba[k, 1]
-        c2 = Xab[k, 2] - Xba[k, 2]
-        cn = np.sqrt(c0 * c0 + c1 * c1 + c2 * c2)
-        inv = 1.0 / cn if cn > 0.0 else 0.0
-        Cn[k, 0] = c0 * inv
-        Cn[k, 1] = c1 * inv
-        Cn[k, 2] = c2 * inv
-        Cn[k, 3] = cn
+        pair_normal_one(Xab, Xba, Cn, k)
 
 
 @dataclass
