@@ -36,7 +36,7 @@ def test_branching_crack_paths_agree_at_two_resolutions(branching):
     assert abs(coarse["initiation_us"] - fine["initiation_us"]) <= 2.0
     assert abs(coarse["edge_us"] - fine["edge_us"]) <= 4.0  # tip at the right edge
     d = path_distance(fine["crackX"], coarse["crackX"])
-    assert d <= 1.0e-3  # within one coarse spacing (0.49 mm measured)
+    assert d <= 1.0e-3  # within one coarse spacing (0.49 and 0.81 mm measured in two runs)
 
 
 def test_kalthoff_winkler_crack_angle():
@@ -45,7 +45,10 @@ def test_kalthoff_winkler_crack_angle():
     assert 55.0 <= c["angle_deg"] <= 85.0  # reference about 70 deg (78.6 measured at dx = 1 mm)
 
 
-def test_prescribed_supersonic_crack_p_mach_front():
-    m = mach_case(100, speed=4500.0)
-    assert abs(m["p_angle_deg"] - m["p_exact_deg"]) <= 3.0  # asin(c_p / V) = 57.8 deg
+def test_prescribed_crack_mach_fronts():
+    m = mach_case(100, speed=3000.0)  # intersonic: the shear front only
+    assert abs(m["s_angle_deg"] - m["s_exact_deg"]) <= 3.0  # asin(c_s/V) = 51.0 (52.6 measured)
+    m = mach_case(100, speed=4500.0)  # supersonic: both fronts
+    assert abs(m["s_angle_deg"] - m["s_exact_deg"]) <= 3.0  # 31.2 (32.2 measured)
+    assert abs(m["p_angle_deg"] - m["p_exact_deg"]) <= 1.0  # asin(c_p/V) = 57.8 (57.5 measured)
     assert m["tip_x_mm"] == pytest.approx(m["tip_x_expected_mm"], abs=1.01 * m["dx_mm"])

@@ -151,7 +151,7 @@ def kalthoff_case(resolution, t_end=80e-6, frames=41):
 
 
 def _front_angle(sim, field, rows):
-    """Angle (deg) to the crack line of the front where ``|field|`` peaks on each row
+    """Angle (deg) to the crack line of the front where ``field`` peaks on each row
     (``rows``: heights in spacings above the crack), searched within ``4y`` behind the tip;
     a line ``x = a − b y`` fitted through the peaks gives ``α = atan(1/b)``."""
     X = sim.X
@@ -165,7 +165,7 @@ def _front_angle(sim, field, rows):
         sel = (np.abs(X[:, 1] - (y0 + y)) < 0.25 * dx) & (X[:, 0] < tip) & (X[:, 0] > tip - 4 * y)
         if np.count_nonzero(sel) < 5:
             continue
-        j = int(np.argmax(np.abs(field[sel])))
+        j = int(np.argmax(field[sel]))
         xs.append(X[sel, 0][j])
         ys.append(y)
     if len(xs) < 4:
@@ -175,10 +175,14 @@ def _front_angle(sim, field, rows):
 
 
 def mach_case(resolution, speed=3000.0, t_end=None):
-    """Mach angles of the prescribed mode-II crack (module docstring): S fronts carry the
-    rotation rate ``∂v_y/∂x − ∂v_x/∂y``, P fronts the dilatation rate ``∂v_x/∂x + ∂v_y/∂y``;
-    on rows ``resolution/12 .. resolution/4`` spacings above the crack (10–25 mm) their peaks
-    behind the tip are fitted by a line."""
+    """Mach angles of the prescribed mode-II crack (module docstring), from one snapshot on
+    rows ``resolution/12 .. resolution/4`` spacings above the crack (8–25 mm), each front the
+    line fitted through the per-row peaks behind the tip: the S front is the ridge of the
+    normal velocity ``v_y`` (measured: it lies on the front, while the rotation rate has
+    lobes of both signs there), the P front that of the compression rate ``−(∂v_x/∂x +
+    ∂v_y/∂y)``. Behind the S front the tangential velocity ``v_x`` should be constant: its
+    coefficient of variation inside the wedge (3 spacings from the crack and from the front,
+    10 mm from the crack start, 3 mm behind the tip) is ``wedge_cv``."""
     from solver import presets
     from solver.simulation import Simulation
 
@@ -191,16 +195,30 @@ def mach_case(resolution, speed=3000.0, t_end=None):
     wall = time.perf_counter() - t0
     G = sim.velocity_gradient()
     rows = range(max(2, resolution // 12), max(6, resolution // 4))
-    s_angle = _front_angle(sim, G[:, 1, 0] - G[:, 0, 1], rows)
-    p_angle = _front_angle(sim, G[:, 0, 0] + G[:, 1, 1], rows)
+    s_angle = _front_angle(sim, sim.v[:, 1], rows)
+    p_angle = _front_angle(sim, -(G[:, 0, 0] + G[:, 1, 1]), rows)
     cs = math.sqrt(sim.material.mu / sim.material.rho)
     cp = sim.cp
+    dx = sim.ref.dx
+    pc = sim.fracture.prescribed
+    tip = min(speed * t_end, pc.length)
+    y = sim.X[:, 1] - pc.start[1]
+    x = sim.X[:, 0]
+    wedge = math.nan
+    if speed > cs:
+        cot = 1.0 / math.tan(math.asin(cs / speed))
+        inside = ((y > 3 * dx) & (x > 0.01) & (x < tip - 0.003)
+                  & (x < tip - y * cot - 3 * dx / math.sin(math.asin(cs / speed))))
+        if np.count_nonzero(inside) > 10:
+            vx = sim.v[inside, 0]
+            wedge = float(np.std(vx) / abs(np.mean(vx)))
     tips = sim.X[np.nonzero(sim.crack)[0], 0]
     return dict(case="prescribed_speed_crack", resolution=resolution, dx_mm=sim.ref.dx * 1e3,
                 speed=speed, t_end=t_end, s_angle_deg=s_angle,
                 s_exact_deg=math.degrees(math.asin(cs / speed)) if speed > cs else math.nan,
                 p_angle_deg=p_angle if speed > cp else math.nan,
                 p_exact_deg=math.degrees(math.asin(cp / speed)) if speed > cp else math.nan,
+                wedge_cv=wedge, field=(sim.X[:, :2].copy(), sim.v[:, 1].copy(), tip, pc.start[1]),
                 wall_s=wall, tip_x_mm=float(tips.max() * 1e3) if tips.size else math.nan,
                 tip_x_expected_mm=min(speed * t_end, 0.8 * 0.1) * 1e3)
 
@@ -212,7 +230,8 @@ def _fmt(x, nd=3):
 
 
 def run(branching_resolutions=(100, 200), branching_loads=(1e6,), kw_resolutions=(100, 200),
-        mach_resolutions=(100,), mach_speeds=(3000.0, 4500.0), sigma_max=(None, 1e6), tiny=False,
+        mach_resolutions=(100, 200), mach_speeds=(3000.0, 4500.0, 6000.0), sigma_max=(None, 1e6),
+        tiny=False,
         threads=None):
     """``sigma_max``: strengths of the branching runs (None: the preset's, the slides'
     7.3485 MPa; 1e6: low enough that the G_f rule governs at every resolution)."""
@@ -273,13 +292,14 @@ def run(branching_resolutions=(100, 200), branching_loads=(1e6,), kw_resolutions
             ["case", "sigma_max MPa", "dx mm", "distance mm", "in coarse dx"],
             [[p["case"], p["sigma_max"], " vs ".join(f"{x:g}" for x in p["dx_mm"]), p["distance_mm"],
               p["in_coarse_dx"]] for p in paths]) + "\n"
-    md += ("\n### Prescribed-speed crack, mode II: Mach angles to the crack line (S from the "
-           "rotation rate, P from the dilatation rate, one snapshot)\n\n" + md_table(
+    md += ("\n### Prescribed-speed crack, mode II: Mach angles to the crack line (S: ridge of "
+           "v_y, P: ridge of the compression rate; one snapshot) and the uniformity of v_x "
+           "in the wedge behind the S front\n\n" + md_table(
                ["dx mm", "V m/s", "S measured deg", "asin(c_s/V) deg", "P measured deg",
-                "asin(c_p/V) deg", "tip x mm", "V t mm", "wall s"],
+                "asin(c_p/V) deg", "v_x CV in wedge", "tip x mm", "V t mm", "wall s"],
                [[m["dx_mm"], m["speed"], _fmt(m["s_angle_deg"]), _fmt(m["s_exact_deg"]),
-                 _fmt(m["p_angle_deg"]), _fmt(m["p_exact_deg"]), m["tip_x_mm"],
-                 m["tip_x_expected_mm"], m["wall_s"]] for m in mach]) + "\n")
+                 _fmt(m["p_angle_deg"]), _fmt(m["p_exact_deg"]), _fmt(m["wedge_cv"]),
+                 m["tip_x_mm"], m["tip_x_expected_mm"], m["wall_s"]] for m in mach]) + "\n")
     fig, ax = figure(1, 3, w=5.0, h=4.0)
     for c in br:
         lab = f"dx {c['dx_mm']:.2g} mm, S {c['sigma_max'] / 1e6:.3g} MPa"
@@ -302,6 +322,24 @@ def run(branching_resolutions=(100, 200), branching_loads=(1e6,), kw_resolutions
     ax[0, 2].set_title("kalthoff_winkler: cracked particles")
     ax[0, 2].set_aspect("equal")
     ax[0, 2].legend(fontsize=7)
-    strip = lambda c: {k: v for k, v in c.items() if k not in ("crackX",)}  # noqa: E731
-    data = dict(cases=[strip(c) for c in cases], paths=paths, mach=mach, threads=nthreads)
-    return Report("fracture", md, data, {"fracture.png": fig})
+    figs = {"fracture.png": fig}
+    inter = [m for m in mach if m["speed"] == 3000.0]
+    if inter:
+        m = inter[-1]
+        X, vy, tip, y0 = m["field"]
+        f2, a2 = figure(1, 1, w=8.0, h=4.5)
+        lim = float(np.percentile(np.abs(vy), 99)) or 1.0
+        sc = a2[0, 0].scatter(X[:, 0] * 1e3, X[:, 1] * 1e3, c=vy, s=2, cmap="RdBu_r", vmin=-lim, vmax=lim)
+        f2.colorbar(sc, ax=a2[0, 0], label="v_y (m/s)")
+        al = math.radians(m["s_exact_deg"])
+        for sg in (1, -1):
+            a2[0, 0].plot([tip * 1e3, (tip - 0.025 / math.tan(al)) * 1e3], [y0 * 1e3, (y0 + sg * 0.025) * 1e3],
+                          "k--", lw=0.8)
+        a2[0, 0].set_title(f"prescribed_speed_crack, mode II, V = {m['speed']:g} m/s, dx = {m['dx_mm']:g} mm: "
+                           f"v_y; dashed: asin(c_s/V) = {m['s_exact_deg']:.1f} deg", fontsize=8)
+        a2[0, 0].set_aspect("equal")
+        figs["fracture_mach.png"] = f2
+    strip = lambda c: {k: v for k, v in c.items() if k not in ("crackX", "field")}  # noqa: E731
+    data = dict(cases=[strip(c) for c in cases], paths=paths, mach=[strip(m) for m in mach],
+                threads=nthreads)
+    return Report("fracture", md, data, figs)
