@@ -13,8 +13,9 @@ is inf), up to 80 % of the width; their faces are made traction-free by the jump
 Expected: behind the tip a wedge bounded by the shear Mach front at alpha_s = asin(c_s / V)
 from the crack line (51.0 deg at the default V = 3000 m s-1, mode II); probe
 `mach_angle_exact` gives asin(c_s / V). Measured by `solidsph bench fracture`
-(docs/benchmarks.md section 6): the P front of a supersonic crack (V = 4500 m/s) at 57.5 deg
-against asin(c_p / V) = 57.8 deg; the S-front measurement does not yet find the shear front.
+(docs/benchmarks.md section 6), dx = 1 mm: the S front at 52.6 deg (3000 m/s; 51.0 exact),
+S / P fronts at 32.2 / 57.5 deg (4500 m/s; 31.2 / 57.8 exact); the state inside the wedge is
+not constant in these runs (v_x varies by 23-36 %).
 Reference: ../shared/reference/benchmarks.md section 9; the talk, slides 19-21.
 """
 
