@@ -388,3 +388,35 @@ def test_fracture_threshold_edited_while_running_and_cracks_streamed(tmp_path):
             assert "crack_tip_distance" in ds and "fracture_dissipation" in ds
     finally:
         c.close()
+
+
+def test_viewer_draws_cracked_particles(tmp_path):
+    """The 3-D view (viser, no browser needed) overlays the cracked particles and can colour
+    by the crack flag."""
+    import socket
+
+    from app.viewer import Viewer
+
+    c = RunController("crack_branching", {"resolution": 40, "t_end": 40e-6, "frames": 3,
+                                          "traction": 3e6},
+                      export_dir=tmp_path / "exports").ready(120)
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        port = s.getsockname()[1]
+    v = Viewer(c, port=port)
+    try:
+        assert "crack" in v.fields()
+        c.set_live_fields(["crack", "von_mises"])
+        c.run().result(10)
+        c.wait_for(lambda s: s["state"] == "finished", 300)
+        fr = c._live_frame()
+        n = int(fr.crack.sum())
+        assert n > 0
+        v._draw(fr)
+        assert v._cracks is not None and len(v._cracks.points) == n
+        v.set(field="crack")
+        v._draw(c._live_frame())
+        assert v.colorbar()["field"] == "crack"
+    finally:
+        v.close()
+        c.close()
