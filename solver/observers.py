@@ -12,6 +12,11 @@ Global series (2-D values are per unit thickness):
 Per particle: `cauchy_stress` (N,3,3), `pressure`, `von_mises` (both at once, fused:
 `von_mises_and_pressure`), `jacobian`, `plastic_strain`,
 `involution_error` ``|F − F̂|`` with ``F̂`` the discrete gradient of the current positions.
+
+Fracture (scenes with `solver.scene.Fracture`): `crack_length`, `fracture_dissipation`,
+`crack_origin`, `main_crack`, `crack_tip` (position and distance from the origin),
+`crack_branches` (arms on rings round the origin), `crack_angle`; `tip_speed` turns a series
+of tip distances into speeds.
 """
 
 from __future__ import annotations

@@ -364,3 +364,22 @@ def test_a_crack_tip_grows_along_the_cracking_particles_plane(theta):
     L, Xab, _, _ = _full_rebuild(sim)
     np.testing.assert_allclose(ref.L[: sim.n], L, atol=1e-12)
     np.testing.assert_allclose(ref.Xab, Xab, atol=1e-18)
+
+
+def test_a_3d_bar_in_tension_cracks_and_stays_finite():
+    """3-D: the criterion, the jump and the plane rule in a run (no tip tracking in 3-D)."""
+    dx = 1e-3
+    X, vol = box_particles([0, 0, 0], [0.006, 0.006, 0.012], dx, 3)
+    mat = M.make_material("linear_elastic", **GLASS)
+    bcs = [Traction(point=(0, 0, 0.012), normal=(0, 0, 1), value=(0, 0, 4e6), name="top"),
+           Traction(point=(0, 0, 0), normal=(0, 0, -1), value=(0, 0, -4e6), name="bottom")]
+    fr = Fracture(sigma_max=5e6, region=lambda X: np.abs(X[:, 2] - 0.006) < 0.003)
+    sim = Simulation(Scene(X, vol, dx, 3, mat, bcs, fracture=fr))
+    sim.run(6e-6)
+    c = np.nonzero(sim.crack)[0]
+    assert c.size > 0 and np.all(np.isfinite(sim.U))
+    # the step load doubles where the two waves meet (mid-height): cracks normal to z there
+    # (tilted near the free edges once neighbours have cracked)
+    assert np.median(np.abs(sim.crack_normal[c, 2])) > 0.95 and np.all(np.abs(sim.crack_normal[c, 2]) > 0.5)
+    assert np.all(np.abs(sim.X[c, 2] - 0.006) < 0.003)
+    assert O.ballistic_energy(sim) + sim.fracture_dissipation <= sim.external_work * (1 + 1e-9)
