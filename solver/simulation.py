@@ -480,7 +480,6 @@ class Simulation:
         nu = (3 * K - 2 * mu) / (2 * (3 * K + mu))
         #: E' = E / (1 − ν²) = 2μ / (1 − ν) (plane strain; a 3-D crack front is locally so)
         self.E_prime = 2 * mu / (1 - nu)
-        self.poisson_ratio = nu
         self.crack = np.zeros(N, np.int8)
         self.crack_normal = np.zeros((N, 3))
         self.crack_time = np.full(N, np.nan)
@@ -491,8 +490,6 @@ class Simulation:
         self.fracture_log = []  # (step, t, particles inserted, pairs cut, slots rebuilt)
         allowed = np.ones(N, bool) if fr.region is None else np.asarray(fr.region(ref.X), bool)
         self._crack_allowed = allowed
-        if self.dim == 2:
-            self.crack_normal[:, 2] = 0.0
         self._visited = np.zeros(N, bool)
         self.crack_tips = []  # 2-D tip tracking: {"pos", "dir", "active"} in the reference
         affected = np.zeros(N, bool)
@@ -528,16 +525,15 @@ class Simulation:
             if not (pc.speed > 0 and math.isfinite(pc.speed)):
                 bad("fracture.prescribed.speed", pc.speed, "finite value > 0")
             idx = np.nonzero(on)[0]
-            # one row of the line: the side the normal points away from keeps the faces
+            # the line's particles crack when the front passes them (plane rule, no tracking)
             arrival = pc.t_start + np.maximum(s_along[idx], 0.0) / pc.speed
             self._path = (idx, arrival, nX)
 
     def _rebuild(self, affected):
         ref = self.ref
         N = ref.n
-        rebuild_local(affected, ref.Xall, ref.vol_all, ref.indptr, ref.nbr, self._mate, self.cut,
-                      ref.h, self.dim, N, ref.L, ref.Xab, ref.Xba, ref.A, ref.Cn)
-        n_slots = int(np.sum(np.diff(ref.indptr)[affected]))
+        n_slots = rebuild_local(affected, ref.Xall, ref.vol_all, ref.indptr, ref.nbr, self._mate,
+                                self.cut, ref.h, self.dim, N, ref.L, ref.Xab, ref.Xba, ref.A, ref.Cn)
         src = ref.ghost_src
         if src.shape[0] and affected[src].any():
             # a ghost's stencil mirrors its source's: refresh them and every pair vector
