@@ -12,7 +12,11 @@ update):
    only the most stressed cracks in a step (a local-maximum rule; the tip advances, it does
    not smear).
 2. **Crack plane.** Normal ``N_X ∝ Fᵀ n`` (the principal direction pulled back to the
-   reference configuration, Nanson's formula), through ``X_a``.
+   reference configuration, Nanson's formula), through ``X_a`` (the plane rule, step 4). In
+   2-D a crack is tracked as a polyline with tips: a particle cracking within ``1.5 Δx`` of
+   an active tip, not behind it, extends that crack from the tip along its own plane
+   (`cut_by_segment_local`; `Simulation._tip_segment`), so paths are not tied to the
+   lattice's 0/45/90° directions.
 3. **Jump state.** ``F_a⁺ = F_a − β ⊗ N_X`` with ``β`` solved (Newton, finite-difference
    Jacobian; one step for linear elasticity) from the traction-free condition
    ``P(F_a⁺) N_X = 0``; ``H⁺ = cof F⁺`` and ``J⁺ = det F⁺`` when the material carries them.
@@ -25,10 +29,11 @@ update):
    neighbours (particles on the plane count with it); a pair ``(b, c)`` is cut when its
    endpoints lie on opposite sides and its segment crosses the plane inside the square
    (cube) of half-size ``face_extent · Δx`` around ``X_a``. Cut pairs get zero pair
-   vectors, so every stage kernel skips them without a branch (a scene without fracture
-   runs exactly the same kernels). The correction matrices ``L`` of the particles that lost
-   a pair, their pair vectors (and the mates' that use them), and the boundary area
-   vectors of their neighbourhoods are rebuilt; nothing else is touched.
+   vectors, so they contribute nothing to any stage kernel (a scene without fracture runs
+   exactly the same kernels). The correction matrices ``L`` of the particles that lost a
+   pair, their pair vectors (and the mates' that use them), the upwind normals and the
+   boundary area vectors of their neighbourhoods are rebuilt; nothing else is touched. A
+   particle left with a degenerate stencil (a splinter) gets ``L = 0`` (`_masked_L`).
 
 Mirror ghosts: pairs to ghosts are cut like any other, but a ghost's own stencil is its
 source's mirror image; a crack reaching a mirror plane is not mirrored (the presets keep
