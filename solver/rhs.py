@@ -379,7 +379,9 @@ def momentum_pass(stab, recon, normal, space, indptr, nbr, Xab, Xba, Cn, Xall, v
                 if cn > 0.0:
                     n0 = Cn[k, 0]
                     n1 = Cn[k, 1]
-                    n2 = Cn[k, 2]
+                    n2 = 0.0
+                    if D3:
+                        n2 = Cn[k, 2]
                     if is_spatial(normal):
                         # n ∝ H̄_ab N_ab
                         m0 = 0.5 * ((Hn_ext[a, 0, 0] + Hn_ext[b, 0, 0]) * n0 + (Hn_ext[a, 0, 1] + Hn_ext[b, 0, 1]) * n1)
@@ -423,7 +425,11 @@ def momentum_pass(stab, recon, normal, space, indptr, nbr, Xab, Xba, Cn, Xall, v
                                 j1 -= (G_ext[b, 1, 2] + ga12) * d2
                                 j2 -= ((G_ext[b, 2, 0] + ga20) * d0 + (G_ext[b, 2, 1] + ga21) * d1
                                        + (G_ext[b, 2, 2] + ga22) * d2)
-                    jn = (j0 * n0 + j1 * n1 + j2 * n2) * dcp
+                    # in plane strain no 0·n2 term: IEEE rules keep it (measured: 8 % of the pass)
+                    jn = j0 * n0 + j1 * n1
+                    if D3:
+                        jn += j2 * n2
+                    jn *= dcp
                     s = half_rs * cn
                     e0 += s * (cs * j0 + jn * n0)
                     e1 += s * (cs * j1 + jn * n1)
