@@ -27,7 +27,18 @@ def bend(tmp_path):
     c.close()
 
 
-def test_start_pause_step(twist):
+@pytest.fixture
+def twist_long(tmp_path):
+    # long enough that a pause issued after a few steps never meets the end of the run (with
+    # TWIST's 0.05 s a loaded machine ran to step 106 of 107 before the pause landed)
+    c = RunController("twisting_column", dict(TWIST, t_end=1.0),
+                      export_dir=tmp_path / "exports").ready(120)
+    yield c
+    c.close()
+
+
+def test_start_pause_step(twist_long):
+    twist = twist_long
     s = twist.status()
     assert s["state"] == "idle" and s["step"] == 0 and s["particles"] == 3 * 3 * 18
     twist.run().result(10)
@@ -35,14 +46,13 @@ def test_start_pause_step(twist):
     assert s["state"] in ("running", "compiling", "finished")
     twist.pause().result(10)
     s1 = twist.status()
-    if s1["state"] != "finished":
-        assert s1["state"] == "paused"
-        time.sleep(0.2)
-        assert twist.status()["step"] == s1["step"]  # paused means no steps
-        n = twist.step().result(10)
-        assert n == s1["step"] + 1 and twist.status()["step"] == n
-        assert twist.status()["state"] == "paused"
-        assert twist.step(3).result(10) == n + 3
+    assert s1["state"] == "paused"
+    time.sleep(0.2)
+    assert twist.status()["step"] == s1["step"]  # paused means no steps
+    n = twist.step().result(10)
+    assert n == s1["step"] + 1 and twist.status()["step"] == n
+    assert twist.status()["state"] == "paused"
+    assert twist.step(3).result(10) == n + 3
 
 
 def test_run_to_end_matches_the_cli(twist, tmp_path):
