@@ -7,10 +7,20 @@ import numpy as np
 import pytest
 
 from app.controller import EditRefused, LatestSlot, RunController
+from solver import presets
 from solver.cli import run_cli
 
-TWIST = {"resolution": 3, "t_end": 0.05, "frames": 6}
+LO = presets.load("twisting_column").params["resolution"].lo  # the coarsest column allowed
+TWIST = {"resolution": LO, "t_end": 0.05, "frames": 6}
+# a run that cannot end or blow up before a test's interaction, however fast the machine:
+# a gentle twist (small strain, the upwind dissipation makes the energy decay) and an end
+# time of thousands of seconds (millions of steps)
+TWIST_ENDLESS = {"resolution": LO, "twist_rate": 20.0, "t_end": 5000.0, "frames": 11}
 BEND = {"resolution": 4, "t_end": 0.02, "frames": 5}
+
+
+def _column_particles(res):
+    return res * res * 6 * res
 
 
 @pytest.fixture
@@ -29,9 +39,11 @@ def bend(tmp_path):
 
 @pytest.fixture
 def twist_long(tmp_path):
-    # long enough that a pause issued after a few steps never meets the end of the run (with
-    # TWIST's 0.05 s a loaded machine ran to step 106 of 107 before the pause landed)
-    c = RunController("twisting_column", dict(TWIST, t_end=1.0),
+    # a pause issued after a few steps must never meet the end of the run (with 0.05 s a
+    # loaded machine ran to step 106 of 107 before the pause landed) nor a blow-up (at
+    # resolution 3 and 100 rad/s the column failed at t = 2.13 s, reached by a fast machine
+    # before the pause): an endless, gentle run
+    c = RunController("twisting_column", TWIST_ENDLESS,
                       export_dir=tmp_path / "exports").ready(120)
     yield c
     c.close()
@@ -40,10 +52,10 @@ def twist_long(tmp_path):
 def test_start_pause_step(twist_long):
     twist = twist_long
     s = twist.status()
-    assert s["state"] == "idle" and s["step"] == 0 and s["particles"] == 3 * 3 * 18
+    assert s["state"] == "idle" and s["step"] == 0 and s["particles"] == _column_particles(LO)
     twist.run().result(10)
     s = twist.wait_for(lambda s: s["step"] >= 5, 60)
-    assert s["state"] in ("running", "compiling", "finished")
+    assert s["state"] in ("running", "compiling")
     twist.pause().result(10)
     s1 = twist.status()
     assert s1["state"] == "paused"
@@ -77,8 +89,13 @@ def test_run_to_end_matches_the_cli(twist, tmp_path):
         assert a.attrs["parameters"] == b.attrs["parameters"]
 
 
-def test_frames_delivered_at_a_wall_clock_rate(tmp_path):
-    c = RunController("twisting_column", {"resolution": 3, "t_end": 10.0}, frame_rate=20,
+def test_frames_delivered_at_a_wall_clock_cadence(tmp_path):
+    """Live frames follow the wall-clock cadence (at most ``frame_rate`` per second), not the
+    step rate, and two consumers see the same run. Machine-speed independent: it waits for a
+    number of frames (not for a time) and bounds the cadence from one side only (a slow
+    machine gives fewer frames, never more)."""
+    rate = 20
+    c = RunController("twisting_column", TWIST_ENDLESS, frame_rate=rate,
                       live_fields=("von_mises", "speed"), export_dir=tmp_path).ready(120)
     try:
         first = c.frames.latest()
@@ -86,15 +103,16 @@ def test_frames_delivered_at_a_wall_clock_rate(tmp_path):
         assert first.x.shape == (c.status()["particles"], 3)
         assert set(first.fields) == {"von_mises", "speed"}
         got = {"a": [], "b": []}
+        want = 8
 
         def consume(key):  # two consumers (two browser tabs) see the same run
             seq = c.frames.seq
-            end = time.monotonic() + 1.5
-            while time.monotonic() < end:
-                fr = c.frames.wait_newer(seq, 0.5)
-                if fr is not None:
-                    seq = fr.seq
-                    got[key].append((time.monotonic(), fr.step))
+            while len(got[key]) < want:
+                fr = c.frames.wait_newer(seq, 60)
+                if fr is None:
+                    return
+                seq = fr.seq
+                got[key].append((time.monotonic(), fr.step, fr.seq))
 
         c.run().result(10)
         c.wait_for(lambda s: s["step"] > 0, 60)
@@ -105,12 +123,18 @@ def test_frames_delivered_at_a_wall_clock_rate(tmp_path):
             t.join()
         c.pause().result(10)
         for key, frames in got.items():
-            assert 5 <= len(frames) <= 35, (key, len(frames))  # about 20 per second
-            steps = [s for _, s in frames]
+            assert len(frames) == want, (key, len(frames))
+            steps = [s for _, s, _ in frames]
             assert steps == sorted(steps) and steps[-1] > steps[0]
+            # never faster than the cadence: want - 1 intervals of at least 1/rate (a
+            # consumer's wake-up jitter shortens at most the first and the last)
+            span = frames[-1][0] - frames[0][0]
+            assert span >= 0.5 * (want - 1) / rate, (key, span)
+        # both consumers saw frames of the one run (the same sequence numbers)
+        assert {q for _, _, q in got["a"]} & {q for _, _, q in got["b"]}
         s = c.status()
         # the solver steps faster than frames are published: many steps per frame
-        assert s["step"] > len(got["a"])
+        assert s["step"] > 2 * want
         c.set_live_fields(["J", "pressure"])
         c.step().result(10)
         assert set(c.frames.latest().fields) == {"J", "pressure"}
@@ -120,10 +144,8 @@ def test_frames_delivered_at_a_wall_clock_rate(tmp_path):
 
 def test_latest_slot_never_blocks_the_producer():
     slot = LatestSlot()
-    t0 = time.perf_counter()
     for i in range(10000):
-        slot.put(i)  # nobody consumes
-    assert time.perf_counter() - t0 < 1.0
+        slot.put(i)  # nobody consumes: put returns every time (no queue to fill)
     assert slot.latest() == 9999 and slot.seq == 10000
     assert slot.wait_newer(10000, timeout=0.01) is None
     assert slot.wait_newer(9999, timeout=0.01) == 9999
@@ -141,11 +163,11 @@ def test_reset_and_rebuild(twist):
     assert twist.P["material.youngs_modulus"] == 17e6
     assert twist.status()["pending"] == {"material.youngs_modulus": 2e7}
     twist.step().result(10)
-    twist.rebuild({"resolution": 4}).result(60)
+    twist.rebuild({"resolution": LO + 1}).result(60)
     s = twist.status()
-    assert twist.P["material.youngs_modulus"] == 2e7 and twist.P["resolution"] == 4
-    assert s["particles"] == 4 * 4 * 24 and s["pending"] == {} and s["step"] == 0
-    assert twist.frames.latest().x.shape == (4 * 4 * 24, 3)
+    assert twist.P["material.youngs_modulus"] == 2e7 and twist.P["resolution"] == LO + 1
+    assert s["particles"] == _column_particles(LO + 1) and s["pending"] == {} and s["step"] == 0
+    assert twist.frames.latest().x.shape == (_column_particles(LO + 1), 3)
     # another preset
     twist.load_preset("low_dispersion_cube", {"resolution": 4}).result(60)
     assert twist.status()["preset"] == "low_dispersion_cube" and twist.status()["particles"] == 64
@@ -163,9 +185,21 @@ def test_live_edit_applied_between_two_steps(bend):
     assert applied["step"] == 3 and applied["boundaries"] == ["top"]  # no step taken meanwhile
     assert tuple(top.value) == (45e3, 0, 0) and bend.P["traction"] == 45e3
     assert bend.status()["step"] == 3 and bend.pending == {}
-    # the force on the next step is the new one: the external work rate scales with it
-    bend.step().result(10)
+    # the force on the next step is the new one: the external power at the same state
+    # scales with it (30 -> 45 kPa: 1.5 times)
     assert bend.status()["edits"][0]["name"] == "traction"
+    top.value = (30e3, 0.0, 0.0)
+    p_old = sim.rhs(sim.U.copy(), sim.t, np.zeros_like(sim.U))
+    top.value = (45e3, 0.0, 0.0)
+    p_new = sim.rhs(sim.U.copy(), sim.t, np.zeros_like(sim.U))
+    assert p_old > 0 and p_new == pytest.approx(1.5 * p_old, rel=1e-12)
+    w0 = sim.external_work
+    bend.step().result(10)
+    dw = sim.external_work - w0
+    # the step's work is the new force's (the top face accelerates from rest: the stage
+    # powers grow within the step, so the work is above dt * p_new, and far above what the
+    # old force would have done)
+    assert dw >= sim.dt * p_new > 1.4 * sim.dt * p_old
     # and while running: applied at some step boundary, the run goes on
     bend.run().result(10)
     r = bend.set_param("ramp_time", "0.01")
@@ -252,7 +286,7 @@ def test_export_netcdf_and_paraview(bend, tmp_path):
 
 def test_numerical_failure_is_reported(tmp_path):
     # a huge twist rate at CFL 1 on a coarse column: J < 0 within a few steps
-    c = RunController("twisting_column", {"resolution": 3, "twist_rate": 500.0, "t_end": 0.3,
+    c = RunController("twisting_column", {"resolution": LO, "twist_rate": 500.0, "t_end": 0.3,
                                           "cfl": 1.0},
                       export_dir=tmp_path).ready(120)
     try:

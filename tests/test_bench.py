@@ -55,15 +55,24 @@ def test_convergence_orders_are_numbers(tmp_path, capsys):
     cases = data["cases"]
     assert {c["dim"] for c in cases} == {2}
     rec = [c for c in cases if c["reconstruction"]][0]
-    assert rec["velocity_order"][0] > 1.5  # second order with reconstruction (1.93 measured)
+    # second order with reconstruction: 1.93 measured; a 10 % weaker reconstruction gives
+    # 1.74, so the band must exclude it
+    assert 1.85 <= rec["velocity_order"][0] <= 2.3
+    norec = [c for c in cases if not c["reconstruction"]]
+    if norec:
+        assert norec[0]["velocity_order"][0] < 1.5
 
 
 def test_plate_metrics_on_stored_series():
-    from solver.benchmarks.work_precision import plate_metrics, stored_series
+    """The peers' stored series (../shared/reference/data). Skipped only where the folder is
+    absent (a clone without shared/); where it is there (CI), an unreadable or empty set
+    fails."""
+    from solver.benchmarks.work_precision import REFERENCE_DATA, plate_metrics, stored_series
 
+    if not REFERENCE_DATA.is_dir():
+        pytest.skip(f"{REFERENCE_DATA} is absent (no shared/ beside the clone)")
     series = stored_series()
-    if not series:
-        pytest.skip("shared/reference/data not present")
+    assert {"sphinxsys", "pysph", "lammps_machdyn"} <= set(series), sorted(series)
     m = plate_metrics(*series["sphinxsys"][:2])
     assert m["period_zero"] == pytest.approx(0.278, abs=0.002)  # benchmarks.md §6
     m = plate_metrics(*series["pysph"][:2])

@@ -560,3 +560,29 @@ def test_a_3d_bar_in_tension_cracks_and_stays_finite(cohesive):
     if cohesive:  # the faces opened and paid more than the releases (2.2x measured)
         released, diss, _ = sim.fracture_energies
         assert diss > 1.5 * released
+
+
+def test_critical_stress_against_its_formula():
+    """``σ_c = max(σ_max, sqrt(E' G_f / (π Δx)))``: the strength where it governs, the
+    energy rule (LEFM: a crack of length Δx at stress σ releases π Δx σ² / E' per unit
+    area) where it is larger, the strength alone without a fracture energy."""
+    from solver.fracture import critical_stress
+
+    E_p = 2 * 13.333e9 / (1 - 0.2)  # glass, plane strain: E' = 2 mu / (1 - nu)
+    G_f, dx = 3.0, 0.5e-3
+    energy = math.sqrt(E_p * G_f / (math.pi * dx))
+    assert energy == pytest.approx(7.98e6, rel=2e-3)  # docs/benchmarks.md §6: 7.98 MPa
+    assert critical_stress(7.3485e6, G_f, E_p, dx) == pytest.approx(energy, rel=1e-15)
+    assert critical_stress(9e6, G_f, E_p, dx) == 9e6  # the strength governs
+    assert critical_stress(7.3485e6, G_f, E_p, 1e-3) == 7.3485e6  # coarser: 5.64 MPa < S_max
+    assert critical_stress(1e6, G_f, E_p, 1e-3) == pytest.approx(
+        math.sqrt(E_p * G_f / (math.pi * 1e-3)), rel=1e-15)
+    assert critical_stress(5e6, 0.0, E_p, dx) == 5e6  # no fracture energy: strength only
+    # halving dx raises the energy rule by sqrt(2)
+    assert critical_stress(0.0, G_f, E_p, dx / 2) == pytest.approx(math.sqrt(2) * energy, rel=1e-14)
+    # and the simulation uses it with its own E' and dx
+    sim = _plate(dx=dx, fracture=Fracture(sigma_max=1e6, fracture_energy=G_f))
+    assert sim.crack_threshold == pytest.approx(
+        math.sqrt(sim.E_prime * G_f / (math.pi * dx)), rel=1e-15)
+    mu = M.shear_modulus(sim.material)
+    assert sim.E_prime == pytest.approx(32e9 / (1 - 0.2**2), rel=1e-12) and mu > 0

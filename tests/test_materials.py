@@ -186,6 +186,18 @@ def test_validation_rejects_unknown_model():
 
 
 def test_validation_accepts_limits_inside_range():
-    # just inside the open interval is allowed
+    # just inside the open interval is allowed, and the moduli are the ones asked for
+    from solver.materials import bulk_modulus, shear_modulus
+
     for nu in (-0.999, 0.499):
-        make_material("neo_hookean", density=RHO, youngs_modulus=E, poisson_ratio=nu)
+        for model in MODELS:
+            mat = make_material(model, density=RHO, youngs_modulus=E, poisson_ratio=nu)
+            mu, K = shear_modulus(mat), bulk_modulus(mat)
+            assert mu == pytest.approx(E / (2 * (1 + nu)), rel=1e-12)
+            assert K == pytest.approx(E / (3 * (1 - 2 * nu)), rel=1e-12)
+            cp, cs = wave_speeds(mat)
+            assert 0 < cs < cp and math.isfinite(cp)
+    # and just outside it is refused, naming the parameter
+    for nu in (-1.0, 0.5):
+        with pytest.raises(MaterialError, match="poisson_ratio"):
+            make_material("neo_hookean", density=RHO, youngs_modulus=E, poisson_ratio=nu)
