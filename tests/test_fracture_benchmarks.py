@@ -12,6 +12,24 @@ from solver.benchmarks.fracture import branching_case, kalthoff_case, mach_case,
 pytestmark = pytest.mark.slow
 
 
+# The references (../shared/reference/benchmarks.md §9, second hand) give bands ("30-35 us")
+# or single figures ("about 10 us", "about 70 deg"); an "about" figure is read as +-20 %
+# for times and +-5 deg for angles. Where we do not reach a band the test is a strict xfail
+# carrying the measured value, and a regression test with an honest name guards today's
+# figure.
+
+
+def _arms_at_right_edge(c):
+    """Separate cracks (single-link clusters, 2.5 dx) with particles within two spacings of
+    the right edge (x = 100 mm): the same window as ``edge_us``."""
+    from solver.observers import _clusters
+
+    dx = c["dx_mm"] * 1e-3
+    X = c["crackX"]
+    near = X[X[:, 0] > 0.1 - dx / 2 - 2 * dx]
+    return 0 if len(near) == 0 else int(_clusters(near, 2.5 * dx).max()) + 1
+
+
 @pytest.fixture(scope="module")
 def branching():
     fine = branching_case(200)  # the preset's defaults: 1 MPa step, S_max of the slides
@@ -19,38 +37,76 @@ def branching():
     return fine, coarse
 
 
-def test_branching_plate_branches_at_1_MPa_below_the_rayleigh_speed(branching):
-    """The presets' cohesive rule (docs/benchmarks.md §6, dx = 0.5 mm): a pair of arms at
-    36 us, more branching near x = 80 mm, the crack at the right edge at 76 us, tip speed at
-    most 0.57 c_R, 92 % of G_f x crack length dissipated (measured)."""
+@pytest.fixture(scope="module")
+def ramp():
+    return branching_case(200, loading="ramp")  # the slides' ramp, 1 MPa over 0.515 us
+
+
+def test_branching_plate_step_within_the_reference_bands(branching):
+    """The presets' cohesive rule (docs/benchmarks.md §6, dx = 0.5 mm): initiation about
+    10 us (measured 10), tip below c_R (0.57 c_R), the crack at the right edge in 75-80 us
+    (76 us); and our own energy claims: 92 % of G_f x length dissipated, B + D <= W_ext."""
     fine, _ = branching
     assert fine["status"] == "complete"
-    assert 5.0 <= fine["initiation_us"] <= 15.0          # reference: about 10 us
+    assert 8.0 <= fine["initiation_us"] <= 12.0          # reference: about 10 us
     assert fine["branching_us"] is not None
-    assert 25.0 <= fine["branching_us"] <= 45.0          # reference: 30-35 us
-    assert fine["v_max_over_cR"] < 0.8                   # below c_R
-    assert 0.25 <= fine["v_median_over_cR"] <= 0.7       # phase field: 0.5-0.6 c_R plateaus
-    assert fine["edge_us"] is not None and 65.0 <= fine["edge_us"] <= 90.0  # reference 75-80
+    assert 0.0 < fine["v_max_over_cR"] < 1.0             # reference: below c_R
+    assert fine["edge_us"] is not None and 75.0 <= fine["edge_us"] <= 80.0  # reference 75-80
     assert fine["dissipation_share"] >= 0.8              # G_f x length paid
     assert fine["energy_residual"] <= 1e-6               # B + D_frac <= W_ext
 
 
-def test_branching_plate_under_the_slides_ramp_splits_into_two_arms():
+@pytest.mark.xfail(strict=True, reason="branching under the 1 MPa step at dx = 0.5 mm: first "
+                   "arms at 36 us (measured, frames every 2 us) against the reference 30-35 us")
+def test_branching_plate_step_branches_in_the_reference_window(branching):
+    assert 30.0 <= branching[0]["branching_us"] <= 35.0
+
+
+def test_branching_plate_step_branching_time_as_measured(branching):
+    """Regression guard (not the reference band): arms from 36 us at dx = 0.5 mm."""
+    assert 34.0 <= branching[0]["branching_us"] <= 38.0
+
+
+@pytest.mark.xfail(strict=True, reason="median tip speed 0.35 c_R (step) and 0.36 c_R (ramp) "
+                   "measured at dx = 0.5 mm against the phase-field plateaus of 0.5-0.6 c_R")
+def test_branching_plate_tip_speed_plateau_in_the_reference_band(branching, ramp):
+    for c in (branching[0], ramp):
+        assert 0.5 <= c["v_median_over_cR"] <= 0.6
+
+
+def test_branching_plate_median_tip_speed_as_measured(branching, ramp):
+    """Regression guard: median running speed 0.352 c_R (step), 0.364 c_R (ramp)."""
+    for c in (branching[0], ramp):
+        assert 0.3 <= c["v_median_over_cR"] <= 0.42
+
+
+@pytest.mark.xfail(strict=True, reason="only one arm reaches the right edge at dx = 0.5 mm "
+                   "(step and ramp; under the ramp the second arm turns down to the lower edge, "
+                   "under the step the others arrest 10-17 mm short), against the references' "
+                   "two arms at the right edge by 75-80 us")
+def test_branching_plate_two_arms_reach_the_right_edge(branching, ramp):
+    for c in (branching[0], ramp):
+        assert _arms_at_right_edge(c) >= 2
+
+
+def test_branching_plate_under_the_slides_ramp_splits_into_two_arms(ramp):
     """The slides' ramp loading (1 MPa over t0 = 0.515 us), dx = 0.5 mm: the crack splits at
-    x ~ 62 mm into two arms that run to the edges, one up to the right edge, one down to
-    the lower edge (measured: arms at 32 us, tip at the right edge at 76 us, the lower arm
-    1.75 mm from the lower edge at 80 us, the cracked particles beyond x = 85 mm spread over
-    32 mm in y)."""
-    c = branching_case(200, loading="ramp")
+    x ~ 62 mm into two arms inside the reference window (arms at 32 us; reference 30-35 us),
+    the tip at the right edge at 76 us (reference 75-80 us). Regression guard of what the
+    arms do (not the reference, see the xfail above): one runs up to the right edge, the other
+    down to the lower edge (measured 1.75 mm = 3.5 dx from it at 80 us), the cracked
+    particles beyond x = 85 mm spread over 32 mm in y."""
+    c = ramp
     assert c["status"] == "complete"
-    assert 25.0 <= c["branching_us"] <= 40.0             # reference: 30-35 us
-    assert c["v_max_over_cR"] < 0.8
-    assert c["edge_us"] is not None and 65.0 <= c["edge_us"] <= 90.0  # reference 75-80 us
+    assert 30.0 <= c["branching_us"] <= 35.0             # reference: 30-35 us
+    assert 0.0 < c["v_max_over_cR"] < 1.0                # reference: below c_R
+    assert c["edge_us"] is not None and 75.0 <= c["edge_us"] <= 80.0  # reference 75-80 us
     far = c["crackX"][c["crackX"][:, 0] > 0.085]
     y0 = 0.02
     assert (far[:, 1] > y0 + 5e-3).any() and (far[:, 1] < y0 - 5e-3).any()  # both sides
     assert np.ptp(far[:, 1]) > 0.015
-    assert c["arms_at_edge"] == 2  # two separate cracks within 4 dx of the edges
+    assert _arms_at_right_edge(c) == 1
+    assert c["arms_at_edge"] == 2  # the second within 4 dx of the lower edge
 
 
 def test_branching_crack_paths_agree_at_two_resolutions(branching):
@@ -67,9 +123,9 @@ def test_kalthoff_winkler_crack_angle_and_path_at_two_resolutions():
     a, b = kalthoff_case(100), kalthoff_case(200)
     for c in (a, b):
         assert c["status"] == "complete" and c["cracked"] > 10
-        # reference about 70 deg (71.5 measured at dx = 1 and 0.5 mm; 78-79 with the
-        # release rule alone)
-        assert 64.0 <= c["angle_deg"] <= 78.0
+        # reference about 70 deg, read as 65-75 (71.5 measured at dx = 1 and 0.5 mm; the
+        # release rule alone gives 78.0-78.6, outside)
+        assert 65.0 <= c["angle_deg"] <= 75.0
     # the main cracks (from the notch tip) agree: 1.38 mm measured
     assert path_distance(a["mainX"], b["mainX"]) <= 2.5e-3
 

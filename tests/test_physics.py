@@ -18,6 +18,7 @@ import math
 import numba
 import numpy as np
 import pytest
+from energy_bounds import rk2_energy_growth, rk2_step_growth
 
 from solver import observers as O
 from solver.materials import first_piola_py, make_material, wave_speeds
@@ -232,24 +233,33 @@ def test_linear_momentum_conserved(free_runs, dim):
 
 @pytest.mark.parametrize("dim", [2, 3])
 def test_ballistic_energy_non_increasing(free_runs, dim):
-    # Measured with this set-up: the energy falls on every step including the first
-    # (first step -9.2e-6 relative in 2-D, -7.0e-5 in 3-D; no step rises). The allowance is
-    # the first step's rise if any (method.md: ~1e-9 from RK2 for an undamped start) plus
-    # round-off 1e-13.
-    B = run_B = free_runs[dim]["B"]
-    d = np.diff(run_B) / B[0]
-    allowed = max(d[0], 0.0) + 1e-13
-    assert np.all(d[1:] <= allowed), (d.max(), np.argmax(d))
+    """No step raises the ballistic energy by more than RK2 may on an undamped mode
+    (tests/energy_bounds.py: (ω Δt)⁴/4 per step, ω = c_p |k| of the smooth field's long
+    wave, |k|² = 2 (π/2)² (+ 1/4 in 3-D): an upper bound, c_s < c_p), plus round-off 1e-13
+    (the bound is 1.3e-4 per step in 3-D: it lets no instability through, which the overall
+    decrease below also excludes). Measured:
+    the energy falls on every step including the first (-9.2e-6 relative in 2-D, -7.0e-5
+    in 3-D)."""
+    run = free_runs[dim]
+    B, sim = run["B"], run["sim"]
+    omega = sim.cp * np.sqrt(2 * (0.5 * np.pi) ** 2 + (0.25 if dim == 3 else 0.0))
+    d = np.diff(B) / B[0]
+    allowed = rk2_step_growth(omega, sim.dt) + 1e-13
+    assert allowed < 2e-4
+    assert np.all(d <= allowed), (d.max(), np.argmax(d), allowed)
     # upwind dissipation: overall decrease (measured B50/B0 = 0.9987 in 2-D, 0.9953 in 3-D)
     assert B[-1] < (1 - 1e-4) * B[0]
-    assert np.all(np.isfinite(free_runs[dim]["sim"].U))
+    assert np.all(np.isfinite(sim.U))
 
 
 def test_energy_undamped_start_first_step():
-    """Undamped start (method.md §4): v = 0 with the 2-D low-dispersion mode displaced, mirror
-    planes, no free surface. The first step may rise by ~1e-9 (RK2's amplification above 1);
-    every later step must not rise by more than that (measured: the first step already falls,
-    by 3.5e-9 B0, and so does every later one)."""
+    """Undamped start (method.md §4): v = 0 with the 2-D low-dispersion shear mode displaced,
+    mirror planes, no free surface. Every step, the first included, may rise by at most
+    RK2's amplification of that mode, (ω Δt)⁴/4 with ω = √2 (π/2) c_s (the mode's exact
+    frequency; tests/energy_bounds.py), plus round-off (measured: the first step already
+    falls, by 3.5e-9 B0, and so does every later one)."""
+    from solver.materials import wave_speeds
+
     X, V, dx = box(2, 8)
     k = 0.5 * np.pi
     U0 = 5e-4
@@ -261,12 +271,16 @@ def test_energy_undamped_start_first_step():
     sim = Simulation(Scene(X, V, dx, 2, LE, mirror_planes(2), initial_displacement=u0,
                            angular_projection=False))
     B = [O.ballistic_energy(sim)]
+    dts = []
     for _ in range(40):
         sim.step()
+        dts.append(sim.dt)
         B.append(O.ballistic_energy(sim))
-    d = np.diff(B) / B[0]
-    assert d[0] < 1e-8  # at most the RK2 amplification of the undamped first step
-    assert np.all(d[1:] <= max(d[0], 0.0) + 1e-13), d
+    omega = np.sqrt(2.0) * k * wave_speeds(LE)[1]
+    d = (np.asarray(B[1:]) - B[0]) / B[0]
+    bound = rk2_energy_growth(omega, dts) + 1e-13
+    assert np.all(d <= bound), (d.max(), bound[np.argmax(d - bound)])
+    assert np.all(np.diff(B) / B[0] <= rk2_step_growth(omega, max(dts)) + 1e-13)
     assert B[-1] < B[0]
 
 
@@ -305,6 +319,45 @@ def test_spinning_cube_projection_reduces_drift(spinning):
 
 def test_spinning_cube_angular_momentum_conserved(spinning):
     assert spinning[True]["drift"] < 1e-10
+
+
+@pytest.fixture(scope="module")
+def spinning_preset():
+    """The spinning_cube preset (6³, 105 rad/s, neo-Hookean, projection on) to t = 0.1 s:
+    the ballistic energy after every step and the steps taken."""
+    from solver import presets
+
+    pr = presets.load("spinning_cube")
+    P = pr.resolve({"resolution": 6, "t_end": 0.1})
+    sim = Simulation(pr.build(P))
+    B, dts = [O.ballistic_energy(sim)], []
+    while sim.t < P["t_end"] * (1 - 1e-12):
+        sim.step_towards(P["t_end"])
+        B.append(O.ballistic_energy(sim))
+        dts.append(sim.dt)
+    return dict(B=np.array(B), dts=np.array(dts), omega=P["spin_rate"])
+
+
+@pytest.mark.xfail(strict=True, reason=(
+    "known energy violation (docs/benchmarks.md, stability: fast spin): the free spinning "
+    "cube's ballistic energy rises 5.60e-05 B0 above its start by step 3 (2.3e-05 B0 in one "
+    "step) against RK2's bound (ω Δt)⁴/4 = 1.6e-07 per step; with reconstruction nothing "
+    "damps a rigid rotation's truncation error"))
+def test_spinning_cube_energy_never_rises_above_its_start(spinning_preset):
+    r = spinning_preset
+    rise = (r["B"][1:] - r["B"][0]) / r["B"][0]
+    assert np.all(rise <= rk2_energy_growth(r["omega"], r["dts"]) + 1e-13), rise.max()
+
+
+def test_spinning_cube_energy_rise_as_measured(spinning_preset):
+    """Regression guard of today's figure (not a claim of correctness: see the strict xfail
+    above): the rise peaks early at 5.6e-5 B0, then the dissipation takes over
+    (B(0.1 s) = 0.965 B0)."""
+    r = spinning_preset
+    rise = (r["B"] - r["B"][0]) / r["B"][0]
+    assert 4.5e-5 <= rise.max() <= 7e-5, rise.max()
+    assert int(np.argmax(rise)) <= 10
+    assert 0.95 <= r["B"][-1] / r["B"][0] <= 0.98
 
 
 # ============================================================================ upwind sign

@@ -135,22 +135,53 @@ def test_taylor_bar_energy_balance_and_commit():
     assert sim.wall_reaction(0)[2] >= 0.0  # the wall pushes, never pulls
 
 
-@pytest.mark.slow
-def test_taylor_bar_against_literature_bands():
-    """80 us at R0/dx = 4 and 6 (measured: L 21.81 / 21.96 mm, R 5.99 / 6.32 mm, peak
-    plastic strain 1.58 / 2.12; literature 21.4-21.5 mm, 7.0-7.1 mm, 2.9-3.2): length within
-    3 %, and radius and peak strain growing towards the bands with resolution."""
+@pytest.fixture(scope="module")
+def taylor_runs():
+    """The taylor_bar preset to 80 us at R0/dx = 4 and 6: (final length, impact-face radius,
+    peak equivalent plastic strain) each."""
     from solver import presets
     from solver.simulation import Simulation
 
     pr = presets.load("taylor_bar")
-    out = []
+    out = {}
     for res in (4, 6):
         P = pr.resolve({"resolution": res})
         sim = Simulation(pr.build(P))
         sim.run(P["t_end"])
-        out.append((pr.module.final_length(sim), pr.module.impact_radius(sim), sim.eps_p.max()))
-    for L, _, _ in out:
-        assert L == pytest.approx(21.45e-3, rel=0.03)
-    assert out[1][1] > out[0][1] and out[1][2] > out[0][2]
-    assert out[1][1] < 7.1e-3 and out[1][2] < 3.2
+        out[res] = (pr.module.final_length(sim), pr.module.impact_radius(sim), float(sim.eps_p.max()))
+    return out
+
+
+# the literature at 80 us (../shared/reference/benchmarks.md §7, second hand): final length
+# about 21.4-21.5 mm, impact-face radius about 7.0-7.1 mm, peak plastic strain about 2.9-3.2
+@pytest.mark.slow
+@pytest.mark.xfail(strict=True, reason="R0/dx = 6 measured: final length 21.96 mm against "
+                   "21.4-21.5 mm (2.2 % long)")
+def test_taylor_bar_final_length_in_the_literature_band(taylor_runs):
+    assert 21.4e-3 <= taylor_runs[6][0] <= 21.5e-3
+
+
+@pytest.mark.slow
+@pytest.mark.xfail(strict=True, reason="R0/dx = 6 measured: impact-face radius 6.32 mm against "
+                   "7.0-7.1 mm (the mushroom is under-resolved at 6 particles per radius)")
+def test_taylor_bar_impact_radius_in_the_literature_band(taylor_runs):
+    assert 7.0e-3 <= taylor_runs[6][1] <= 7.1e-3
+
+
+@pytest.mark.slow
+@pytest.mark.xfail(strict=True, reason="R0/dx = 6 measured: peak plastic strain 2.12 against "
+                   "2.9-3.2 (it grows with resolution: 1.58 at R0/dx = 4)")
+def test_taylor_bar_peak_plastic_strain_in_the_literature_band(taylor_runs):
+    assert 2.9 <= taylor_runs[6][2] <= 3.2
+
+
+@pytest.mark.slow
+def test_taylor_bar_as_measured_and_converging_towards_the_bands(taylor_runs):
+    """Regression guard of today's figures (L 21.81 / 21.96 mm, R 5.99 / 6.32 mm, peak
+    plastic strain 1.58 / 2.12 at R0/dx = 4 / 6), and the direction of refinement: radius
+    and peak strain grow towards the literature's bands."""
+    (L4, R4, e4), (L6, R6, e6) = taylor_runs[4], taylor_runs[6]
+    assert L4 == pytest.approx(21.81e-3, rel=5e-3) and L6 == pytest.approx(21.96e-3, rel=5e-3)
+    assert R4 == pytest.approx(5.99e-3, rel=1e-2) and R6 == pytest.approx(6.32e-3, rel=1e-2)
+    assert e4 == pytest.approx(1.58, rel=3e-2) and e6 == pytest.approx(2.12, rel=3e-2)
+    assert R4 < R6 < 7.0e-3 and e4 < e6 < 2.9
