@@ -752,5 +752,11 @@ def serve(preset: str = "twisting_column", host: str = "127.0.0.1", port: int = 
     return 0
 
 
+def serve_command(args) -> int:
+    """``solidsph serve PRESET --host --port``: the CLI reaches this through the entry point
+    ``solidsph.commands:serve`` (pyproject.toml); ``args`` is its parsed namespace."""
+    return serve(args.preset, host=args.host, port=args.port)
+
+
 if __name__ == "__main__":  # python -m app.server [PRESET]
     raise SystemExit(serve(*(sys.argv[1:2] or ["twisting_column"])))

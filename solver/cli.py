@@ -21,7 +21,9 @@ class InputError(Exception):
     """Bad user input: printed as ``error: ...`` with exit status 2."""
 
 
-def _parser():
+def _parser(full_bench=False):
+    """The argument parser; the benchmarks' own options only with ``full_bench`` (they are
+    declared by the benchmark modules, which import numba: only a ``bench`` command pays)."""
     p = argparse.ArgumentParser(prog="solidsph", description="Stabilised total-Lagrangian SPH for solid dynamics.")
     sub = p.add_subparsers(dest="command", metavar="COMMAND")
     sub.add_parser("presets", help="list the presets")
@@ -49,53 +51,25 @@ def _parser():
                        description="Benchmarks. Each (but throughput) writes NAME.md, NAME.json and "
                                    "PNG figures into --out (default bench-out/NAME/) and prints the "
                                    "table. See docs/benchmarks.md.")
-    b.add_argument("name", choices=["throughput", "convergence", "work-precision", "stability",
-                                    "scaling", "features", "fracture"], help="which benchmark")
-    b.add_argument("--out", metavar="DIR", help="output folder (default bench-out/NAME/)")
-    b.add_argument("--threads", type=int, default=None,
-                   help="numba threads (default: all cores; work-precision: 1)")
-    b.add_argument("--tiny", action="store_true", help="smallest sizes (smoke test, seconds)")
-    b.add_argument("--particles", type=int, default=32768,
-                   help="throughput, features: particles of the 3-D block")
-    b.add_argument("--steps", type=int, default=10, help="throughput, scaling, features: timed RK2 steps")
-    b.add_argument("--resolutions", type=_int_list, default=None, metavar="N,N,...",
-                   help="convergence, work-precision: 2-D cube resolutions 1/dx (default 4,8,16,32; "
-                        "work-precision 8,16,32,64); fracture: the plates' resolutions (default 100,200)")
-    b.add_argument("--resolutions-3d", type=_int_list, default=None, metavar="N,N,...",
-                   help="convergence, work-precision: 3-D cube resolutions (default 4,8,16; 32 costs ~70 s)")
-    b.add_argument("--h-factors", type=_float_list, default=None, metavar="X,X",
-                   help="convergence: h/dx values (default 1.3,1.6)")
-    b.add_argument("--plate-resolutions", type=_int_list, default=None, metavar="N,N,...",
-                   help="work-precision: plate resolutions H/dx (default 4,6,10; empty: no plate)")
-    b.add_argument("--plate-t-end", type=float, default=1.0, help="work-precision: our plate runs' end time (s)")
-    b.add_argument("--plate-clamps", type=lambda s: [x for x in s.split(",") if x], default=None,
-                   metavar="pysph,sphinxsys", help="work-precision: clamp variants of our plate runs")
-    b.add_argument("--plate-cfls", type=_float_list, default=[0.3], metavar="X,X",
-                   help="work-precision: CFL numbers of our plate runs (default 0.3, the presets' value)")
-    b.add_argument("--rounds", type=int, default=2, help="work-precision: alternating rounds ours/peers")
-    b.add_argument("--peer-t-end", type=float, default=None,
-                   help="work-precision: simulated time of each alternating run (default the plate "
-                        "t_end; PySPH's whole 1 s takes ~19 min), compared per particle-step")
-    b.add_argument("--no-peers", action="store_true", help="work-precision: do not install or run peers")
-    b.add_argument("--peers", type=lambda s: [x for x in s.split(",") if x], default=["pysph", "lammps"],
-                   metavar="pysph,lammps", help="work-precision: which peers (default pysph,lammps)")
-    b.add_argument("--max-particles", type=float, default=2.6e5,
-                   help="scaling: largest 3-D block (default 2.6e5; 1e6 takes minutes and ~2 GB)")
+    _bench_parsers(b, full_bench)
     return p
 
 
-def _int_list(s):
-    try:
-        return [int(x) for x in s.split(",") if x.strip()]
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"value {s!r} is not a comma-separated list of integers") from None
+def _bench_parsers(b, full):
+    """One sub-command per registered benchmark (`solver.benchmarks.BENCHMARKS`), each with
+    the common options and, with ``full``, the options its module declares."""
+    from solver import benchmarks
 
-
-def _float_list(s):
-    try:
-        return [float(x) for x in s.split(",") if x.strip()]
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"value {s!r} is not a comma-separated list of numbers") from None
+    sub = b.add_subparsers(dest="name", metavar="NAME", required=True)
+    for name in benchmarks.NAMES:
+        mod = benchmarks.load(name) if full else None
+        n = sub.add_parser(name, help=mod.HELP if mod else None)
+        n.add_argument("--out", metavar="DIR", help="output folder (default bench-out/NAME/)")
+        n.add_argument("--threads", type=int, default=None,
+                       help="numba threads (default: all cores; work-precision: 1)")
+        n.add_argument("--tiny", action="store_true", help="smallest sizes (smoke test, seconds)")
+        for flags, kw in (mod.OPTIONS if mod else ()):
+            n.add_argument(*flags, **kw)
 
 
 def _fmt(value):
@@ -354,18 +328,22 @@ def cmd_run(args):
 
 
 def cmd_serve(args):
-    try:
-        from app.server import serve  # noqa: F401
-    except ImportError:
-        print("error: the browser workbench is not part of this build yet (see issue #4); "
-              "use 'solidsph run' for headless runs", file=sys.stderr)
+    """``solidsph serve``: the workbench registers itself (entry point group
+    ``solidsph.commands``, name ``serve``, in pyproject.toml), so `solver` never imports `app`."""
+    from importlib.metadata import entry_points
+
+    found = [ep for ep in entry_points(group="solidsph.commands") if ep.name == "serve"]
+    if not found:
+        print("error: the browser workbench is not installed (no 'serve' in the entry point "
+              "group solidsph.commands: install the project, e.g. make serve); use "
+              "'solidsph run' for headless runs", file=sys.stderr)
         return 1
-    return serve(args.preset, host=args.host, port=args.port)
+    return found[0].load()(args)
 
 
 def _bench_argv(args):
     """The ``bench`` command line, rebuilt from the options that differ from their defaults."""
-    defaults = vars(_parser().parse_args(["bench", args.name]))
+    defaults = vars(_parser(full_bench=True).parse_args(["bench", args.name]))
     out = ["bench", args.name]
     for key, val in vars(args).items():
         if key in ("command", "name") or val == defaults.get(key):
@@ -381,13 +359,12 @@ def _bench_argv(args):
 
 
 def cmd_bench(args):
-    """``solidsph bench NAME``: see `solver.benchmarks` and docs/benchmarks.md."""
-    from solver import bench
+    """``solidsph bench NAME``: the registered benchmark's `from_args` (`solver.benchmarks`)."""
+    from solver import benchmarks
 
-    if args.name == "throughput":
-        n = 4096 if args.tiny else args.particles
-        return bench.throughput(particles=n, steps=2 if args.tiny else args.steps,
-                                threads=args.threads, starts=not args.tiny)
+    mod = benchmarks.load(args.name)
+    if not getattr(mod, "WRITES_REPORT", True):
+        return mod.from_args(args)
     out = Path(args.out) if args.out else Path("bench-out") / args.name
     if out.exists() and not out.is_dir():
         raise InputError(f"parameter '--out': value {str(out)!r} is a file; allowed: a directory")
@@ -395,7 +372,7 @@ def cmd_bench(args):
 
     started = time.perf_counter()
     info = machine()  # the commit and the load when the benchmark starts
-    report = bench.run_named(args)
+    report = mod.from_args(args)
     paths = report.save(out, argv=_bench_argv(args), started=started, info=info)
     print(report.markdown)
     print(f"written: {', '.join(str(p) for p in paths)}")
@@ -410,7 +387,8 @@ def run_cli(argv=None) -> int:
     """Run one command and return its exit status (argparse usage errors exit with 2)."""
     from solver.params import ParameterError
 
-    parser = _parser()
+    argv = sys.argv[1:] if argv is None else list(argv)
+    parser = _parser(full_bench="bench" in argv[:1])
     args = parser.parse_args(argv)
     if not args.command:
         parser.print_help(sys.stderr)

@@ -188,3 +188,34 @@ def figure(nrows=1, ncols=1, w=6.0, h=4.0):
 def log(msg):
     """Progress on stderr (the table goes to stdout)."""
     print(f"[{time.strftime('%H:%M:%S')}] {msg}", file=sys.stderr, flush=True)
+
+
+# ----------------------------------------------------------------------------- option types
+def int_list(s):
+    """``"4,8,16"`` -> ``[4, 8, 16]`` (an argparse type)."""
+    import argparse
+
+    try:
+        return [int(x) for x in s.split(",") if x.strip()]
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"value {s!r} is not a comma-separated list of integers") from None
+
+
+def float_list(s):
+    """``"0.3,0.7"`` -> ``[0.3, 0.7]`` (an argparse type)."""
+    import argparse
+
+    try:
+        return [float(x) for x in s.split(",") if x.strip()]
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"value {s!r} is not a comma-separated list of numbers") from None
+
+
+def name_list(s):
+    """``"pysph,lammps"`` -> ``["pysph", "lammps"]`` (an argparse type)."""
+    return [x for x in s.split(",") if x]
+
+
+def int_list_option(flag, help):
+    """An option that takes ``N,N,...`` (default: None, the benchmark's own list)."""
+    return ((flag,), dict(type=int_list, default=None, metavar="N,N,...", help=help))

@@ -11,7 +11,35 @@ from __future__ import annotations
 import time
 
 from solver.analysis import cube_convergence, observed_orders
-from solver.benchmarks.common import Report, figure, fmt, log, md_table, set_threads
+from solver.benchmarks.common import (
+    Report,
+    figure,
+    float_list,
+    fmt,
+    int_list_option,
+    log,
+    md_table,
+    set_threads,
+)
+
+HELP = "second-order convergence of the low-dispersion cube (2-D and 3-D)"
+OPTIONS = (
+    int_list_option("--resolutions", "2-D cube resolutions 1/dx (default 4,8,16,32)"),
+    int_list_option("--resolutions-3d", "3-D cube resolutions (default 4,8,16; 32 costs ~70 s)"),
+    (("--h-factors",), dict(type=float_list, default=None, metavar="X,X",
+                            help="h/dx values (default 1.3,1.6)")),
+)
+
+
+def from_args(args):
+    tiny = args.tiny
+    return run(resolutions_2d=_given(args.resolutions, [4, 8] if tiny else [4, 8, 16, 32]),
+               resolutions_3d=_given(args.resolutions_3d, [4] if tiny else [4, 8, 16]),
+               h_factors=args.h_factors or ([1.3] if tiny else [1.3, 1.6]), threads=args.threads)
+
+
+def _given(value, default):
+    return default if value is None else value
 
 
 def run(resolutions_2d=(4, 8, 16, 32), resolutions_3d=(4, 8, 16), h_factors=(1.3, 1.6),

@@ -79,6 +79,18 @@ def time_per_step(sim, steps, repeats=3):
     return best, first
 
 
+HELP = "what each feature costs (H, J, plasticity, fracture, limiter, ...) on a 3-D block"
+OPTIONS = (
+    (("--particles",), dict(type=int, default=32768, help="particles of the 3-D block")),
+    (("--steps",), dict(type=int, default=10, help="timed RK2 steps")),
+)
+
+
+def from_args(args):
+    return run(particles=1000 if args.tiny else args.particles, steps=2 if args.tiny else args.steps,
+               tiny=args.tiny, threads=args.threads)
+
+
 def run(particles=32768, steps=10, tiny=False, threads=None):
     nthreads = set_threads(threads)
     combos = []

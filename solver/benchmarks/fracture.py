@@ -27,7 +27,14 @@ import time
 
 import numpy as np
 
-from solver.benchmarks.common import Report, figure, log, md_table, set_threads
+from solver.benchmarks.common import (
+    Report,
+    figure,
+    int_list_option,
+    log,
+    md_table,
+    set_threads,
+)
 
 
 def _run_preset(name, overrides, frames=None, every_step=None):
@@ -289,6 +296,20 @@ SQRT2_CS = math.sqrt(2.0 * _E / (2.0 * (1.0 + _NU)) / _RHO)
 #: the prescribed-crack runs: intersonic mode II (fronts only), supersonic modes II and I,
 #: and mode I at sqrt(2) c_s
 MACH_SPEEDS = ((3000.0, "II"), (4500.0, "II"), (6000.0, "II"), (6000.0, "I"), ("sqrt2_cs", "I"))
+
+
+HELP = "fracture benchmarks: branching plate, Kalthoff-Winkler, prescribed-speed Mach states"
+OPTIONS = (
+    int_list_option("--resolutions", "the plates' resolutions (default 100,200)"),
+)
+
+
+def from_args(args):
+    kw = {}
+    if args.resolutions is not None:
+        kw["branching_resolutions"] = args.resolutions
+        kw["kw_resolutions"] = args.resolutions
+    return run(tiny=args.tiny, threads=args.threads, **kw)
 
 
 def run(branching_resolutions=(100, 200), branching_loads=(1e6,), kw_resolutions=(100, 200),

@@ -38,10 +38,23 @@ def sizes_up_to(max_particles, tiny=False):
     return [n for n in ns if n ** 3 <= max_particles * 1.01] or [10]  # 64^3 = 262144 ~ 2.6e5
 
 
+HELP = "time and memory per step against particle count (3-D block)"
+OPTIONS = (
+    (("--max-particles",), dict(type=float, default=2.6e5,
+                                help="largest 3-D block (default 2.6e5; 1e6 takes minutes and ~2 GB)")),
+    (("--steps",), dict(type=int, default=10, help="timed RK2 steps")),
+)
+
+
+def from_args(args):
+    return run(max_particles=5000 if args.tiny else args.max_particles,
+               steps=2 if args.tiny else args.steps, tiny=args.tiny)
+
+
 def run(max_particles=2.6e5, steps=5, tiny=False):
     import numba
 
-    from solver.bench import _block
+    from solver.benchmarks.throughput import _block
 
     cores = os.cpu_count() or 1
     thread_counts = sorted({1, min(cores, numba.config.NUMBA_NUM_THREADS)})

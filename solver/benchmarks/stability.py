@@ -210,6 +210,14 @@ def bisect_cfl(preset, overrides, t_end, lo=0.05, hi=2.0, iters=6):
     return a, tried
 
 
+HELP = "stability stress tests: near incompressibility, jitter, long runs, fast spin, tension"
+OPTIONS = ()
+
+
+def from_args(args):
+    return run(tiny=args.tiny, threads=args.threads)
+
+
 def run(tiny=False, threads=None):
     nthreads = set_threads(threads)
     data = {"threads": nthreads, "energy_tolerance": ENERGY_TOL, "rows": []}

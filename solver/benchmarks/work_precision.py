@@ -25,7 +25,18 @@ from pathlib import Path
 import numpy as np
 
 from solver.analysis import cube_convergence
-from solver.benchmarks.common import ROOT, Report, figure, fmt, log, md_table, set_threads
+from solver.benchmarks.common import (
+    ROOT,
+    Report,
+    figure,
+    float_list,
+    fmt,
+    int_list_option,
+    log,
+    md_table,
+    name_list,
+    set_threads,
+)
 
 THIN_PLATE_PERIOD = 0.254  # s, small-amplitude thin-plate value (benchmarks.md §6)
 VARIANTS = {
@@ -144,6 +155,40 @@ def _per_ps(r):
 
 
 # ----------------------------------------------------------------------------- the benchmark
+
+
+HELP = "error against run time: the cube, the oscillating plate and the peers beside ours"
+OPTIONS = (
+    int_list_option("--resolutions", "2-D cube resolutions 1/dx (default 8,16,32,64)"),
+    int_list_option("--resolutions-3d", "3-D cube resolutions (default 4,8,16)"),
+    int_list_option("--plate-resolutions", "plate resolutions H/dx (default 4,6,10; empty: no plate)"),
+    (("--plate-t-end",), dict(type=float, default=1.0, help="our plate runs' end time (s)")),
+    (("--plate-clamps",), dict(type=name_list, default=None, metavar="pysph,sphinxsys",
+                               help="clamp variants of our plate runs")),
+    (("--plate-cfls",), dict(type=float_list, default=[0.3], metavar="X,X",
+                             help="CFL numbers of our plate runs (default 0.3, the presets' value)")),
+    (("--rounds",), dict(type=int, default=2, help="alternating rounds ours/peers")),
+    (("--peer-t-end",), dict(type=float, default=None,
+                             help="simulated time of each alternating run (default the plate "
+                                  "t_end; PySPH's whole 1 s takes ~19 min), compared per "
+                                  "particle-step")),
+    (("--no-peers",), dict(action="store_true", help="do not install or run peers")),
+    (("--peers",), dict(type=name_list, default=["pysph", "lammps"], metavar="pysph,lammps",
+                        help="which peers (default pysph,lammps)")),
+)
+
+
+def from_args(args):
+    tiny = args.tiny
+    plate = args.plate_resolutions if args.plate_resolutions is not None else ([4] if tiny else [4, 6, 10])
+    return run(
+        cube_resolutions_2d=args.resolutions if args.resolutions is not None else ([4, 8] if tiny else [8, 16, 32, 64]),
+        cube_resolutions_3d=args.resolutions_3d if args.resolutions_3d is not None else ([4] if tiny else [4, 8, 16]),
+        plate_resolutions=plate,
+        plate_clamps=["pysph"] if tiny else (args.plate_clamps or ["pysph", "sphinxsys"]),
+        plate_t_end=0.1 if tiny else args.plate_t_end, peers=not args.no_peers,
+        peer_t_end=0.01 if tiny else args.peer_t_end, rounds=1 if tiny else args.rounds,
+        threads=args.threads or 1, peer_names=args.peers, plate_cfls=args.plate_cfls)
 
 
 def run(cube_resolutions_2d=(8, 16, 32, 64), cube_resolutions_3d=(4, 8, 16),

@@ -1,9 +1,4 @@
-"""``solidsph bench``: `throughput` (here) and the dispatcher `run_named` of the others.
-
-The other benchmarks (convergence, work-precision, stability, scaling, features, fracture) live in
-`solver.benchmarks` and write a table, figures and a JSON into an output folder.
-
-``solidsph bench throughput``: right-hand-side throughput of a 3-D elastic block.
+"""``solidsph bench throughput``: right-hand-side throughput of a 3-D elastic block.
 
 Reports particle-RK2-steps per second of the full scheme as it really runs (neo-Hookean,
 upwind with reconstruction and spatial normals, angular projection off as in the fixed-base
@@ -30,7 +25,13 @@ import time
 import numpy as np
 from numba import njit, prange
 
-ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+ROOT = os.path.dirname(os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
+HELP = "right-hand-side throughput of a 3-D block (prints a table; no --out files)"
+WRITES_REPORT = False
+OPTIONS = (
+    (("--particles",), dict(type=int, default=32768, help="particles of the 3-D block")),
+    (("--steps",), dict(type=int, default=10, help="timed RK2 steps")),
+)
 
 
 def _block(particles, model):
@@ -148,7 +149,7 @@ def _minimal_rate(sim, steps):
 _START_SCRIPT = r"""
 import time, sys
 t0 = time.perf_counter()
-from solver.bench import _block
+from solver.benchmarks.throughput import _block
 sim = _block(4096, "neo_hookean")
 sim.step()
 print(time.perf_counter() - t0)
@@ -197,53 +198,8 @@ def throughput(particles=32768, steps=10, threads=None, starts=True):
     return 0
 
 
-def _given(value, default):
-    return default if value is None else value
-
-
-def run_named(args):
-    """Run the benchmark ``args.name`` (not throughput) from parsed CLI options; a `Report`."""
-    name = args.name
-    tiny = getattr(args, "tiny", False)
-    if name == "convergence":
-        from solver.benchmarks import convergence
-
-        return convergence.run(
-            resolutions_2d=_given(args.resolutions, [4, 8] if tiny else [4, 8, 16, 32]),
-            resolutions_3d=_given(args.resolutions_3d, [4] if tiny else [4, 8, 16]),
-            h_factors=args.h_factors or ([1.3] if tiny else [1.3, 1.6]), threads=args.threads)
-    if name == "work-precision":
-        from solver.benchmarks import work_precision
-
-        plate = args.plate_resolutions if args.plate_resolutions is not None else ([4] if tiny else [4, 6, 10])
-        return work_precision.run(
-            cube_resolutions_2d=_given(args.resolutions, [4, 8] if tiny else [8, 16, 32, 64]),
-            cube_resolutions_3d=_given(args.resolutions_3d, [4] if tiny else [4, 8, 16]),
-            plate_resolutions=plate,
-            plate_clamps=["pysph"] if tiny else (args.plate_clamps or ["pysph", "sphinxsys"]),
-            plate_t_end=0.1 if tiny else args.plate_t_end, peers=not args.no_peers,
-            peer_t_end=0.01 if tiny else args.peer_t_end, rounds=1 if tiny else args.rounds,
-            threads=args.threads or 1, peer_names=args.peers, plate_cfls=args.plate_cfls)
-    if name == "stability":
-        from solver.benchmarks import stability
-
-        return stability.run(tiny=tiny, threads=args.threads)
-    if name == "scaling":
-        from solver.benchmarks import scaling
-
-        return scaling.run(max_particles=5000 if tiny else args.max_particles,
-                           steps=2 if tiny else args.steps, tiny=tiny)
-    if name == "features":
-        from solver.benchmarks import features
-
-        return features.run(particles=1000 if tiny else args.particles,
-                            steps=2 if tiny else args.steps, tiny=tiny, threads=args.threads)
-    if name == "fracture":
-        from solver.benchmarks import fracture
-
-        kw = {}
-        if args.resolutions is not None:
-            kw["branching_resolutions"] = args.resolutions
-            kw["kw_resolutions"] = args.resolutions
-        return fracture.run(tiny=tiny, threads=args.threads, **kw)
-    raise ValueError(f"unknown benchmark {name!r}")
+def from_args(args):
+    """``solidsph bench throughput [--particles N] [--steps N] [--threads N] [--tiny]``."""
+    return throughput(particles=4096 if args.tiny else args.particles,
+                      steps=2 if args.tiny else args.steps, threads=args.threads,
+                      starts=not args.tiny)
