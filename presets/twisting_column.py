@@ -18,9 +18,25 @@ from solver.presets import material_from, material_parameters, scene_options, st
 from solver.reference import box_particles
 from solver.scene import Scene, Velocity
 
+# Lower bound 4, not 3: with 3 particles across, the cross-section's breathing mode (a field
+# linear across the section, so the linear reconstruction leaves no upwind jump to damp it) sits
+# at the top of the spectrum (omega = 1224 rad/s, omega dt = 0.66 at cfl 0.3, damping ratio
+# 0.017 against 0.13 at 4 across), where TVD RK2 amplifies (|R(i y)|^2 = 1 + y^4 / 4): the
+# linearised step has |R| - 1 = 9.8e-3 at cfl 0.3 (stable only below cfl ~ 0.25; at 4 across
+# below ~ 0.51). Measured at 3 across, defaults, every step: the ballistic energy B fell to
+# 0.175 B(0) at t = 1.29 s, then grew (the first step-to-step rises near t = 0.9 s): above B(0)
+# at t = 1.58 s, 4.4 B(0) at 1.75 s, 262 B(0) before p went non-finite at t = 2.125 s (issue 17,
+# CLI to t_end = 2.5: 2.44e6 -> 1.07e7 J, exit 3 at t = 2.13 s). At cfl 0.15 or without the
+# reconstruction 3 across runs 3 s with B never above B(0); a free base or twist_rate 20 does
+# not help (the fixed base and the large rotations are not the cause). 4 and 5 across run 5 s
+# at the defaults with B never rising (not once from one step to the next).
+# tests/test_column_stability.py runs the minimum for 3 s.
 PARAMETERS = standard_parameters(
-    resolution=6, resolution_help="particles across the 1 m width of the column (1 m / dx)",
-    t_end=0.3, frames=31, resolution_lo=3, resolution_hi=64, angular_projection=False,
+    resolution=6, resolution_help=(
+        "particles across the 1 m width of the column (1 m / dx); at least 4: at 3 across the "
+        "cross-section's breathing mode is too weakly damped for RK2 at cfl 0.3 (the ballistic "
+        "energy rose above its start at t = 1.58 s and the run failed at t = 2.13 s)"),
+    t_end=0.3, frames=31, resolution_lo=4, resolution_hi=64, angular_projection=False,
 ) + material_parameters(model="neo_hookean", density=1100.0, youngs_modulus=17e6,
                         poisson_ratio=0.45) + [
     Param("twist_rate", 100.0, "float", "rad s-1", "peak initial angular velocity Omega (top)",
