@@ -61,8 +61,8 @@ PRESET lowdispersion_cube                   ... not found; allowed: ...; did you
 --vtk a_file                                parameter '--vtk': value 'a_file' is a file, not a
                                             directory; allowed: a directory (new or existing)
 --overwrite, existing --out, nu=0.5         (as nu=0.5 above; the existing file is untouched)
-twisting_column resolution=2                parameter 'resolution': value 2 is out of range;
-                                            allowed: integer, 3 <= value <= 64
+twisting_column resolution=3                parameter 'resolution': value 3 is out of range;
+                                            allowed: integer, 4 <= value <= 64
 ==========================================  ==================================================
 """
 
@@ -90,7 +90,7 @@ COARSE = {
     "patch_test": ["resolution=4"],
     "spinning_cube": ["resolution=4"],
     "swinging_cube": ["resolution=4"],
-    "twisting_column": ["resolution=3"],
+    "twisting_column": ["resolution=4"],
     "taylor_bar": ["resolution=2"],
     "taylor_bar_slides": ["resolution=2"],
     "coining": ["resolution=8"],
@@ -148,7 +148,7 @@ def test_show_twisting_column_prints_parameters_with_units_and_ranges(tmp_path):
     assert "Pa  [value > 0]" in lines["material.youngs_modulus"]
     assert "[-1 < value < 0.5]" in lines["material.poisson_ratio"]
     assert "rad s-1  [0 <= value <= 500]" in lines["twist_rate"]
-    assert "[integer, 3 <= value <= 64]" in lines["resolution"]
+    assert "[integer, 4 <= value <= 64]" in lines["resolution"]  # 3 across is unstable (help)
     assert "one of: linear_elastic, neo_hookean" in lines["material.model"]
 
 
@@ -334,8 +334,8 @@ BAD_INPUTS = {
     "vtk_is_file": ([L, "--vtk", "a_file"], ["'--vtk'", "'a_file'", "directory"], False),
     "overwrite_but_invalid": ([L, "--overwrite", "--set", "material.poisson_ratio=0.5"],
                               ["'material.poisson_ratio'", "value 0.5"], True),
-    "resolution_too_coarse": (["twisting_column", "--set", "resolution=2"],
-                              ["'resolution'", "value 2", "3 <= value <= 64"], False),
+    "resolution_too_coarse": (["twisting_column", "--set", "resolution=3"],
+                              ["'resolution'", "value 3", "4 <= value <= 64"], False),
 }
 
 TOML_FILES = {
