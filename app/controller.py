@@ -33,7 +33,6 @@ only read arrays the worker has already copied.
 
 from __future__ import annotations
 
-import argparse
 import collections
 import concurrent.futures as cf
 import datetime as _dt
@@ -520,11 +519,11 @@ class RunController:
     @staticmethod
     def _load(name):
         """Load a preset with the CLI's messages; returns (Preset, the name to reload it)."""
-        from solver import cli, presets
+        from solver import presets, session
 
         try:
-            pr = cli.load_preset(name)
-        except cli.InputError as e:
+            pr = session.load_preset(name)
+        except session.InputError as e:
             raise EditRefused(str(e), name="PRESET", value=name) from None
         arg = pr.name if pr.name in presets.available() and \
             Path(presets.available()[pr.name]).resolve() == Path(pr.path).resolve() else str(pr.path)
@@ -532,14 +531,14 @@ class RunController:
 
     @staticmethod
     def _cli_resolve(preset, preset_arg, sets):
-        """Resolve ``--set`` items exactly as ``solidsph run`` does (its messages)."""
-        from solver import cli
+        """Resolve ``--set`` items with the run session's validation (`solver.session.resolve`,
+        the same code and messages as ``solidsph run --set``)."""
+        from solver import session
 
         try:
-            args = argparse.Namespace(preset=preset_arg, sets=list(sets), params=None)
-            _, P, _ = cli.resolve_args(args)
+            _, P, _ = session.resolve(preset_arg, sets)
             return P
-        except cli.InputError as e:
+        except session.InputError as e:
             name = sets[0].partition("=")[0].strip() if len(sets) == 1 else None
             raise EditRefused(str(e), name=name) from None
 
@@ -595,7 +594,7 @@ class RunController:
 
     # ---------------------------------------------------------------- commands
     def _do_rebuild(self, preset, P, preset_arg=None):
-        from solver import cli
+        from solver import session
 
         prev_state, prev_msg = self._state, self._message
         self._state = "building"
@@ -604,8 +603,8 @@ class RunController:
         self._update_status()
         overrides = self._non_default(preset, P)
         try:
-            sim = cli.build_simulation(preset, P, overrides)
-        except cli.InputError as e:
+            sim = session.build_simulation(preset, P, overrides)
+        except session.InputError as e:
             refused = EditRefused(str(e))
             self._last_error = refused.cli_line
             if self._sim is None:
@@ -775,7 +774,7 @@ class RunController:
         return self.frames.seq
 
     def _do_snapshot(self, current=True):
-        from solver import observers as O
+        from solver.session import record_frame
 
         sim = self._sim
         if sim is None:
@@ -784,7 +783,7 @@ class RunController:
             frames = list(self._recorded)
         if current and self._state != "failed" and sim is not None and frames \
                 and sim.t > frames[-1]["time"] + self._tol:
-            frames.append(self._frame_dict(sim, O))
+            frames.append(record_frame(sim))
         s = self._status
         note = (f"state {self._state} at t = {sim.t:.6g} s (t_end {self._t_end:.6g} s), "
                 f"step {sim.step_count}; {len(frames)} frames")
@@ -840,17 +839,10 @@ class RunController:
                          else f"internal error: {type(e).__name__}: {e}")
         self._update_status()
 
-    @staticmethod
-    def _frame_dict(sim, O):
-        fr = O.frame(sim)
-        for name, fn in sim.scene.probes.items():
-            fr[f"probe_{name}"] = float(fn(sim))
-        return fr
-
     def _record(self):
-        from solver import observers as O
+        from solver.session import record_frame
 
-        fr = self._frame_dict(self._sim, O)
+        fr = record_frame(self._sim)  # the same frame as the CLI's result set
         with self._lock:
             self._recorded.append(fr)
         self._next_record += 1

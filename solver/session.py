@@ -1,0 +1,312 @@
+"""The run session: the one way from a preset and its parameter sources to a running
+simulation with its outputs.
+
+    load      `load_preset` (a name in ``presets/`` or a preset file)
+    resolve   `resolve` (defaults < TOML file < ``--set`` items; a browser edit is a
+              ``--set`` item too): typed, validated values, or an `InputError` whose message
+              names the parameter, the value given and what is allowed
+    build     `build_simulation` (the preset's scene, the `Simulation`)
+    run       `Session.run` with output callbacks (`NetCDFOutput`, `VTKOutput`, progress,
+              live frames on a wall-clock cadence) on the schedule of `frame_times`
+
+The CLI (`solver.cli`) and the workbench (`app.controller`) are thin layers over this module;
+`record_frame` is the one definition of an output frame (fields, energies, probes) that the
+result set, the ParaView files and the workbench's export share.
+"""
+
+from __future__ import annotations
+
+import datetime as _dt
+import os
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any, Callable
+
+
+class InputError(Exception):
+    """Bad user input: printed as ``error: ...`` with exit status 2."""
+
+
+
+def _fmt(value):
+    """A value as the user gave it, for a message: strings quoted, booleans as true/false."""
+    if isinstance(value, bool):
+        return "true" if value else "false"
+    if isinstance(value, str):
+        return repr(value)
+    return str(value)
+
+
+def load_preset(name):
+    """ `solver.presets.load`, with every failure an `InputError` naming PRESET and the value."""
+    from solver import presets
+    from solver.params import ParameterError
+
+    try:
+        return presets.load(name)
+    except ParameterError as e:
+        msg = e.message
+        lead = f"preset {name!r} "
+        if msg.startswith(lead):  # "preset 'x' not found; allowed: ..."
+            msg = msg[len(lead):]
+        if not msg.startswith("not found"):
+            msg = f"cannot be used: {msg}; allowed: a preset name or a preset .py file"
+        raise InputError(f"parameter 'PRESET': value {name!r} {msg}") from None
+    except Exception as e:  # a preset file that does not import (syntax error, ...)
+        raise InputError(f"parameter 'PRESET': value {name!r} cannot be loaded "
+                         f"({type(e).__name__}: {e}); allowed: a preset name or a preset .py file "
+                         f"defining PARAMETERS and build(P)") from None
+
+
+def _parse_sets(items):
+    """``--set`` items -> dict, with messages naming '--set' and the item given."""
+    from solver.params import parse_set_args
+
+    for item in items:
+        name = item.partition("=")[0].strip()
+        if "=" not in item or not name:
+            problem = "has no '='" if "=" not in item else "has an empty parameter name"
+            raise InputError(f"parameter '--set': value {item!r} {problem}; allowed: NAME=VALUE "
+                             f"(e.g. --set material.poisson_ratio=0.3)")
+    return parse_set_args(items)
+
+
+def _load_params_file(path):
+    """``--params FILE.toml`` -> dict, with messages naming '--params' and the file."""
+    from solver.params import ParameterError, load_toml
+
+    if not Path(path).is_file():
+        what = "is a directory" if Path(path).is_dir() else "does not exist"
+        raise InputError(f"parameter '--params': value {path!r} {what}; allowed: an existing TOML file")
+    try:
+        return load_toml(path)
+    except ParameterError as e:
+        msg = e.message
+        lead = f"{os.fspath(path)}: "
+        if msg.startswith(lead):  # "FILE: line L, column C: invalid TOML: ...; allowed: ..."
+            msg = msg[len(lead):]
+        raise InputError(f"parameter '--params': value {path!r}: {msg}") from None
+
+
+def resolve(preset_arg, sets=(), params=None):
+    """``(preset, P, overrides)`` from the parameter sources: the preset (name or file), a
+    TOML file (``params``) and ``--set NAME=VALUE`` items (which win). The one validation of
+    user input, for the CLI, a batch script and a browser edit alike: every failure an
+    `InputError` with the CLI's message (parameter, value given, what is allowed)."""
+    from solver.params import ParameterError, UnknownParameterError, merge_overrides
+
+    preset = load_preset(preset_arg)
+    sets = _parse_sets(list(sets))
+    toml = _load_params_file(params) if params else {}
+    overrides = merge_overrides(toml, sets)
+    try:
+        P = preset.resolve(overrides)
+    except ParameterError as e:
+        where = ""
+        if e.name is not None and e.name not in sets and e.name in toml:
+            where = f" (given in {params})"
+        if isinstance(e, UnknownParameterError):
+            hint = (f"did you mean: {', '.join(e.suggestions)}?; " if e.suggestions else "")
+            raise InputError(
+                f"parameter '{e.name}': value {_fmt(e.value)} not applied: preset '{preset.name}' "
+                f"has no such parameter{where}; {hint}allowed: one of {e.allowed}") from None
+        raise InputError(f"{e.message}{where}") from None
+    return preset, P, overrides
+
+
+def build_simulation(preset, P, overrides=None):
+    """The `Simulation` of a preset for resolved ``P``; build failures as `InputError`."""
+    from solver.materials import MaterialError
+    from solver.params import ParameterError
+    from solver.simulation import SceneError, Simulation
+
+    try:
+        scene = preset.build(P)
+        return Simulation(scene)
+    except (ParameterError, SceneError, MaterialError) as e:
+        raise InputError(str(e)) from None
+    except ValueError as e:
+        # A preset that cannot build its scene for these (individually valid) values,
+        # e.g. a resolution that does not divide its geometry.
+        given = ", ".join(f"{k}={_fmt(v)}" for k, v in (overrides or {}).items()) or "the defaults"
+        raise InputError(f"parameter 'PRESET': value {preset.name!r} cannot build its scene with "
+                         f"{given} ({e}); allowed: values for which the preset's geometry is "
+                         f"consistent (see 'solidsph show {preset.name}')") from None
+
+
+
+def default_out(name):
+    """``results/<preset>-<timestamp>.nc``: the result set's name when none is given."""
+    stamp = _dt.datetime.now().strftime("%Y%m%d-%H%M%S")
+    return Path("results") / f"{name}-{stamp}.nc"
+
+
+def check_outputs(out, vtk_dir, prefix, overwrite):
+    """Refuse bad output paths before anything is built or written (exit status 2)."""
+    if out.suffix != ".nc":
+        raise InputError(f"parameter '--out': value {str(out)!r} does not end in .nc; "
+                         f"allowed: a path ending in .nc")
+    if out.is_dir():
+        raise InputError(f"parameter '--out': value {str(out)!r} is a directory; "
+                         f"allowed: a file path ending in .nc")
+    if out.exists() and not overwrite:
+        raise InputError(f"parameter '--out': value {str(out)!r} exists; "
+                         f"allowed: a new path, or add --overwrite")
+    if vtk_dir is None:
+        return
+    d = Path(vtk_dir)
+    if d.exists() and not d.is_dir():
+        raise InputError(f"parameter '--vtk': value {vtk_dir!r} is a file, not a directory; "
+                         f"allowed: a directory (new or existing)")
+    if d.is_dir() and not overwrite and ((d / f"{prefix}.pvd").exists()
+                                         or any(d.glob(f"{prefix}_*.vtp"))):
+        raise InputError(f"parameter '--vtk': value {vtk_dir!r} already holds a '{prefix}' series; "
+                         f"allowed: another directory, or add --overwrite")
+
+
+
+
+# ----------------------------------------------------------------------------- frames
+def frame_times(P):
+    """Output times: ``frames`` evenly spaced over ``[0, t_end]``, both ends included (s)."""
+    import numpy as np
+
+    return np.linspace(0.0, P["t_end"], P["frames"])
+
+
+def record_frame(sim, probes=None, safe_probes=False) -> dict:
+    """One output frame: `solver.observers.frame` plus ``probe_<name>`` for each probe
+    (``probes``: name -> function of the simulation; default the scene's). With
+    ``safe_probes`` a probe that raises gives NaN instead of stopping the run."""
+    import math
+
+    from solver import observers as O
+
+    fr = O.frame(sim)
+    for name, fn in (sim.scene.probes if probes is None else probes).items():
+        if safe_probes:
+            try:
+                fr[f"probe_{name}"] = float(fn(sim))
+            except Exception:  # noqa: BLE001 - a live probe must not stop the run
+                fr[f"probe_{name}"] = math.nan
+        else:
+            fr[f"probe_{name}"] = float(fn(sim))
+    return fr
+
+
+# ----------------------------------------------------------------------------- outputs
+class NetCDFOutput:
+    """The result set (`solver.export.netcdf.ResultWriter`) as an output callback."""
+
+    def __init__(self, path, preset, P, sim, *, overwrite=False, complevel=1):
+        import solver
+        from solver.export.netcdf import ResultWriter
+
+        static = {"X": sim.X, "volume": sim.volume, "mass": sim.mass, "body": sim.body}
+        self.path = Path(path)
+        try:
+            self.writer = ResultWriter(self.path, preset=preset.name, parameters=dict(P),
+                                       static=static, dim=sim.dim, overwrite=overwrite,
+                                       complevel=complevel, solver_version=solver.__version__,
+                                       title=f"solidsph {preset.name}: {preset.description}")
+        except (FileExistsError, OSError) as e:
+            raise InputError(f"parameter '--out': value {str(self.path)!r} cannot be written "
+                             f"({e}); allowed: a new, writable path ending in .nc, or add "
+                             f"--overwrite") from None
+
+    def frame(self, fr):
+        self.writer.append(fr)
+
+    def fail(self, why):
+        self.writer.fail(why)
+
+    def close(self, status="complete"):
+        self.writer.close(status)
+
+
+class VTKOutput:
+    """ParaView files (`solver.export.vtk.VTKWriter`: a ``.vtp`` per frame and a ``.pvd``)."""
+
+    def __init__(self, directory, preset, *, overwrite=False):
+        from solver.export.vtk import VTKWriter
+
+        try:
+            self.writer = VTKWriter(directory, prefix=preset.name, overwrite=overwrite)
+        except (FileExistsError, OSError) as e:
+            raise InputError(f"parameter '--vtk': value {str(directory)!r} cannot be used ({e}); "
+                             f"allowed: a directory without a '{preset.name}' series, or add "
+                             f"--overwrite") from None
+
+    def frame(self, fr):
+        self.writer.append_frame(fr)  # probes go to field data
+
+    def fail(self, why):
+        self.writer.close()
+
+    def close(self, status="complete"):
+        self.writer.close()
+
+
+# ----------------------------------------------------------------------------- the session
+@dataclass
+class Session:
+    """A resolved preset and its simulation, ready to run with outputs.
+
+    ``preset``: `solver.presets.Preset`; ``P``: the resolved `Params`; ``overrides``: the
+    values given (for messages); ``sim``: the `Simulation` (built by `open`).
+    """
+
+    preset: Any
+    P: Any
+    overrides: dict = field(default_factory=dict)
+    sim: Any = None
+    output_wall: float = 0.0  # s spent in the outputs
+
+    @classmethod
+    def open(cls, preset_arg, sets=(), params=None) -> Session:
+        """Load, resolve and build (`InputError` on any bad input; nothing written)."""
+        preset, P, overrides = resolve(preset_arg, sets, params)
+        s = cls(preset, P, overrides)
+        s.sim = build_simulation(preset, P, overrides)
+        return s
+
+    def run(self, outputs=(), progress: Callable | None = None, progress_interval=0.2,
+            live: Callable | None = None, live_interval=None):
+        """Run to ``t_end`` writing a frame at each of `frame_times` into every output.
+
+        ``progress(sim)`` is called every ``progress_interval`` s of wall time and
+        ``live(sim)`` every ``live_interval`` s (live views). On a `NumericalFailure` or an
+        interrupt the outputs are closed as failed (the frames so far kept) and the
+        exception propagates; on success they are closed as ``complete``.
+        """
+        from solver.simulation import Callback, NumericalFailure
+
+        sim, probes = self.sim, dict(self.sim.scene.probes)
+
+        def on_frame(s):
+            t0 = time.perf_counter()
+            fr = record_frame(s, probes)
+            for o in outputs:
+                o.frame(fr)
+            self.output_wall += time.perf_counter() - t0
+
+        cbs = [Callback(on_frame, times=frame_times(self.P))]
+        if progress is not None:
+            cbs.append(Callback(progress, wall_interval=progress_interval))
+        if live is not None:
+            cbs.append(Callback(live, wall_interval=live_interval))
+        try:
+            sim.run(self.P["t_end"], cbs)
+        except KeyboardInterrupt:
+            for o in outputs:
+                o.fail("interrupted by the user")
+            raise
+        except BaseException as e:
+            why = str(e) if isinstance(e, NumericalFailure) else f"{type(e).__name__}: {e}"
+            for o in outputs:
+                o.fail(why)
+            raise
+        for o in outputs:
+            o.close("complete")
+        return sim.t
