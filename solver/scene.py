@@ -2,138 +2,34 @@
 
 A preset builds a `Scene`; `solver.simulation.Simulation` lowers it to arrays and kernels.
 Regions are chosen geometrically by callables ``X (N,3) -> bool mask``; time dependence is
-a `TimeFunction` whose amplitude may be edited while a run is paused between two steps.
+a `TimeFunction`. The boundary-condition records (`Traction`, `Velocity`, `Symmetry`,
+`SkewSymmetry`, `RigidWall`, `BodyForce`) are defined with their kinds in `solver.boundary`
+and re-exported here.
 """
 
 from __future__ import annotations
 
-import math
 from dataclasses import dataclass, field
 from typing import Callable, Sequence
 
 import numpy as np
 
-Region = Callable[[np.ndarray], np.ndarray]
+# the boundary-condition records live with their kinds (solver/boundary/); presets import
+# them from here
+from solver.boundary import (  # noqa: E402
+    BodyForce,
+    RigidWall,
+    SkewSymmetry,
+    Symmetry,
+    TimeFunction,
+    Traction,
+    Velocity,
+)
+from solver.boundary.base import Region  # noqa: E402
 
-
-@dataclass
-class TimeFunction:
-    """Piecewise-linear time dependence ``f(t)`` (dimensionless), constant beyond the table.
-
-    Use `ramp_hold` for the common ramp-and-hold load, or give a table ``times``/``values``.
-    """
-
-    times: Sequence[float] = (0.0,)
-    values: Sequence[float] = (1.0,)
-
-    def __post_init__(self):
-        t = np.asarray(self.times, float)
-        if t.ndim != 1 or len(t) != len(self.values) or len(t) == 0:
-            raise ValueError("time table: 'times' and 'values' must be 1-D of equal length > 0")
-        if np.any(np.diff(t) < 0) or not np.all(np.isfinite(t)):
-            raise ValueError(f"time table: times must be finite and non-decreasing, got {list(t)}")
-
-    @classmethod
-    def ramp_hold(cls, t_ramp: float = 0.0, t_hold: float = math.inf) -> "TimeFunction":
-        """0 → 1 linearly over ``t_ramp``, held for ``t_hold``, then released to 0."""
-        if t_ramp < 0 or t_hold < 0:
-            raise ValueError(f"ramp_hold: t_ramp={t_ramp}, t_hold={t_hold} must be >= 0")
-        if t_ramp == 0.0:
-            times, values = [0.0], [1.0]
-        else:
-            times, values = [0.0, t_ramp], [0.0, 1.0]
-        if math.isfinite(t_hold):
-            end = t_ramp + t_hold
-            times += [end, end * (1 + 1e-12) + 1e-300]
-            values += [1.0, 0.0]
-        return cls(times, values)
-
-    def __call__(self, t: float) -> float:
-        return float(np.interp(t, self.times, self.values))
-
-
-@dataclass
-class Traction:
-    """Nominal traction ``t̄(t) = value · time(t)`` (Pa) on the face through ``point`` with
-    outward ``normal``.
-
-    Enters particle ``a`` as ``t̄ (N̄·A_a)`` with ``A_a`` the boundary area vector, on the
-    particles within ``4h`` inside the face (``A_a`` spreads over a few layers with
-    alternating sign) that are nearer to this face than to the opposite side of the body;
-    ``region`` optionally restricts this to part of the face. A uniform stress with ``t̄ = P N̄`` on every face is then in exact equilibrium.
-    """
-
-    point: Sequence[float]
-    normal: Sequence[float]
-    value: Sequence[float]
-    time: TimeFunction = field(default_factory=TimeFunction)
-    region: Region | None = None
-    name: str = "traction"
-
-
-@dataclass
-class Velocity:
-    """Prescribed velocity ``v̄(t) = value · time(t)`` (m/s) on ``region`` (strong, every stage).
-
-    ``components`` selects which components are prescribed (default all); fixed is
-    ``value = 0``.
-    """
-
-    region: Region
-    value: Sequence[float] = (0.0, 0.0, 0.0)
-    time: TimeFunction = field(default_factory=TimeFunction)
-    components: Sequence[int] = (0, 1, 2)
-    name: str = "velocity"
-
-
-@dataclass
-class Symmetry:
-    """Symmetry plane (roller): zero normal velocity and shear traction, by mirror ghosts."""
-
-    point: Sequence[float]
-    normal: Sequence[float]
-    name: str = "symmetry"
-
-
-@dataclass
-class SkewSymmetry:
-    """Skew-symmetry plane: zero tangential velocity and normal traction, by mirror ghosts."""
-
-    point: Sequence[float]
-    normal: Sequence[float]
-    name: str = "skew_symmetry"
-
-
-@dataclass
-class RigidWall:
-    """A rigid frictionless plane wall that particles press against and can leave.
-
-    ``point`` lies on the wall at ``t = 0`` and ``normal`` points from the wall into the
-    body. The wall moves with velocity ``velocity · time(t)`` (m/s; a die). A particle is in
-    contact when its centre is within ``Δx/2`` of the wall (the body's surface touches it)
-    and it does not move away faster than the wall: then its normal velocity is the wall's
-    and the normal force pressing it into the wall is taken by the wall (the reaction, an
-    observer). ``region`` (reference positions -> mask) limits which particles can touch it;
-    ``extent`` (current positions -> mask) limits where the wall is, e.g. the embossed part
-    of a die.
-    """
-
-    point: Sequence[float]
-    normal: Sequence[float]
-    velocity: Sequence[float] = (0.0, 0.0, 0.0)
-    time: TimeFunction = field(default_factory=TimeFunction)
-    region: Callable | None = None
-    extent: Callable | None = None
-    name: str = "wall"
-
-
-@dataclass
-class BodyForce:
-    """Body force per unit mass ``b(t) = value · time(t)`` (m s-2), e.g. gravity."""
-
-    value: Sequence[float]
-    time: TimeFunction = field(default_factory=TimeFunction)
-    name: str = "body_force"
+__all__ = ["BodyForce", "Fracture", "PrescribedCrack", "Region", "RigidWall", "Scene",
+           "SkewSymmetry", "Stabilisation", "Symmetry", "TimeFunction", "Traction", "Velocity",
+           "region_all", "region_band", "region_box"]
 
 
 @dataclass

@@ -258,6 +258,7 @@ def test_cohesive_debt_is_paid_from_the_opening_and_only_what_is_owed():
     momentum, lowers the kinetic energy by exactly what it pays, never reverses an opening
     and never pays more than owed (pay_cohesive_debts)."""
     from solver.fracture import pay_cohesive_debts
+    from solver.fracture.crack import pair_graph
 
     G_f = 50.0
     sim = _plate(dx=1e-3, W=0.012, Hh=0.012, stress=_uniaxial_F(1e-4, 3e-4, 5e-5),
@@ -287,9 +288,8 @@ def test_cohesive_debt_is_paid_from_the_opening_and_only_what_is_owed():
     for cap in (1e3, 1e5, 1e9):  # small, middling and effectively unlimited traction
         P0, K0 = state()
         d0, D0 = float(sim.crack_debt[a]), float(sim.fracture_energies[1])
-        pay_cohesive_debts(np.array([a]), sim.crack_debt, ref.Xall, ref.indptr, ref.nbr,
-                           sim.cut, sim.crack_normal, sim.F, sim.p, ref.volume, rho, sim.free,
-                           sim.n, cap, 1e-7, sim.fracture_energies)
+        pay_cohesive_debts(np.array([a]), pair_graph(sim), sim.cracks.arrays(), sim.F, sim.p,
+                           rho, sim.free, sim.n, cap, 1e-7)
         P1, K1 = state()
         step = d0 - float(sim.crack_debt[a])
         np.testing.assert_allclose(P1, P0, atol=1e-12 * np.abs(m).sum())

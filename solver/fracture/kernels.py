@@ -1,63 +1,14 @@
-"""Dynamic fracture by crack insertion with jump conditions (method.md §7, slides 27–28).
+"""Dynamic fracture: the numba kernels (pair cutting, local rebuild of the corrections,
+the principal-stress pass, the jump state and crack insertion, the cohesive payments).
 
-What happens when a particle ``a`` cracks (`insert_cracks`, once per step, after the RK2
-update):
-
-1. **Criterion.** The maximum principal Cauchy stress ``σ1`` with direction ``n`` (in 2-D
-   the in-plane pair) reaches the threshold ``σ_c = max(σ_max, σ_G)``, where
-   ``σ_G = sqrt(E' G_f / (π Δx))`` is the tip stress at which the near-tip field
-   ``σ = K / sqrt(2π r)`` sampled at ``r = Δx/2`` gives an energy release rate
-   ``G = K²/E' = G_f`` (``E' = E/(1−ν²)``, plane strain or 3-D). With ``G_f = 0`` it is the
-   plain strength criterion. Of several over-stressed particles within one neighbourhood
-   only the most stressed cracks in a step (a local-maximum rule; the tip advances, it does
-   not smear).
-2. **Crack plane.** Normal ``N_X ∝ Fᵀ n`` (the principal direction pulled back to the
-   reference configuration, Nanson's formula), through ``X_a`` (the plane rule, step 4). In
-   2-D a crack is tracked as a polyline with tips: a particle cracking within ``1.5 Δx`` of
-   an active tip, not behind it, extends that crack from the tip along its own plane
-   (`cut_by_segment_local`; `Simulation._tip_segment`), so paths are not tied to the
-   lattice's 0/45/90° directions.
-3. **Jump state.** ``F_a⁺ = F_a − β ⊗ N_X`` with ``β`` solved (Newton, finite-difference
-   Jacobian; one step for linear elasticity) from the traction-free condition
-   ``P(F_a⁺) N_X = 0``; ``H⁺ = cof F⁺`` and ``J⁺ = det F⁺`` when the material carries them.
-   The released strain energy ``Ω_a (W(F_a) − W(F_a⁺))`` pays the fracture energy
-   ``G_f Δx^(d−1)`` (dissipated, counted in ``fracture_dissipation``); what is left becomes a
-   velocity jump ``Δv n_a`` with ``½ ρ0 Ω_a (|v + Δv n_a|² − |v|²)`` equal to it, directed away
-   from the opening (``n_a ∝ cof(F⁺) N_X``). When the release is smaller than
-   ``G_f Δx^(d−1)`` all of it is dissipated and ``Δv = 0``.
-4. **Connectivity.** ``a`` stays with the side of the plane where it has more intact
-   neighbours (particles on the plane count with it); a pair ``(b, c)`` is cut when its
-   endpoints lie on opposite sides and its segment crosses the plane inside the square
-   (cube) of half-size ``face_extent · Δx`` around ``X_a``. Cut pairs get zero pair
-   vectors, so they contribute nothing to any stage kernel (a scene without fracture runs
-   exactly the same kernels). The correction matrices ``L`` of the particles that lost a
-   pair, their pair vectors (and the mates' that use them), the upwind normals and the
-   boundary area vectors of their neighbourhoods are rebuilt; nothing else is touched. A
-   particle left with a degenerate stencil (a splinter) gets ``L = 0`` (`_masked_L`).
-
-5. **Cohesive rule** (``Fracture.cohesive``, the presets' default). What the release leaves
-   of ``G_f Δx^(d−1)`` is owed and paid, after each step, from the opening of the new faces
-   by a momentum-conserving impulse of at most ``σ_c Δx^(d−1) Δt`` (`pay_cohesive_debts`):
-   the dissipation is then ``G_f`` times the crack area, not the 16–27 % one particle's release
-   pays. Rebuilt stencils get an eigenvalue floor and small fragments ``L = 0`` (`_masked_L`,
-   `rebuild_local`).
-
-Exact reference states for the prescribed-speed crack: `mach_solution` (the piecewise-constant
-solution of the jump conditions behind the Mach fronts).
-
-Mirror ghosts: pairs to ghosts are cut like any other, but a ghost's own stencil is its
-source's mirror image; a crack reaching a mirror plane is not mirrored (the presets keep
-cracks away from their symmetry planes).
-
-Energy: every insertion lowers the ballistic energy by exactly the dissipated share
-(tests/test_fracture.py); the global balance is ``B + D_frac + D_num = B0 + W_ext`` with
-``D_num ≥ 0`` the upwind dissipation.
+What they do together is described in `solver.fracture` (the package docstring); the
+orchestration that calls them once per step is `solver.fracture.crack`.
 """
 
 from __future__ import annotations
 
-import math
 import warnings
+from typing import NamedTuple
 
 import numpy as np
 from numba import njit, prange
@@ -74,143 +25,56 @@ from solver.tensor import cofactor3, det3
 warnings.filterwarnings("ignore", category=NumbaIRAssumptionWarning)
 
 
-# ----------------------------------------------------------------------------- wave speeds
-def rayleigh_speed(cp: float, cs: float) -> float:
-    """Rayleigh wave speed (m s-1) from the exact Rayleigh equation.
+# ----------------------------------------------------------------------------- bundles
+class PairGraph(NamedTuple):
+    """The pair graph the cutting and insertion kernels walk: positions ``Xall`` (reference,
+    ghosts after the real particles) and volumes ``vol`` of every particle, CSR neighbours
+    ``indptr``/``nbr``, each slot's ``mate`` (the reverse pair, −1 for ghosts) and
+    ``owner`` (the particle whose row the slot is in)."""
 
-    ``(2 − ξ²)² = 4 sqrt(1 − ξ²) sqrt(1 − ξ² c_s²/c_p²)``, ``ξ = c_R/c_s`` in (0, 1), solved by
-    bisection. Pass the plane-strain ``c_p = sqrt((λ+2μ)/ρ)`` for plane strain, or the
-    plane-stress ``c_p = sqrt(E / (ρ (1−ν²)))`` for plane stress.
-    """
-    k2 = (cs / cp) ** 2
-
-    def f(x):
-        x2 = x * x
-        return (2.0 - x2) ** 2 - 4.0 * math.sqrt(1.0 - x2) * math.sqrt(1.0 - x2 * k2)
-
-    # f ≈ −2(1 − k2) ξ² < 0 near 0 and f(1) = 1 > 0: one root in (0, 1); bracket, then bisect
-    xs = np.linspace(0.01, 1.0 - 1e-12, 2001)
-    vals = np.array([f(x) for x in xs])
-    idx = np.nonzero(np.sign(vals[:-1]) != np.sign(vals[1:]))[0]
-    if len(idx) == 0:
-        raise ValueError(f"no Rayleigh root for c_s/c_p = {cs / cp}")
-    lo, hi = xs[idx[-1]], xs[idx[-1] + 1]
-    flo = f(lo)
-    for _ in range(200):
-        mid = 0.5 * (lo + hi)
-        fm = f(mid)
-        if (fm > 0) == (flo > 0):
-            lo, flo = mid, fm
-        else:
-            hi = mid
-    return 0.5 * (lo + hi) * cs
+    Xall: np.ndarray
+    vol: np.ndarray
+    indptr: np.ndarray
+    nbr: np.ndarray
+    mate: np.ndarray
+    owner: np.ndarray
 
 
-def plane_wave_speeds(E: float, nu: float, rho: float, plane: str = "strain"):
-    """``(c_p, c_s, c_R)`` (m s-1) for plane strain (``plane='strain'``) or plane stress."""
-    mu = E / (2.0 * (1.0 + nu))
-    if plane == "strain":
-        lam = E * nu / ((1.0 + nu) * (1.0 - 2.0 * nu))
-        cp = math.sqrt((lam + 2.0 * mu) / rho)
-    elif plane == "stress":
-        cp = math.sqrt(E / (rho * (1.0 - nu * nu)))
-    else:
-        raise ValueError(f"plane: {plane!r}; allowed: 'strain', 'stress'")
-    cs = math.sqrt(mu / rho)
-    return cp, cs, rayleigh_speed(cp, cs)
+class CrackArrays(NamedTuple):
+    """The crack state the kernels write (`solver.fracture.crack.CrackState`): ``cut`` (M,)
+    pair slots, ``crack`` (N,) flags, ``crack_normal`` (N,3), ``visited`` (N,),
+    ``debt`` (N or 1,) cohesive debts (J), ``energies`` (3,) released/dissipated/kinetic."""
+
+    cut: np.ndarray
+    crack: np.ndarray
+    crack_normal: np.ndarray
+    visited: np.ndarray
+    debt: np.ndarray
+    energies: np.ndarray
 
 
-def mach_solution(lam: float, mu: float, rho: float, V: float, prestress, side: int = 1):
-    """Exact piecewise-constant states round a straight crack opened at a constant speed.
+class Kinematics(NamedTuple):
+    """The state a crack insertion reads and changes: ``F`` (N,3,3), ``H``, ``J`` (carried or
+    one-row dummies), ``p`` (N,3) momentum per reference volume."""
 
-    A crack runs along ``+x`` at speed ``V`` through a plate under the uniform plane stress
-    ``σ⁰`` (2×2, Pa; the crack line is ``y = 0``, ``side = +1`` the half ``y > 0``,
-    ``−1`` the other), with the material at rest. The crack faces must be traction-free,
-    ``σ e₂ = 0``. Linear elastodynamics as conservation laws (the talk, slides 19–21) has
-    plane fronts through the tip at ``sin α = c / V`` from the crack line, across which
-    (``[q]`` = behind − ahead, ``n`` the front normal pointing ahead)
-
-        ``ρ c [v] = −[σ] n``,   ``c [∇u] = −[v] ⊗ n``,   ``σ = λ tr ∇u I + μ(∇u + ∇uᵀ)``;
-
-    a P front carries ``[v] = a n``, ``[σ] = −(a/c_p)(λ I + 2μ n⊗n)``, an S front
-    ``[v] = b t`` (``t ⊥ n``), ``[σ] = −(b/c_s) μ (t⊗n + n⊗t)``. Supersonic (``V > c_p``):
-    region I (``σ⁰``, at rest) ahead of the P front, II between the fronts, III between the
-    S front and the crack face; the two face conditions fix ``a, b`` (a 2×2 solve).
-    Intersonic (``c_s < V ≤ c_p``): the S front alone, two conditions for one amplitude: a
-    piecewise-constant solution exists only where they agree (mode I at ``V = √2 c_s``, where
-    the S front carries no shear on planes parallel to the crack); mode II has none.
-    At ``V`` with ``cos α_s = c_p/(2 c_s)`` (``α_p = 2α_s``) mode II gives the slides'
-    ``v⁽ᴵᴵᴵ⁾ = ±τ(λ+2μ)/(ρ c_p λ) e₁``, ``σ⁽ᴵᴵᴵ⁾ = ±2τ (λ+μ)/λ sqrt((2μ−λ)/(2μ+λ)) e₁⊗e₁``
-    (``tests/test_fracture.py`` checks it).
-
-    Parameters
-    ----------
-    lam, mu : float
-        Lamé constants (Pa; plane strain).
-    rho : float
-        Density (kg m-3).
-    V : float
-        Crack speed (m s-1).
-    prestress : array_like, shape (2, 2)
-        ``σ⁰`` (Pa), symmetric.
-    side : {1, -1}
-        Which half-plane.
-
-    Returns
-    -------
-    dict or None
-        ``alpha_p`` / ``alpha_s`` (rad; ``alpha_p`` None when intersonic), front normals
-        ``n_p`` / ``n_s`` (shape (2,)), and ``regions``: a list of ``(name, v, sigma)`` from
-        the far field inwards (``'I'``, ``'II'`` when supersonic, ``'III'``), ``v`` in m s-1,
-        ``sigma`` in Pa. None when no piecewise-constant solution exists (``V ≤ c_s``, or
-        intersonic with inconsistent face conditions, residual above 1e-9 ``|σ⁰|``).
-
-    References
-    ----------
-    Bonet & Gil, Mathematical models of supersonic and intersonic crack propagation in linear
-    elastodynamics, Int J Fract (2021); ``../shared/reference/benchmarks.md`` §9.
-    """
-    cp = math.sqrt((lam + 2.0 * mu) / rho)
-    cs = math.sqrt(mu / rho)
-    S0 = np.asarray(prestress, float)[:2, :2]
-    I2 = np.eye(2)
-
-    def stress(G):
-        return lam * np.trace(G) * I2 + mu * (G + G.T)
-
-    if V <= cs:
-        return None
-    s = 1.0 if side >= 0 else -1.0
-    a_s = math.asin(cs / V)
-    n_s = np.array([math.sin(a_s), s * math.cos(a_s)])
-    t_s = np.array([math.cos(a_s), -s * math.sin(a_s)])
-    dS_s = stress(-np.outer(t_s, n_s) / cs)  # stress jump per unit b
-    e2 = np.array([0.0, s])  # outward face normal of this half is −e2·s; traction ∝ σ e2
-    rhs = -(S0 @ e2)
-    out = dict(alpha_s=a_s, n_s=n_s, alpha_p=None, n_p=None)
-    if V > cp:
-        a_p = math.asin(cp / V)
-        n_p = np.array([math.sin(a_p), s * math.cos(a_p)])
-        dS_p = stress(-np.outer(n_p, n_p) / cp)
-        A = np.column_stack([dS_p @ e2, dS_s @ e2])
-        a, b = np.linalg.solve(A, rhs)
-        S2 = S0 + a * dS_p
-        out.update(alpha_p=a_p, n_p=n_p, regions=[("I", np.zeros(2), S0), ("II", a * n_p, S2),
-                                                  ("III", a * n_p + b * t_s, S2 + b * dS_s)])
-        return out
-    col = dS_s @ e2
-    b = float(col @ rhs / (col @ col))
-    if np.linalg.norm(b * col - rhs) > 1e-9 * max(np.abs(S0).max(), 1e-300):
-        return None
-    out.update(regions=[("I", np.zeros(2), S0), ("III", b * t_s, S0 + b * dS_s)])
-    return out
+    F: np.ndarray
+    H: np.ndarray
+    J: np.ndarray
+    p: np.ndarray
+    carry_H: bool
+    carry_J: bool
 
 
-def critical_stress(sigma_max: float, G_f: float, E_prime: float, dx: float) -> float:
-    """``σ_c = max(σ_max, sqrt(E' G_f / (π Δx)))`` (Pa), see the module docstring."""
-    if G_f <= 0.0:
-        return float(sigma_max)
-    return max(float(sigma_max), math.sqrt(E_prime * G_f / (math.pi * dx)))
+class InsertionRule(NamedTuple):
+    """The scalars of the insertion rule: dimension, spacing ``dx`` (m), the crack face's
+    half-size ``half`` (m), ``G_f`` (J m-2), density ``rho`` (kg m-3), the cohesive rule."""
+
+    dim: int
+    dx: float
+    half: float
+    G_f: float
+    rho: float
+    cohesive: bool
 
 
 #: Smallest eigenvalue of a particle's moment matrix below which its stencil counts as
@@ -659,8 +523,7 @@ def select_local_maxima(order, indptr, nbr, n_real, blocked):
 
 
 @njit(nogil=True, cache=True)
-def pay_cohesive_debts(active, debt, Xall, indptr, nbr, cut, crack_normal, F, p, vol, rho,
-                       free, n_real, cap, dt, energies):
+def pay_cohesive_debts(active, g, c, F, p, rho, free, n_real, cap, dt):
     """Pay the fracture-energy debts from the opening of the crack faces (cohesive rule).
 
     A particle ``a`` in ``active`` owes ``debt[a]`` (J, J m-1 in 2-D): ``G_f Δx^(d−1)`` less
@@ -677,8 +540,11 @@ def pay_cohesive_debts(active, debt, Xall, indptr, nbr, cut, crack_normal, F, p,
     by at most ``σ_c`` until ``G_f`` per unit crack area is spent, so the dissipated energy is
     tied to ``G_f`` times the crack area rather than to the share one particle releases
     (16–27 % at the tip, docs/benchmarks.md §6). Pairs to particles with a prescribed
-    velocity (``free[b]`` False) and to ghosts are left alone.
+    velocity (``free[b]`` False) and to ghosts are left alone. ``g``: `PairGraph`, ``c``:
+    `CrackArrays` (``debt``, ``cut``, ``crack_normal`` read, ``debt``, ``energies`` written).
     """
+    Xall, vol, indptr, nbr = g.Xall, g.vol, g.indptr, g.nbr
+    debt, cut, crack_normal, energies = c.debt, c.cut, c.crack_normal, c.energies
     Hc = np.empty((3, 3))
     nsp = np.empty(3)
     ua = np.empty(3)
@@ -825,9 +691,7 @@ def jump_state(mat, F, N, dim, Fp):
 
 
 @njit(nogil=True, cache=True)
-def insert_cracks(mat, accepted, normals, forced, F, H, J, p, carry_H, carry_J, Xall, vol, indptr,
-                  nbr, mate, owner_of, cut, dim, dx, half, G_f, rho, crack, crack_normal, affected,
-                  energies, segs, use_seg, visited, cohesive, debt):
+def insert_cracks(mat, accepted, normals, forced, st, g, c, rule, affected, segs, use_seg):
     """Insert a crack at each ``accepted`` particle (module docstring, steps 2–4).
 
     ``normals (N,3)``: spatial principal directions (or, where ``forced``, the reference
@@ -837,8 +701,14 @@ def insert_cracks(mat, accepted, normals, forced, F, H, J, p, carry_H, carry_J, 
     (2-D crack-tip tracking) instead of the plane through ``X_a`` within the square of
     half-size ``half``. With ``cohesive``, the part of ``G_f Δx^(d−1)`` the release does not
     cover is added to ``debt[a]`` (`pay_cohesive_debts` pays it). Returns the number of pairs
-    cut.
+    cut. ``st``: `Kinematics`, ``g``: `PairGraph`, ``c``: `CrackArrays`, ``rule``:
+    `InsertionRule`.
     """
+    F, H, J, p, carry_H, carry_J = st.F, st.H, st.J, st.p, st.carry_H, st.carry_J
+    Xall, vol, indptr, nbr, mate, owner_of = g.Xall, g.vol, g.indptr, g.nbr, g.mate, g.owner
+    cut, crack, crack_normal, visited, debt, energies = (c.cut, c.crack, c.crack_normal,
+                                                         c.visited, c.debt, c.energies)
+    dim, dx, half, G_f, rho, cohesive = rule.dim, rule.dx, rule.half, rule.G_f, rule.rho, rule.cohesive
     n_real = F.shape[0]
     Fp = np.empty((3, 3))
     Hc = np.empty((3, 3))

@@ -1,0 +1,82 @@
+"""Dynamic fracture by crack insertion with jump conditions (method.md §7, slides 27–28).
+
+The package: `crack` (the crack-state record and the fracture step the time loop calls),
+`kernels` (numba: cutting, rebuilding, insertion, cohesive payments), `analytic` (Rayleigh
+speed, exact Mach states, the critical stress). The names below are re-exported here.
+
+What happens when a particle ``a`` cracks (`insert_cracks`, once per step, after the RK2
+update):
+
+1. **Criterion.** The maximum principal Cauchy stress ``σ1`` with direction ``n`` (in 2-D
+   the in-plane pair) reaches the threshold ``σ_c = max(σ_max, σ_G)``, where
+   ``σ_G = sqrt(E' G_f / (π Δx))`` is the tip stress at which the near-tip field
+   ``σ = K / sqrt(2π r)`` sampled at ``r = Δx/2`` gives an energy release rate
+   ``G = K²/E' = G_f`` (``E' = E/(1−ν²)``, plane strain or 3-D). With ``G_f = 0`` it is the
+   plain strength criterion. Of several over-stressed particles within one neighbourhood
+   only the most stressed cracks in a step (a local-maximum rule; the tip advances, it does
+   not smear).
+2. **Crack plane.** Normal ``N_X ∝ Fᵀ n`` (the principal direction pulled back to the
+   reference configuration, Nanson's formula), through ``X_a`` (the plane rule, step 4). In
+   2-D a crack is tracked as a polyline with tips: a particle cracking within ``1.5 Δx`` of
+   an active tip, not behind it, extends that crack from the tip along its own plane
+   (`cut_by_segment_local`; `solver.fracture.crack.tip_segment`), so paths are not tied to the
+   lattice's 0/45/90° directions.
+3. **Jump state.** ``F_a⁺ = F_a − β ⊗ N_X`` with ``β`` solved (Newton, finite-difference
+   Jacobian; one step for linear elasticity) from the traction-free condition
+   ``P(F_a⁺) N_X = 0``; ``H⁺ = cof F⁺`` and ``J⁺ = det F⁺`` when the material carries them.
+   The released strain energy ``Ω_a (W(F_a) − W(F_a⁺))`` pays the fracture energy
+   ``G_f Δx^(d−1)`` (dissipated, counted in ``fracture_dissipation``); what is left becomes a
+   velocity jump ``Δv n_a`` with ``½ ρ0 Ω_a (|v + Δv n_a|² − |v|²)`` equal to it, directed away
+   from the opening (``n_a ∝ cof(F⁺) N_X``). When the release is smaller than
+   ``G_f Δx^(d−1)`` all of it is dissipated and ``Δv = 0``.
+4. **Connectivity.** ``a`` stays with the side of the plane where it has more intact
+   neighbours (particles on the plane count with it); a pair ``(b, c)`` is cut when its
+   endpoints lie on opposite sides and its segment crosses the plane inside the square
+   (cube) of half-size ``face_extent · Δx`` around ``X_a``. Cut pairs get zero pair
+   vectors, so they contribute nothing to any stage kernel (a scene without fracture runs
+   exactly the same kernels). The correction matrices ``L`` of the particles that lost a
+   pair, their pair vectors (and the mates' that use them), the upwind normals and the
+   boundary area vectors of their neighbourhoods are rebuilt; nothing else is touched. A
+   particle left with a degenerate stencil (a splinter) gets ``L = 0`` (`_masked_L`).
+
+5. **Cohesive rule** (``Fracture.cohesive``, the presets' default). What the release leaves
+   of ``G_f Δx^(d−1)`` is owed and paid, after each step, from the opening of the new faces
+   by a momentum-conserving impulse of at most ``σ_c Δx^(d−1) Δt`` (`pay_cohesive_debts`):
+   the dissipation is then ``G_f`` times the crack area, not the 16–27 % one particle's release
+   pays. Rebuilt stencils get an eigenvalue floor and small fragments ``L = 0`` (`_masked_L`,
+   `rebuild_local`).
+
+Exact reference states for the prescribed-speed crack: `mach_solution` (the piecewise-constant
+solution of the jump conditions behind the Mach fronts).
+
+Mirror ghosts: pairs to ghosts are cut like any other, but a ghost's own stencil is its
+source's mirror image; a crack reaching a mirror plane is not mirrored (the presets keep
+cracks away from their symmetry planes).
+
+Energy: every insertion lowers the ballistic energy by exactly the dissipated share
+(tests/test_fracture.py); the global balance is ``B + D_frac + D_num = B0 + W_ext`` with
+``D_num ≥ 0`` the upwind dissipation.
+"""
+
+from solver.fracture.analytic import (  # noqa: F401
+    critical_stress,
+    mach_solution,
+    plane_wave_speeds,
+    rayleigh_speed,
+)
+from solver.fracture.kernels import (  # noqa: F401
+    FLOOR,
+    SPLINTER,
+    cut_by_plane,
+    cut_by_segment,
+    cut_by_segment_local,
+    insert_cracks,
+    jump_state,
+    mate_slots,
+    pay_cohesive_debts,
+    principal_pass,
+    rebuild_all_pairs,
+    rebuild_local,
+    select_local_maxima,
+    slot_owners,
+)
