@@ -61,7 +61,7 @@ def load_preset(name):
 
 def _parse_sets(items):
     """``--set`` items -> dict, with messages naming '--set' and the item given."""
-    from solver.params import parse_set_args
+    from solver.sources import parse_set_args
 
     for item in items:
         name = item.partition("=")[0].strip()
@@ -74,7 +74,8 @@ def _parse_sets(items):
 
 def _load_params_file(path):
     """``--params FILE.toml`` -> dict, with messages naming '--params' and the file."""
-    from solver.params import ParameterError, load_toml
+    from solver.params import ParameterError
+    from solver.sources import load_toml
 
     if not Path(path).is_file():
         what = "is a directory" if Path(path).is_dir() else "does not exist"
@@ -94,7 +95,8 @@ def resolve(preset_arg, sets=(), params=None):
     TOML file (``params``) and ``--set NAME=VALUE`` items (which win). The one validation of
     user input, for the CLI, a batch script and a browser edit alike: every failure an
     `InputError` with the CLI's message (parameter, value given, what is allowed)."""
-    from solver.params import ParameterError, UnknownParameterError, merge_overrides
+    from solver.params import ParameterError, UnknownParameterError
+    from solver.sources import merge_overrides
 
     preset = load_preset(preset_arg)
     sets = _parse_sets(list(sets))

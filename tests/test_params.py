@@ -11,10 +11,8 @@ from solver.params import (
     Params,
     ParamSet,
     UnknownParameterError,
-    load_toml,
-    merge_overrides,
-    parse_set_args,
 )
+from solver.sources import load_toml, merge_overrides, parse_set_args
 
 
 def nu():
