@@ -217,17 +217,6 @@ def _fmt_set_value(v: Any) -> str:
     return str(v)
 
 
-def _same_value(a, b) -> bool:
-    """Whether two field values of a boundary condition / fracture record are equal (arrays
-    element-wise, None only with None)."""
-    if a is None or b is None:
-        return a is None and b is None
-    try:
-        return bool(np.array_equal(np.asarray(a, float), np.asarray(b, float)))
-    except (TypeError, ValueError):
-        return a == b
-
-
 class RunController:
     """Owns one simulation in a worker thread (see the module docstring).
 
@@ -696,23 +685,18 @@ class RunController:
         self._publish()
         return self._sim.step_count
 
-    #: Fields of a boundary condition that may change between two steps (the rest, its
-    #: geometry, is fixed when the simulation is built).
-    LIVE_BC_FIELDS = ("value", "velocity", "time")
-    #: Fields of the scene's `Fracture` a live edit may change.
-    LIVE_FRACTURE_FIELDS = ("sigma_max", "fracture_energy")
-
     def _do_live(self, name, value):
-        """Apply a live edit between two steps.
+        """Apply a live edit between two steps: replace records, never the scene.
 
-        The preset builds its scene with the new value; its boundary conditions are matched
-        with the running ones by type and name, and their load data (``value``,
-        ``velocity``, ``time``: amplitudes, ramps) are copied onto the running objects,
-        which the simulation reads at every stage. An edit that would change anything else
-        of the boundary conditions (their number, kinds, geometry) is refused: it needs a
-        rebuild.
+        The preset builds its scene's records with the new value; each boundary-condition
+        record that differs replaces the running one of the same kind and name
+        (`Simulation.replace_boundary`: only load data, i.e. ``value``, ``velocity`` and
+        ``time``, may change), and so does the fracture record (strength and energy,
+        `Simulation.replace_fracture`). An edit that would change anything else (the number
+        or kinds of conditions, their geometry) is refused: it needs a rebuild.
         """
-        import dataclasses
+        from solver.boundary import ReplaceRefused
+        from solver.boundary.base import _same
 
         sim = self._sim
         P = type(self.P)(self.P)
@@ -729,38 +713,31 @@ class RunController:
         if [(type(b), getattr(b, "name", None)) for b in old_bcs] != \
                 [(type(b), getattr(b, "name", None)) for b in new_bcs]:
             refuse("it changes the boundary conditions")
-        updates = []
-        for ob, nb in zip(old_bcs, new_bcs, strict=True):
-            if not dataclasses.is_dataclass(ob):
-                continue
-            for f in dataclasses.fields(ob):
-                a, b = getattr(ob, f.name), getattr(nb, f.name)
-                if (callable(a) or callable(b)) and not hasattr(a, "times"):
-                    continue  # regions: functions, made anew by every build
-                if _same_value(a, b):
-                    continue
-                if f.name not in self.LIVE_BC_FIELDS:
-                    refuse(f"it changes the {f.name} of boundary condition "
-                           f"'{getattr(ob, 'name', type(ob).__name__)}'")
-                updates.append((ob, f.name, b))
-        # fracture strength and energy: read by the simulation at every step
         of, nf = getattr(sim.scene, "fracture", None), getattr(new, "fracture", None)
         if (of is None) != (nf is None):
             refuse("it switches fracture on or off")
-        if of is not None:
-            for f in dataclasses.fields(of):
-                a, b = getattr(of, f.name), getattr(nf, f.name)
-                if callable(a) or callable(b) or f.name == "prescribed" or _same_value(a, b):
-                    continue
-                if f.name not in self.LIVE_FRACTURE_FIELDS:
-                    refuse(f"it changes the fracture {f.name}")
-                updates.append((of, f.name, b))
+        # check every replacement before applying any (an edit lands whole or not at all)
+        swaps = []
+        for ob, nb in zip(old_bcs, new_bcs, strict=True):
+            fields = [f for f in getattr(ob, "__dataclass_fields__", {})
+                      if not _same(getattr(ob, f), getattr(nb, f))]
+            if fields:
+                kind, _ = sim.boundary(ob.name) if getattr(ob, "name", None) else (None, None)
+                fixed = [f for f in fields if kind is None or f not in kind.LIVE_FIELDS]
+                if fixed:
+                    refuse(f"it changes the {fixed[0]} of boundary condition "
+                           f"'{getattr(ob, 'name', type(ob).__name__)}'")
+                swaps.append((ob, nb))
         changed = []
-        for ob, field_name, b in updates:
-            setattr(ob, field_name, b)
-            bc_name = getattr(ob, "name", type(ob).__name__)
-            if bc_name not in changed:
-                changed.append(bc_name)
+        try:
+            if of is not None:
+                if sim.replace_fracture(nf):
+                    changed.append(getattr(nf, "name", "fracture"))
+            for ob, nb in swaps:
+                sim.replace_boundary(ob, nb)
+                changed.append(getattr(nb, "name", type(nb).__name__))
+        except (ReplaceRefused, ValueError) as e:
+            refuse(str(e))
         with self._lock:
             self.P = P
             self._overrides = self._non_default(self._preset, P)

@@ -177,20 +177,29 @@ def test_live_edit_applied_between_two_steps(bend):
     """bending_column's live 'traction' maps onto the 'top' Traction between two steps."""
     bend.step(3).result(30)
     sim = bend._sim
-    top = next(bc for bc, _, _ in sim.tractions if bc.name == "top")
-    assert tuple(top.value) == (30e3, 0, 0)
+
+    def top():  # the running record (a live edit replaces it, it does not patch it)
+        kind, i = sim.boundary("top")
+        return kind.records[i]
+
+    old = top()
+    assert tuple(old.value) == (30e3, 0, 0)
     r = bend.set_param("traction", "45000")
     assert r["live"] is True
     applied = r["future"].result(10)
     assert applied["step"] == 3 and applied["boundaries"] == ["top"]  # no step taken meanwhile
-    assert tuple(top.value) == (45e3, 0, 0) and bend.P["traction"] == 45e3
+    assert tuple(top().value) == (45e3, 0, 0) and bend.P["traction"] == 45e3
+    assert top() is not old and tuple(old.value) == (30e3, 0, 0)  # replaced, not patched
+    assert top() in sim.scene.boundaries and old not in sim.scene.boundaries
     assert bend.status()["step"] == 3 and bend.pending == {}
     # the force on the next step is the new one: the external power at the same state
     # scales with it (30 -> 45 kPa: 1.5 times)
     assert bend.status()["edits"][0]["name"] == "traction"
-    top.value = (30e3, 0.0, 0.0)
+    kind, i = sim.boundary("top")
+    new = kind.records[i]
+    kind.records[i] = old  # the same state under the old record, then the new one
     p_old = sim.rhs(sim.U.copy(), sim.t, np.zeros_like(sim.U))
-    top.value = (45e3, 0.0, 0.0)
+    kind.records[i] = new
     p_new = sim.rhs(sim.U.copy(), sim.t, np.zeros_like(sim.U))
     assert p_old > 0 and p_new == pytest.approx(1.5 * p_old, rel=1e-12)
     w0 = sim.external_work
@@ -205,7 +214,7 @@ def test_live_edit_applied_between_two_steps(bend):
     r = bend.set_param("ramp_time", "0.01")
     applied = r["future"].result(10)
     assert applied["step"] >= 4
-    assert top.time.times[1] == pytest.approx(0.01)
+    assert top().time.times[1] == pytest.approx(0.01)
     bend.pause().result(10)
     # the edits go into the export
     import json
