@@ -54,51 +54,26 @@ def standard_parameters(*, resolution, resolution_help, t_end, frames=21, cfl=0.
 
 
 def material_parameters(prefix="material", *, model, density, youngs_modulus, poisson_ratio,
-                        yield_stress=None, hardening_modulus=0.0):
+                        **model_defaults):
     """The material parameters of one body (``prefix.model``, ``prefix.density``, ...).
 
-    ``yield_stress`` given: the plasticity parameters (``prefix.yield_stress``,
-    ``prefix.hardening_modulus``) are added too.
+    Derived from the material registry (`solver.materials.parameter_list`): ``prefix.model``
+    with every registered model as a choice, the shared constants, and each model's own
+    parameters with their declared units, ranges and help. ``model_defaults`` overrides a
+    declared default by short name (``mooney_beta_fraction=0.5``); a model's opt-in
+    parameters (those without a universal default, such as a yield stress) are listed only
+    when given here.
     """
-    extra = []
-    if yield_stress is not None:
-        extra = [
-            Param(f"{prefix}.yield_stress", yield_stress, "float", "Pa",
-                  "initial yield stress sigma_y0 (hencky_von_mises)", lo=0.0, lo_open=True),
-            Param(f"{prefix}.hardening_modulus", hardening_modulus, "float", "Pa",
-                  "linear isotropic hardening modulus H (hencky_von_mises)", lo=0.0),
-        ]
-    return extra + [
-        Param(f"{prefix}.model", model, "choice", "", "constitutive model", choices=M.MODELS),
-        Param(f"{prefix}.density", density, "float", "kg m-3", "reference density rho0",
-              lo=0.0, lo_open=True),
-        Param(f"{prefix}.youngs_modulus", youngs_modulus, "float", "Pa", "Young's modulus E",
-              lo=0.0, lo_open=True),
-        Param(f"{prefix}.poisson_ratio", poisson_ratio, "float", "", "Poisson's ratio nu",
-              lo=-1.0, hi=0.5, lo_open=True, hi_open=True),
-        Param(f"{prefix}.mooney_beta_fraction", 0.3, "float", "",
-              "Mooney-Rivlin: share of the shear modulus carried by the H term", lo=0.0, hi=1.0),
-    ]
+    return M.parameter_list(prefix, model=model, density=density, youngs_modulus=youngs_modulus,
+                            poisson_ratio=poisson_ratio, **model_defaults)
 
 
 def material_from(P, prefix="material"):
     """Material record from resolved parameters."""
-    plastic = {}
-    if f"{prefix}.yield_stress" in P:
-        plastic = dict(yield_stress=P[f"{prefix}.yield_stress"],
-                       hardening_modulus=P[f"{prefix}.hardening_modulus"])
-    elif P[f"{prefix}.model"] == "hencky_von_mises":
-        raise ParameterError(
-            f"parameter '{prefix}.model': value 'hencky_von_mises' is not allowed in this preset "
-            "(it declares no yield_stress); allowed: an elastic model", name=f"{prefix}.model",
-            value="hencky_von_mises")
     try:
-        return M.make_material(
-            P[f"{prefix}.model"], P[f"{prefix}.density"], P[f"{prefix}.youngs_modulus"],
-            P[f"{prefix}.poisson_ratio"], P[f"{prefix}.mooney_beta_fraction"], prefix=prefix,
-            **plastic)
+        return M.material_from_values(P, prefix)
     except M.MaterialError as e:
-        raise ParameterError(str(e)) from None
+        raise ParameterError(str(e), name=e.name, value=e.value, allowed=e.allowed) from None
 
 
 def fracture_parameters(*, sigma_max, fracture_energy, cohesive=True, prefix="fracture"):
