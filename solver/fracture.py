@@ -64,7 +64,7 @@ from numba import njit, prange
 from numba.core.errors import NumbaIRAssumptionWarning
 
 from solver.kernels import wendland_c2_dr
-from solver.materials import first_piola, strain_energy
+from solver.materials import cauchy_stress, first_piola, strain_energy
 from solver.materials.plasticity import jacobi_eig3
 from solver.reference import pair_normal_one, pair_vector_one
 from solver.tensor import cofactor3, det3
@@ -567,30 +567,8 @@ def _carried_HJ(a, Fa, H, J, carry_H, carry_J, Hc):
     return Ha, Ja
 
 
-@njit(inline="always", nogil=True, cache=True)
-def _cauchy(mat, small, F, H, J, P, s):
-    first_piola(mat, F, H, J, P)
-    if small:
-        for i in range(3):
-            for j in range(3):
-                s[i, j] = 0.5 * (P[i, j] + P[j, i])
-    else:
-        Jd = det3(F)
-        for i in range(3):
-            for j in range(3):
-                acc = 0.0
-                for k in range(3):
-                    acc += P[i, k] * F[j, k]
-                s[i, j] = acc / Jd
-        for i in range(3):
-            for j in range(i + 1, 3):
-                m = 0.5 * (s[i, j] + s[j, i])
-                s[i, j] = m
-                s[j, i] = m
-
-
 @njit(parallel=True, nogil=True, cache=True)
-def principal_pass(mat, small, dim, F, H, J, carry_H, carry_J, eligible, thr, sig1, nrm):
+def principal_pass(mat, dim, F, H, J, carry_H, carry_J, eligible, thr, sig1, nrm):
     """Largest principal Cauchy stress ``sig1 (N,)`` and its direction ``nrm (N,3)`` of the
     eligible particles (others get ``−inf``); 2-D: the in-plane pair only. The eigen-solve is
     skipped (``sig1 = −inf``) where the Frobenius norm ``|σ| ≥ σ1`` is below ``thr``."""
@@ -604,7 +582,9 @@ def principal_pass(mat, small, dim, F, H, J, carry_H, carry_J, eligible, thr, si
         Hc = np.empty((3, 3))
         Fa = F[a]
         Ha, Ja = _carried_HJ(a, Fa, H, J, carry_H, carry_J, Hc)
-        _cauchy(mat, small, Fa, Ha, Ja, P, s)
+        first_piola(mat, Fa, Ha, Ja, P)
+        # σ with det F (not the carried J): the criterion reads the stress of F itself
+        cauchy_stress(mat, Fa, P, det3(Fa), s)
         fro = 0.0
         for i in range(3):
             for j in range(3):

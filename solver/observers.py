@@ -28,6 +28,7 @@ import numpy as np
 from numba import njit, prange
 
 from solver import materials as M
+from solver.materials import cauchy_stress as cauchy_stress_one
 from solver.rhs import ghost_vectors
 
 
@@ -86,17 +87,23 @@ def time_step(sim) -> float:
     return float(sim.dt)
 
 
+@njit(parallel=True, nogil=True, cache=True)
+def _cauchy_pass(mat, P, F, J, out):
+    for a in prange(P.shape[0]):
+        cauchy_stress_one(mat, F[a], P[a], J[a], out[a])
+
+
 def cauchy_stress(sim) -> np.ndarray:
-    """Cauchy stress ``σ = J⁻¹ P Fᵀ`` (Pa), (N,3,3); ``σ = sym P`` for linear elasticity.
+    """Cauchy stress ``σ = sym(J⁻¹ P Fᵀ)`` (Pa), (N,3,3); ``σ = sym P`` for small-strain
+    models (`solver.materials.cauchy_stress`, with the carried ``J``).
 
     In plane strain ``σ33`` is in general non-zero and is kept.
     """
-    P = sim.first_piola()
-    if isinstance(sim.material, M.LinearElastic):
-        return 0.5 * (P + P.transpose(0, 2, 1))
-    J = np.asarray(sim.J, float)
-    s = np.einsum("aik,ajk->aij", P, sim.F) / J[:, None, None]
-    return 0.5 * (s + s.transpose(0, 2, 1))
+    P = np.ascontiguousarray(sim.first_piola())
+    out = np.empty_like(P)
+    _cauchy_pass(sim.material, P, np.ascontiguousarray(sim.F),
+                 np.ascontiguousarray(np.asarray(sim.J, float)), out)
+    return out
 
 
 def pressure(sim, sigma=None) -> np.ndarray:
@@ -113,48 +120,33 @@ def von_mises(sim, sigma=None) -> np.ndarray:
 
 
 @njit(parallel=True, nogil=True, cache=True)
-def _vm_p(P, F, J, small_strain, vm, p):
+def _vm_p(mat, P, F, J, vm, p):
     n = P.shape[0]
     for a in prange(n):
         s = np.empty((3, 3))
-        if small_strain:
-            for i in range(3):
-                for j in range(3):
-                    s[i, j] = P[a, i, j]
-        else:
-            inv = 1.0 / J[a]
-            for i in range(3):
-                for j in range(3):
-                    acc = 0.0
-                    for k in range(3):
-                        acc += P[a, i, k] * F[a, j, k]
-                    s[i, j] = acc * inv
-        s01 = 0.5 * (s[0, 1] + s[1, 0])
-        s02 = 0.5 * (s[0, 2] + s[2, 0])
-        s12 = 0.5 * (s[1, 2] + s[2, 1])
+        cauchy_stress_one(mat, F[a], P[a], J[a], s)
         tr = (s[0, 0] + s[1, 1] + s[2, 2]) / 3.0
         d0 = s[0, 0] - tr
         d1 = s[1, 1] - tr
         d2 = s[2, 2] - tr
         vm[a] = np.sqrt(1.5 * (d0 * d0 + d1 * d1 + d2 * d2
-                               + 2.0 * (s01 * s01 + s02 * s02 + s12 * s12)))
+                               + 2.0 * (s[0, 1] * s[0, 1] + s[0, 2] * s[0, 2] + s[1, 2] * s[1, 2])))
         p[a] = -tr
 
 
 def von_mises_and_pressure(sim):
     """``(von_mises, pressure)`` per particle (Pa) in one fused pass over ``P`` and ``F``.
 
-    The same definitions as `cauchy_stress`, `von_mises` and `pressure` (``σ = sym(J⁻¹ P
-    Fᵀ)``, ``σ = sym P`` for linear elasticity) without the (N,3,3) temporaries: at 100k
-    particles about 7 ms instead of 30 ms, which a live view pays at every frame.
+    The same definitions as `cauchy_stress`, `von_mises` and `pressure` (the one point-wise
+    `solver.materials.cauchy_stress`) without the (N,3,3) temporaries: at 100k particles
+    about 7 ms instead of 30 ms, which a live view pays at every frame.
     """
     Pk = np.ascontiguousarray(sim.first_piola())
-    small = isinstance(sim.material, M.LinearElastic)
     F = np.ascontiguousarray(sim.F)
     J = np.ascontiguousarray(np.asarray(sim.J, float))
     vm = np.empty(sim.n)
     p = np.empty(sim.n)
-    _vm_p(Pk, F, J, small, vm, p)
+    _vm_p(sim.material, Pk, F, J, vm, p)
     return vm, p
 
 

@@ -27,7 +27,7 @@ import numpy as np
 from numba import njit, prange
 from numba.extending import overload
 
-from solver.materials import MooneyRivlin, NeoHookean, stress_with_state
+from solver.materials import carries_H, stress_with_state, volumetric_stress
 from solver.tensor import cofactor3
 
 # ----------------------------------------------------------------------------- records
@@ -119,11 +119,6 @@ is_spatial = _flag(SpatialNormal)
 is_3d = _flag(Space3)
 
 
-# neo-Hookean reads the cofactor but does not carry it (formed from F); Mooney–Rivlin carries H
-_flag_needs_cof = _flag(NeoHookean)
-_flag_carries_H = _flag(MooneyRivlin)
-
-
 # ----------------------------------------------------------------------------- kernels
 
 
@@ -145,7 +140,7 @@ def particle_pass(mat, normal, p, F, H, J, Cp_inv, eps_p, v_ext, P_ext, Hn_ext):
             v_ext[a, i] = p[a, i] * rinv
         stress_with_state(mat, F[a], H[a * hs], J[a * js], Cp_inv[a * ps], eps_p[a * ps], P_ext[a])
         if is_spatial(normal):
-            if _flag_carries_H(mat):
+            if carries_H(mat):
                 for i in range(3):
                     for j in range(3):
                         Hn_ext[a, i, j] = H[a, i, j]
@@ -192,7 +187,8 @@ def gradient_pass(mat, space, indptr, nbr, Xab, vol, v_ext, F, H, G_ext, dF, dH,
     """Velocity gradient ``G_a`` and the geometric rates ``dF = G``, ``dH = F⨯G``, ``dJ = H:G``.
 
     ``dH``/``dJ`` are written only when the material carries ``H``/``J`` (their arrays are
-    one-row dummies otherwise). For neo-Hookean ``dJ = cof(F) : G``.
+    one-row dummies otherwise). A material that carries ``J`` but not ``H`` gets
+    ``dJ = cof(F) : G``.
     """
     n = indptr.shape[0] - 1
     carry_J = dJ.shape[0] == n
@@ -234,7 +230,7 @@ def gradient_pass(mat, space, indptr, nbr, Xab, vol, v_ext, F, H, G_ext, dF, dH,
         for i in range(3):
             for j in range(3):
                 dF[a, i, j] = G[i, j]
-        if _flag_carries_H(mat):
+        if carries_H(mat):
             Fa = F[a]
             for i in range(3):
                 j = (i + 1) % 3
@@ -442,6 +438,17 @@ def momentum_pass(stab, recon, normal, space, indptr, nbr, Xab, Xba, Cn, Xall, v
             fdiss[a, 0] = e0
             fdiss[a, 1] = e1
             fdiss[a, 2] = e2
+
+
+@njit(parallel=True, nogil=True, cache=True)
+def volumetric_stress_pass(mat, F, H, J, out):
+    """``Σ_J^a = ∂W/∂J (F_a, H_a, J_a)`` per real particle into ``out[:n]`` (Pa), for the
+    J dissipation. ``H`` is a one-row dummy when the material does not carry it (the
+    point-wise function then does not read it)."""
+    n = J.shape[0]
+    hs = 1 if H.shape[0] == n else 0
+    for a in prange(n):
+        out[a] = volumetric_stress(mat, F[a], H[a * hs], J[a])
 
 
 @njit(parallel=True, nogil=True, cache=True)

@@ -149,7 +149,7 @@ class Stabilisation:
         ``|J - det F|`` reached 2.7 and the column collapsed at t = 0.18 s), so it is off by
         default; see ``bench stability``
     spatial_normal : upwind normal from the current cofactor; None = automatic (on for
-        finite-strain materials, off for linear elasticity)
+        finite-strain materials, off for small-strain ones: `solver.materials.is_small_strain`)
     scale : multiplier of the upwind dissipation (1 = the acoustic Riemann value)
     """
 

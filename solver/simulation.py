@@ -54,6 +54,7 @@ from solver.rhs import (
     limiter_pass,
     momentum_pass,
     particle_pass,
+    volumetric_stress_pass,
 )
 from solver.scene import BodyForce, RigidWall, Scene, SkewSymmetry, Symmetry, Traction, Velocity
 from solver.tensor import det3, min_stretch
@@ -277,7 +278,7 @@ class Simulation:
             self._recon = ReconstructLimited(0.0) if st.limiter else Reconstruct(0.0)
         spatial = st.spatial_normal
         if spatial is None:
-            spatial = not isinstance(mat, M.LinearElastic)
+            spatial = not M.is_small_strain(mat)
         self._normal = SpatialNormal(0.0) if (spatial and st.kind == "upwind") else ReferenceNormal(0.0)
         self._space = Space3(0.0) if self.dim == 3 else Plane2(0.0)
         NG = ref.Xall.shape[0]
@@ -446,7 +447,7 @@ class Simulation:
             bad("integrator", scene.integrator, "'rk2' or 'euler'")
         if scene.stabilisation.kind not in ("upwind", "none"):
             bad("stabilisation.kind", scene.stabilisation.kind, "'upwind' or 'none'")
-        if type(scene.material) not in M.NEEDS_H:
+        if not M.is_material(scene.material):
             bad("material", scene.material, "a record from solver.materials")
         X = np.asarray(scene.X)
         if X.ndim != 2 or X.shape[1] != 3 or X.shape[0] < 2:
@@ -680,7 +681,7 @@ class Simulation:
             eligible = (self.crack == 0) & self._crack_allowed & self.free
             sig1 = np.empty(N)
             nrm = np.zeros((N, 3))
-            principal_pass(self.material, isinstance(self.material, M.LinearElastic), self.dim,
+            principal_pass(self.material, self.dim,
                            self.F, H, J, self.carry_H, self.carry_J, eligible, thr, sig1, nrm)
             cand = np.nonzero(sig1 >= thr)[0]
             if cand.size:
@@ -895,18 +896,8 @@ class Simulation:
         return power
 
     def _pressure_like(self, S, out):
-        """``Σ_J = ∂W/∂J`` per particle for the J dissipation (neo-Hookean / Mooney–Rivlin)."""
-        mat = self.material
-        F = S["F"]
-        J = S["J"]
-        FF = np.einsum("aij,aij->a", F, F)
-        if isinstance(mat, M.NeoHookean):
-            val = mat.kappa * (J - 1.0) - (mat.mu / 3.0) * J ** (-5.0 / 3.0) * FF
-        else:
-            HH = np.einsum("aij,aij->a", S["H"], S["H"])
-            val = (-2.0 / 3.0) * mat.alpha * J ** (-5.0 / 3.0) * FF - 2.0 * mat.beta * J**-3.0 * HH**1.5
-            val += mat.kappa * (J - 1.0)
-        out[: self.n] = val
+        """``Σ_J = ∂W/∂J`` per particle for the J dissipation (materials that carry ``J``)."""
+        volumetric_stress_pass(self.material, S["F"], S.get("H", self._dummy3x3), S["J"], out)
 
     # ------------------------------------------------------------------ time stepping
     def stable_dt(self):
