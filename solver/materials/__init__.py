@@ -25,7 +25,7 @@ Kernels receive a one-row dummy for arrays a material does not read.
 
 Models (``../shared/reference/method.md`` §2), in registration order (= the order of the
 ``material.model`` choices): `linear_elastic`, `neo_hookean`, `mooney_rivlin`,
-`saint_venant_kirchhoff`, `hencky_von_mises`. Adding one: a new file here modelled on
+`saint_venant_kirchhoff`, `hencky_von_mises`, `yeoh`. Adding one: a new file here modelled on
 ``neo_hookean.py`` and an import line below.
 """
 
@@ -38,6 +38,7 @@ from solver.materials import neo_hookean as _neo_hookean  # noqa: F401
 from solver.materials import mooney_rivlin as _mooney_rivlin  # noqa: F401
 from solver.materials import saint_venant_kirchhoff as _saint_venant_kirchhoff  # noqa: F401
 from solver.materials import hencky_von_mises as _hencky_von_mises  # noqa: F401
+from solver.materials import yeoh as _yeoh  # noqa: F401
 # isort: on
 from solver.materials.linear_elastic import LinearElastic
 from solver.materials.mooney_rivlin import MooneyRivlin
@@ -74,6 +75,7 @@ from solver.materials.registry import (
 )
 from solver.materials.registry import models as _models
 from solver.materials.saint_venant_kirchhoff import SaintVenantKirchhoff
+from solver.materials.yeoh import Yeoh
 
 #: registered model names (the ``material.model`` choices)
 MODELS = tuple(m.name for m in _models())
@@ -88,5 +90,5 @@ __all__ = [
     "shear_modulus", "bulk_modulus", "wave_speeds", "parameter_list", "material_from_values",
     "first_piola", "strain_energy", "volumetric_stress", "stress_with_state", "energy_with_state",
     "cauchy_stress", "carries_H", "first_piola_py", "strain_energy_py", "volumetric_stress_py",
-    "LinearElastic", "NeoHookean", "MooneyRivlin", "SaintVenantKirchhoff", "HenckyVonMises",
+    "LinearElastic", "NeoHookean", "MooneyRivlin", "SaintVenantKirchhoff", "HenckyVonMises", "Yeoh",
 ]
