@@ -33,7 +33,10 @@ def import_graph():
                     pkg = mod.split(".") if is_pkg else mod.split(".")[:-1]
                     pkg = pkg[: len(pkg) - (node.level - 1)]
                     base = ".".join(pkg + ([base] if base else []))
-                names = [base] + [f"{base}.{a.name}" for a in node.names]
+                # "from pkg import submodule" depends on the submodule; "from mod import
+                # name" on the module (a package's __init__ running first is not a circle)
+                names = [f"{base}.{a.name}" if f"{base}.{a.name}" in files else base
+                         for a in node.names]
             for n in names:
                 # the deepest project module that the name refers to
                 while n and n not in files:

@@ -44,6 +44,7 @@ STABS = {
 
 
 def _sim(particles, model, stab, projection, fracture=None):
+    from solver import materials as M
     from solver.materials import make_material
     from solver.reference import box_particles
     from solver.scene import Scene, Stabilisation
@@ -53,7 +54,7 @@ def _sim(particles, model, stab, projection, fracture=None):
     dx = 1.0 / n
     X, vol = box_particles([0, 0, 0], [1, 1, 1], dx, 3)
     rng = np.random.default_rng(0)
-    plastic = dict(yield_stress=1e4, hardening_modulus=1e5) if model == "hencky_von_mises" else {}
+    plastic = dict(yield_stress=1e4, hardening_modulus=1e5) if M.model(model).plastic else {}
     mat = make_material(model, 1100.0, 17e6, 0.45, **plastic)
 
     def v0(X):

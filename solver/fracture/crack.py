@@ -304,8 +304,8 @@ def fracture_step(sim):
         eligible = (cs.crack == 0) & cs.allowed & sim.free
         sig1 = np.empty(N)
         nrm = np.zeros((N, 3))
-        principal_pass(sim.material, isinstance(sim.material, M.LinearElastic), sim.dim,
-                       sim.F, H, J, sim.carry_H, sim.carry_J, eligible, thr, sig1, nrm)
+        principal_pass(sim.material, sim.dim, sim.F, H, J, sim.carry_H, sim.carry_J, eligible,
+                       thr, sig1, nrm)
         cand = np.nonzero(sig1 >= thr)[0]
         if cand.size:
             order = cand[np.argsort(-sig1[cand], kind="stable")].astype(np.int64)
