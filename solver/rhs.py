@@ -33,6 +33,34 @@ from solver.tensor import cofactor3
 # ----------------------------------------------------------------------------- records
 
 
+class Pairs(NamedTuple):
+    """The pair graph the momentum pass gathers over (`solver.reference.Reference`'s arrays,
+    updated in place when fracture rebuilds them): CSR ``indptr`` (N+1,) and ``nbr`` (M,),
+    pair vectors ``Xab``, ``Xba`` (M,3) (m²), ``Cn`` (M,4) the upwind normal and ``|C_ab|``,
+    ``Xall`` (N+G,3) reference positions of particles and ghosts, ``vol`` (N,) volumes."""
+
+    indptr: np.ndarray
+    nbr: np.ndarray
+    Xab: np.ndarray
+    Xba: np.ndarray
+    Cn: np.ndarray
+    Xall: np.ndarray
+    vol: np.ndarray
+
+
+class StageFields(NamedTuple):
+    """The per-stage fields over particles and ghosts the momentum pass reads: velocities
+    ``v`` (N+G,3), first Piola stress ``P`` (N+G,3,3), velocity gradient ``G`` (N+G,3,3),
+    the spatial-normal factor ``Hn`` (N+G,3,3 or a one-row dummy) and the limiter ``phi``
+    (N+G, or a one-entry dummy)."""
+
+    v: np.ndarray
+    P: np.ndarray
+    G: np.ndarray
+    Hn: np.ndarray
+    phi: np.ndarray
+
+
 class Upwind(NamedTuple):
     """Acoustic-Riemann upwind dissipation with wave speeds ``cp``, ``cs`` (m/s) and ``rho``."""
 
@@ -298,9 +326,10 @@ def limiter_pass(indptr, nbr, Xall, v_ext, G_ext, phi):
 
 
 @njit(parallel=True, nogil=True, cache=True)
-def momentum_pass(stab, recon, normal, space, indptr, nbr, Xab, Xba, Cn, Xall, vol, v_ext, P_ext,
-                  G_ext, Hn_ext, phi, fext, force, fdiss):
+def momentum_pass(stab, recon, normal, space, pairs, fields, fext, force, fdiss):
     """Pair forces ``Σ_b (P_a X_ab − P_b X_ba) + Σ_b D_ab + fext_a`` into ``force`` (N).
+
+    ``pairs``: `Pairs`; ``fields``: `StageFields`.
 
     ``Cn`` (M, 4): ``(N_ab, |C_ab|)`` per slot, made with the pair vectors.
     ``space`` is `Space3` or `Plane2`: in plane strain every out-of-plane term is zero and
@@ -308,6 +337,9 @@ def momentum_pass(stab, recon, normal, space, indptr, nbr, Xab, Xba, Cn, Xall, v
     angular-momentum projection); it is a one-row dummy otherwise. ``phi`` (the limiter) is
     read only when ``recon`` is `ReconstructLimited`.
     """
+    indptr, nbr, Xab, Xba, Cn, Xall = (pairs.indptr, pairs.nbr, pairs.Xab, pairs.Xba, pairs.Cn,
+                                       pairs.Xall)
+    v_ext, P_ext, G_ext, Hn_ext, phi = fields.v, fields.P, fields.G, fields.Hn, fields.phi
     n = indptr.shape[0] - 1
     keep_diss = fdiss.shape[0] == n
     D3 = is_3d(space)

@@ -9,6 +9,7 @@ and re-exported here.
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass, field
 from typing import Callable, Sequence
 
@@ -26,10 +27,11 @@ from solver.boundary import (  # noqa: E402
     Velocity,
 )
 from solver.boundary.base import Region  # noqa: E402
+from solver.errors import SceneError  # noqa: E402
 
 __all__ = ["BodyForce", "Fracture", "PrescribedCrack", "Region", "RigidWall", "Scene",
            "SkewSymmetry", "Stabilisation", "Symmetry", "TimeFunction", "Traction", "Velocity",
-           "region_all", "region_band", "region_box"]
+           "region_all", "region_band", "region_box", "validate"]
 
 
 @dataclass
@@ -194,3 +196,33 @@ def region_band(point, normal, width):
         return (d >= -1e-12) & (d <= width)
 
     return sel
+
+
+def validate(scene: Scene) -> None:
+    """Refuse a scene that cannot be built (`solver.errors.SceneError`, naming the
+    parameter, the value and what is allowed)."""
+    from solver import materials as M  # numba-compiled models: only when a scene is built
+    from solver.integrator import INTEGRATORS
+
+    def bad(name, value, allowed):
+        raise SceneError(f"parameter '{name}': value {value!r} is not allowed; allowed: {allowed}")
+
+    if scene.dim not in (2, 3):
+        bad("dim", scene.dim, "2 or 3")
+    if not (math.isfinite(scene.cfl) and 0 < scene.cfl <= 1.0):
+        bad("cfl", scene.cfl, "0 < value <= 1")
+    if not (math.isfinite(scene.h_factor) and 1.0 <= scene.h_factor <= 2.5):
+        bad("h_factor", scene.h_factor, "1.0 <= value <= 2.5")
+    if not (math.isfinite(scene.dx) and scene.dx > 0):
+        bad("dx", scene.dx, "value > 0")
+    if scene.integrator not in INTEGRATORS:
+        bad("integrator", scene.integrator, "'rk2' or 'euler'")
+    if scene.stabilisation.kind not in ("upwind", "none"):
+        bad("stabilisation.kind", scene.stabilisation.kind, "'upwind' or 'none'")
+    if not M.is_material(scene.material):
+        bad("material", scene.material, "a record from solver.materials")
+    X = np.asarray(scene.X)
+    if X.ndim != 2 or X.shape[1] != 3 or X.shape[0] < 2:
+        bad("X", X.shape, "an (N, 3) array with N >= 2")
+    if not np.all(np.isfinite(X)):
+        bad("X", "non-finite", "finite positions")

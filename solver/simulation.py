@@ -14,7 +14,6 @@ The simulation assembles its ingredients and is the system the time integrator m
 
 from __future__ import annotations
 
-import math
 import time as _time
 
 import numpy as np
@@ -23,43 +22,17 @@ from numba import njit, prange
 from solver import boundary as BC
 from solver import integrator as I
 from solver import materials as M
+from solver.discretisation import Discretisation
 from solver.errors import NumericalFailure, SceneError  # noqa: F401 - re-exported
 from solver.fracture import crack as FR
 from solver.integrator import Callback  # noqa: F401 - part of this module's interface
 from solver.materials.plasticity import plastic_commit
 from solver.reference import build_reference
 from solver.rhs import (
-    Constant,
-    NoUpwind,
-    Plane2,
-    Reconstruct,
-    ReconstructLimited,
-    ReferenceNormal,
-    Space3,
-    SpatialNormal,
-    Upwind,
-    angular_projection,
-    ghost_scalars,
-    ghost_tensors,
     ghost_vectors,
-    gradient_pass,
-    j_dissipation_pass,
-    limiter_pass,
-    momentum_pass,
-    particle_pass,
-    volumetric_stress_pass,
 )
-from solver.scene import Scene
+from solver.scene import Scene, validate
 from solver.state import StateLayout
-
-
-@njit(nogil=True, cache=True)
-def _assemble_rates(force, vol, v, dp, dx):
-    """``dp = force / Ω`` and ``dx = v`` (the momentum and position rates)."""
-    for a in range(dp.shape[0]):
-        for c in range(3):
-            dp[a, c] = force[a, c] / vol[a]
-            dx[a, c] = v[a, c]
 
 
 @njit(parallel=True, nogil=True, cache=True)
@@ -86,6 +59,12 @@ def _discrete_gradient(indptr, nbr, Xab, vol, u_ext, F):
                 du = u_ext[b, i] - u_ext[a, i]
                 for j in range(3):
                     F[a, i, j] += du * Xab[k, j] / vol[a]
+
+
+def _overriding(boundaries, hook):
+    """The boundary kinds whose ``hook`` is not the no-op of `solver.boundary.Boundary`."""
+    base = getattr(BC.Boundary, hook)
+    return [b for b in boundaries if getattr(type(b), hook) is not base]
 
 
 def _as_field(value, X, shape, name):
@@ -119,7 +98,7 @@ class Simulation:
 
     def __init__(self, scene: Scene):
         self.scene = scene
-        self._validate(scene)
+        validate(scene)
         mat = scene.material
         self.material = mat
         self.dim = scene.dim
@@ -163,32 +142,6 @@ class Simulation:
             self.Cp_inv = np.broadcast_to(np.eye(3), (1, 3, 3)).copy()
             self.eps_p = np.zeros(1)
         self.plastic_work = 0.0
-        # ---- feature records (compile-time dispatch)
-        st = scene.stabilisation
-        cp, cs = M.wave_speeds(mat)
-        self.cp, self.cs = cp, cs
-        self._stab = Upwind(mat.rho, cp, cs, float(st.scale)) if st.kind == "upwind" else NoUpwind(0.0, 0.0, 0.0, 0.0)
-        if not st.reconstruction:
-            self._recon = Constant(0.0)
-        else:
-            self._recon = ReconstructLimited(0.0) if st.limiter else Reconstruct(0.0)
-        spatial = st.spatial_normal
-        if spatial is None:
-            spatial = not M.is_small_strain(mat)
-        self._normal = SpatialNormal(0.0) if (spatial and st.kind == "upwind") else ReferenceNormal(0.0)
-        self._space = Space3(0.0) if self.dim == 3 else Plane2(0.0)
-        NG = ref.Xall.shape[0]
-        self._v_ext = np.zeros((NG, 3))
-        self._P_ext = np.zeros((NG, 3, 3))
-        self._G_ext = np.zeros((NG, 3, 3))
-        self._Hn_ext = np.zeros((NG, 3, 3)) if isinstance(self._normal, SpatialNormal) else self._dummy3x3
-        self._phi = np.ones(NG) if (st.limiter and st.reconstruction) else self._dummy1
-        self._sJ = np.zeros(NG) if (st.j_dissipation and self.carry_J) else None
-        self._force = np.zeros((N, 3))
-        self._fext = np.zeros((N, 3))
-        self._fzero = np.zeros((N, 3))
-        self.angular = bool(scene.angular_projection) and st.kind == "upwind"
-        self._fdiss = np.zeros((1, 3))
         # ---- boundary conditions on the reference
         prescribed = np.zeros((N, 3), bool)
         for b in self.boundaries:
@@ -197,21 +150,16 @@ class Simulation:
         self.prescribed = prescribed
         self.free = ~prescribed.any(axis=1)
         self._loads = [b for b in self.boundaries if b.has_loads]
-        # Angular-momentum projection (method.md §4). A free body: the whole internal force
-        # is made torque-free about x̂ (its rate is then the exact external torque). With
-        # prescribed velocities the supports exert an unknown torque through the internal
-        # forces, so only the upwind forces are made torque-free over the free particles.
-        # Mirror planes and walls exert torques of their own: the projection is switched off
-        # there (forcing torque-freedom pumps energy in, tests/test_physics.py).
-        self.angular_mode = None
-        if self.angular:
-            if any(b.exerts_torque for b in self.boundaries):
-                self.angular = False
-            elif prescribed.any():
-                self.angular_mode = "dissipation"
-                self._fdiss = np.zeros((N, 3))
-            else:
-                self.angular_mode = "internal"
+        # the kinds that do something in each per-stage hook (small scenes: every call counts)
+        self._imposers = _overriding(self.boundaries, "impose")
+        self._reactors = _overriding(self.boundaries, "reactions")
+        self._advancers = _overriding(self.boundaries, "advance")
+        # ---- the discretisation: feature records and the right-hand side's work arrays
+        self.disc = Discretisation(self)
+        self.cp, self.cs = self.disc.cp, self.disc.cs
+        self.angular, self.angular_mode = self.disc.angular, self.disc.angular_mode
+        # the arrays the boundary hooks read and write (aliases, never reassigned)
+        self._force, self._v_ext, self._sJ = self.disc.force, self.disc.v_ext, self.disc.sJ
         self._has_fext = bool(self._loads)
         self._step_rule = I.INTEGRATORS[scene.integrator]
         self._initial_state(scene)
@@ -278,32 +226,6 @@ class Simulation:
             return self._views["J"]
         return np.linalg.det(self.F)
 
-    # ------------------------------------------------------------------ validation
-    @staticmethod
-    def _validate(scene):
-        def bad(name, value, allowed):
-            raise SceneError(f"parameter '{name}': value {value!r} is not allowed; allowed: {allowed}")
-
-        if scene.dim not in (2, 3):
-            bad("dim", scene.dim, "2 or 3")
-        if not (math.isfinite(scene.cfl) and 0 < scene.cfl <= 1.0):
-            bad("cfl", scene.cfl, "0 < value <= 1")
-        if not (math.isfinite(scene.h_factor) and 1.0 <= scene.h_factor <= 2.5):
-            bad("h_factor", scene.h_factor, "1.0 <= value <= 2.5")
-        if not (math.isfinite(scene.dx) and scene.dx > 0):
-            bad("dx", scene.dx, "value > 0")
-        if scene.integrator not in I.INTEGRATORS:
-            bad("integrator", scene.integrator, "'rk2' or 'euler'")
-        if scene.stabilisation.kind not in ("upwind", "none"):
-            bad("stabilisation.kind", scene.stabilisation.kind, "'upwind' or 'none'")
-        if not M.is_material(scene.material):
-            bad("material", scene.material, "a record from solver.materials")
-        X = np.asarray(scene.X)
-        if X.ndim != 2 or X.shape[1] != 3 or X.shape[0] < 2:
-            bad("X", X.shape, "an (N, 3) array with N >= 2")
-        if not np.all(np.isfinite(X)):
-            bad("X", "non-finite", "finite positions")
-
     # ------------------------------------------------------------------ fracture
     @property
     def crack_threshold(self):
@@ -353,7 +275,7 @@ class Simulation:
     def impose(self, U, t):
         """The constraints after a stage (every kind's ``impose``); their work (J)."""
         work = 0.0
-        for b in self.boundaries:
+        for b in self._imposers:
             work += b.impose(self, U, t)
         return work
 
@@ -365,7 +287,7 @@ class Simulation:
         return V0["x"] + 0.5 * dt * (V0["p"] + self.p) / self.material.rho
 
     def _external_forces(self, t):
-        fext = self._fext
+        fext = self.disc.fext
         fext[:] = 0.0
         for b in self._loads:
             b.loads(self, t, fext)
@@ -375,67 +297,9 @@ class Simulation:
 
     # ------------------------------------------------------------------ right-hand side
     def rhs(self, U, t, dU, x_hat=None):
-        """Evaluate ``dU/dt`` at state ``U`` and time ``t`` into ``dU``.
-
-        Returns the external power (W) of tractions and body forces at this stage.
-        """
-        ref = self.ref
-        N = self.n
-        S = self._views_of(U)
-        R = self._views_of(dU)
-        mat = self.material
-        H = S.get("H", self._dummy3x3)
-        J = S.get("J", self._dummy1)
-        dH = R.get("H", self._dummy3x3)
-        dJ = R.get("J", self._dummy1)
-        src, Sg, Tg = ref.ghost_src, ref.ghost_S, ref.ghost_T
-        has_ghosts = src.shape[0] > 0
-        particle_pass(mat, self._normal, S["p"], S["F"], H, J, self.Cp_inv, self.eps_p, self._v_ext,
-                      self._P_ext, self._Hn_ext)
-        if has_ghosts:
-            ghost_vectors(N, src, Sg, self._v_ext)
-            ghost_tensors(N, src, Sg, Tg, self._P_ext)
-            if self._Hn_ext.shape[0] > 1:
-                ghost_tensors(N, src, Tg, Tg, self._Hn_ext)
-        gradient_pass(mat, self._space, ref.indptr, ref.nbr, ref.Xab, ref.volume, self._v_ext, S["F"], H,
-                      self._G_ext, R["F"], dH, dJ)
-        if has_ghosts and not isinstance(self._recon, Constant):
-            ghost_tensors(N, src, Sg, Tg, self._G_ext)
-        if self._phi.shape[0] > 1:
-            limiter_pass(ref.indptr, ref.nbr, ref.Xall, self._v_ext, self._G_ext, self._phi)
-            if has_ghosts:
-                ghost_scalars(N, src, self._phi)
-        if self._has_fext:
-            fext = self._external_forces(t)
-        else:
-            fext = self._fext
-        momentum_pass(self._stab, self._recon, self._normal, self._space, ref.indptr, ref.nbr, ref.Xab, ref.Xba, ref.Cn,
-                      ref.Xall, ref.volume, self._v_ext, self._P_ext, self._G_ext, self._Hn_ext,
-                      self._phi, fext, self._force, self._fdiss)
-        if self._sJ is not None:
-            self._pressure_like(S, self._sJ)
-            if has_ghosts:
-                ghost_scalars(N, src, self._sJ)
-            j_dissipation_pass(ref.indptr, ref.nbr, ref.Xab, ref.Xba, ref.volume, self._sJ,
-                               mat.rho, self.cp, self.scene.stabilisation.scale, dJ)
-        if self.angular:
-            xh = S["x"] if x_hat is None else x_hat
-            if self.angular_mode == "internal":
-                angular_projection(xh, ref.volume, self._force, fext, self.free, self._force)
-            else:
-                angular_projection(xh, ref.volume, self._fdiss, self._fzero, self.free, self._force)
-        power = 0.0
-        if self._has_fext:
-            power = float(np.einsum("ij,ij->", self._v_ext[:N], fext))
-        # constraints take their reactions from the internal force (velocity, walls)
-        for b in self.boundaries:
-            power += b.reactions(self, S, t)
-        _assemble_rates(self._force, ref.volume, self._v_ext, R["p"], R["x"])
-        return power
-
-    def _pressure_like(self, S, out):
-        """``Σ_J = ∂W/∂J`` per particle for the J dissipation (materials that carry ``J``)."""
-        volumetric_stress_pass(self.material, S["F"], S.get("H", self._dummy3x3), S["J"], out)
+        """Evaluate ``dU/dt`` at state ``U`` and time ``t`` into ``dU``
+        (`solver.discretisation.Discretisation.rhs`). Returns the external power (W)."""
+        return self.disc.rhs(self, U, t, dU, x_hat)
 
     # ------------------------------------------------------------------ time stepping
     def stable_dt(self):
@@ -456,7 +320,7 @@ class Simulation:
             self._dt0 = self.stable_dt()
         t = self.t
         work = self._step_rule(self, dt)
-        for b in self.boundaries:
+        for b in self._advancers:
             b.advance(self, t, dt)
         if self.plastic:
             self.plastic_work += plastic_commit(self.material, self.F, self.Cp_inv, self.eps_p,
@@ -511,18 +375,13 @@ class Simulation:
 
     def first_piola(self):
         """``P_a`` per particle (N,3,3) (Pa)."""
-        P = np.empty((self.n, 3, 3))
-        v = np.empty((self.n, 3))
-        particle_pass(self.material, ReferenceNormal(0.0), self.p, self.F,
-                      self._views.get("H", self._dummy3x3), self._views.get("J", self._dummy1),
-                      self.Cp_inv, self.eps_p, v, P, self._dummy3x3)
-        return P
+        return self.disc.first_piola(self)
 
     def velocity_gradient(self):
         """``G_a = ∇0 v`` per particle (N,3,3) as the scheme computes it (1/s)."""
         dU = np.zeros_like(self.U)
         self.rhs(self.U, self.t, dU)
-        return self._G_ext[: self.n].copy()
+        return self.disc.G_ext[: self.n].copy()
 
     def rates(self):
         """``dU/dt`` at the current state as named views."""

@@ -1,7 +1,8 @@
 """Dynamic fracture by crack insertion with jump conditions (method.md §7, slides 27–28).
 
 The package: `crack` (the crack-state record and the fracture step the time loop calls),
-`kernels` (numba: cutting, rebuilding, insertion, cohesive payments), `analytic` (Rayleigh
+`cutting` (numba: pair cutting, local rebuild), `kernels` (numba: criterion, insertion,
+cohesive payments), `analytic` (Rayleigh
 speed, exact Mach states, the critical stress). The names below are re-exported here.
 
 What happens when a particle ``a`` cracks (`insert_cracks`, once per step, after the RK2
@@ -64,19 +65,21 @@ from solver.fracture.analytic import (  # noqa: F401
     plane_wave_speeds,
     rayleigh_speed,
 )
-from solver.fracture.kernels import (  # noqa: F401
+from solver.fracture.cutting import (  # noqa: F401
     FLOOR,
     SPLINTER,
     cut_by_plane,
     cut_by_segment,
     cut_by_segment_local,
-    insert_cracks,
-    jump_state,
     mate_slots,
-    pay_cohesive_debts,
-    principal_pass,
     rebuild_all_pairs,
     rebuild_local,
-    select_local_maxima,
     slot_owners,
+)
+from solver.fracture.kernels import (  # noqa: F401
+    insert_cracks,
+    jump_state,
+    pay_cohesive_debts,
+    principal_pass,
+    select_local_maxima,
 )

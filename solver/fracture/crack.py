@@ -19,20 +19,22 @@ import numpy as np
 from solver import materials as M
 from solver.errors import SceneError
 from solver.fracture.analytic import critical_stress
+from solver.fracture.cutting import (
+    cut_by_segment,
+    mate_slots,
+    rebuild_all_pairs,
+    rebuild_local,
+    slot_owners,
+)
 from solver.fracture.kernels import (
     CrackArrays,
     InsertionRule,
     Kinematics,
     PairGraph,
-    cut_by_segment,
     insert_cracks,
-    mate_slots,
     pay_cohesive_debts,
     principal_pass,
-    rebuild_all_pairs,
-    rebuild_local,
     select_local_maxima,
-    slot_owners,
 )
 
 

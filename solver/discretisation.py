@@ -1,0 +1,178 @@
+"""The corrected-SPH discretisation of the p–F conservation laws: the right-hand side.
+
+``dp/dt = Σ_b (P_a X_ab − P_b X_ba) + upwind dissipation + loads`` (momentum, per unit
+reference volume), ``dF/dt = Ω_a⁻¹ Σ_b (v_b − v_a) ⊗ X_ab`` (and ``H``, ``J`` when carried),
+``dx/dt = v`` (method.md §3–5). A `Discretisation` holds the compile-time feature records
+(upwind or none, reconstruction with or without the limiter, spatial or reference upwind
+normal, 2-D or 3-D; `solver.rhs`) and the work arrays over real particles and ghosts, and
+evaluates the stages' right-hand side for its simulation.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+from numba import njit
+
+from solver import materials as M
+from solver.rhs import (
+    Constant,
+    NoUpwind,
+    Pairs,
+    Plane2,
+    Reconstruct,
+    ReconstructLimited,
+    ReferenceNormal,
+    Space3,
+    SpatialNormal,
+    StageFields,
+    Upwind,
+    angular_projection,
+    ghost_scalars,
+    ghost_tensors,
+    ghost_vectors,
+    gradient_pass,
+    j_dissipation_pass,
+    limiter_pass,
+    momentum_pass,
+    particle_pass,
+    volumetric_stress_pass,
+)
+
+
+@njit(nogil=True, cache=True)
+def assemble_rates(force, vol, v, dp, dx):
+    """``dp = force / Ω`` and ``dx = v`` (the momentum and position rates)."""
+    for a in range(dp.shape[0]):
+        for c in range(3):
+            dp[a, c] = force[a, c] / vol[a]
+            dx[a, c] = v[a, c]
+
+
+class Discretisation:
+    """The right-hand side of a simulation ``sim`` (its reference, material, boundaries and
+    stabilisation options are read at construction; the boundaries must be set up).
+
+    Attributes: ``cp``, ``cs`` (m s-1) the material's wave speeds at ``F = I``; ``angular``
+    and ``angular_mode`` the angular-momentum projection in use (``"internal"``,
+    ``"dissipation"`` or None); the work arrays ``v_ext``, ``P_ext``, ``G_ext`` (real
+    particles then ghosts), ``force``, ``fext`` (N, 3).
+    """
+
+    def __init__(self, sim):
+        mat, ref, N = sim.material, sim.ref, sim.n
+        st = sim.scene.stabilisation
+        cp, cs = M.wave_speeds(mat)
+        self.cp, self.cs = cp, cs
+        self.stab = Upwind(mat.rho, cp, cs, float(st.scale)) if st.kind == "upwind" else NoUpwind(0.0, 0.0, 0.0, 0.0)
+        if not st.reconstruction:
+            self.recon = Constant(0.0)
+        else:
+            self.recon = ReconstructLimited(0.0) if st.limiter else Reconstruct(0.0)
+        spatial = st.spatial_normal
+        if spatial is None:
+            spatial = not M.is_small_strain(mat)
+        self.normal = SpatialNormal(0.0) if (spatial and st.kind == "upwind") else ReferenceNormal(0.0)
+        self.space = Space3(0.0) if sim.dim == 3 else Plane2(0.0)
+        NG = ref.Xall.shape[0]
+        self.v_ext = np.zeros((NG, 3))
+        self.P_ext = np.zeros((NG, 3, 3))
+        self.G_ext = np.zeros((NG, 3, 3))
+        self.Hn_ext = np.zeros((NG, 3, 3)) if isinstance(self.normal, SpatialNormal) else sim._dummy3x3
+        self.phi = np.ones(NG) if (st.limiter and st.reconstruction) else sim._dummy1
+        self.sJ = np.zeros(NG) if (st.j_dissipation and sim.carry_J) else None
+        self.force = np.zeros((N, 3))
+        self.fext = np.zeros((N, 3))
+        self.fzero = np.zeros((N, 3))
+        # bundles of the arrays above and of the reference's (updated in place, never replaced)
+        self.pairs = Pairs(ref.indptr, ref.nbr, ref.Xab, ref.Xba, ref.Cn, ref.Xall, ref.volume)
+        self.fields = StageFields(self.v_ext, self.P_ext, self.G_ext, self.Hn_ext, self.phi)
+        self.angular = bool(sim.scene.angular_projection) and st.kind == "upwind"
+        self.fdiss = np.zeros((1, 3))
+        # Angular-momentum projection (method.md §4). A free body: the whole internal force
+        # is made torque-free about x̂ (its rate is then the exact external torque). With
+        # prescribed velocities the supports exert an unknown torque through the internal
+        # forces, so only the upwind forces are made torque-free over the free particles.
+        # Mirror planes and walls exert torques of their own: the projection is switched off
+        # there (forcing torque-freedom pumps energy in, tests/test_physics.py).
+        self.angular_mode = None
+        if self.angular:
+            if any(b.exerts_torque for b in sim.boundaries):
+                self.angular = False
+            elif sim.prescribed.any():
+                self.angular_mode = "dissipation"
+                self.fdiss = np.zeros((N, 3))
+            else:
+                self.angular_mode = "internal"
+
+    def rhs(self, sim, U, t, dU, x_hat=None):
+        """Evaluate ``dU/dt`` at state ``U`` and time ``t`` into ``dU`` (both flat buffers laid
+        out like ``sim.U``); ``x_hat`` the positions the angular projection acts about.
+
+        Returns the external power (W) of tractions and body forces at this stage, plus the
+        constraints' reaction power.
+        """
+        ref = sim.ref
+        N = sim.n
+        S = sim._views_of(U)
+        R = sim._views_of(dU)
+        mat = sim.material
+        H = S.get("H", sim._dummy3x3)
+        J = S.get("J", sim._dummy1)
+        dH = R.get("H", sim._dummy3x3)
+        dJ = R.get("J", sim._dummy1)
+        src, Sg, Tg = ref.ghost_src, ref.ghost_S, ref.ghost_T
+        has_ghosts = src.shape[0] > 0
+        particle_pass(mat, self.normal, S["p"], S["F"], H, J, sim.Cp_inv, sim.eps_p, self.v_ext,
+                      self.P_ext, self.Hn_ext)
+        if has_ghosts:
+            ghost_vectors(N, src, Sg, self.v_ext)
+            ghost_tensors(N, src, Sg, Tg, self.P_ext)
+            if self.Hn_ext.shape[0] > 1:
+                ghost_tensors(N, src, Tg, Tg, self.Hn_ext)
+        gradient_pass(mat, self.space, ref.indptr, ref.nbr, ref.Xab, ref.volume, self.v_ext, S["F"], H,
+                      self.G_ext, R["F"], dH, dJ)
+        if has_ghosts and not isinstance(self.recon, Constant):
+            ghost_tensors(N, src, Sg, Tg, self.G_ext)
+        if self.phi.shape[0] > 1:
+            limiter_pass(ref.indptr, ref.nbr, ref.Xall, self.v_ext, self.G_ext, self.phi)
+            if has_ghosts:
+                ghost_scalars(N, src, self.phi)
+        if sim._has_fext:
+            fext = sim._external_forces(t)
+        else:
+            fext = self.fext
+        momentum_pass(self.stab, self.recon, self.normal, self.space, self.pairs, self.fields,
+                      fext, self.force, self.fdiss)
+        if self.sJ is not None:
+            self.pressure_like(sim, S, self.sJ)
+            if has_ghosts:
+                ghost_scalars(N, src, self.sJ)
+            j_dissipation_pass(ref.indptr, ref.nbr, ref.Xab, ref.Xba, ref.volume, self.sJ,
+                               mat.rho, self.cp, sim.scene.stabilisation.scale, dJ)
+        if self.angular:
+            xh = S["x"] if x_hat is None else x_hat
+            if self.angular_mode == "internal":
+                angular_projection(xh, ref.volume, self.force, fext, sim.free, self.force)
+            else:
+                angular_projection(xh, ref.volume, self.fdiss, self.fzero, sim.free, self.force)
+        power = 0.0
+        if sim._has_fext:
+            power = float(np.einsum("ij,ij->", self.v_ext[:N], fext))
+        # constraints take their reactions from the internal force (velocity, walls)
+        for b in sim._reactors:
+            power += b.reactions(sim, S, t)
+        assemble_rates(self.force, ref.volume, self.v_ext, R["p"], R["x"])
+        return power
+
+    def pressure_like(self, sim, S, out):
+        """``Σ_J = ∂W/∂J`` per particle for the J dissipation (materials that carry ``J``)."""
+        volumetric_stress_pass(sim.material, S["F"], S.get("H", sim._dummy3x3), S["J"], out)
+
+    def first_piola(self, sim):
+        """``P_a`` per particle (N,3,3) (Pa)."""
+        P = np.empty((sim.n, 3, 3))
+        v = np.empty((sim.n, 3))
+        particle_pass(sim.material, ReferenceNormal(0.0), sim.p, sim.F,
+                      sim._views.get("H", sim._dummy3x3), sim._views.get("J", sim._dummy1),
+                      sim.Cp_inv, sim.eps_p, v, P, sim._dummy3x3)
+        return P

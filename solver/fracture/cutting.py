@@ -1,0 +1,357 @@
+"""Dynamic fracture, the pair graph's kernels: which pair slots a crack plane or segment
+cuts (`cut_by_plane`, `cut_by_segment`, `cut_by_segment_local`), and the local rebuild of the
+corrections, pair vectors, upwind normals and boundary area vectors of the particles that
+lost pairs (`rebuild_local`, `rebuild_all_pairs`; splinters and fragments get ``L = 0``).
+"""
+
+from __future__ import annotations
+
+import numpy as np
+from numba import njit, prange
+
+from solver.kernels import wendland_c2_dr
+from solver.materials.plasticity import jacobi_eig3
+from solver.reference import pair_normal_one, pair_vector_one
+from solver.tensor import cofactor3, det3
+
+#: Smallest eigenvalue of a particle's moment matrix below which its stencil counts as
+#: degenerate after cracking (see `_masked_L`).
+SPLINTER = 0.1
+#: Floor on the moment matrix's eigenvalues after cracking (see `_masked_L`): 1/FLOOR bounds
+#: the amplification |L| of a rebuilt stencil at what a corner of the uncut body has.
+FLOOR = 0.3
+
+
+# ----------------------------------------------------------------------------- pair bookkeeping
+@njit(nogil=True, cache=True)
+def mate_slots(indptr, nbr, n_real):
+    """``mate[k]``: the slot of pair ``(b, a)`` for slot ``k`` = ``(a, b)``; −1 for ghosts."""
+    M = nbr.shape[0]
+    mate = np.full(M, -1, np.int64)
+    for a in range(n_real):
+        for k in range(indptr[a], indptr[a + 1]):
+            b = nbr[k]
+            if b >= n_real:
+                continue
+            lo = indptr[b]
+            hi = indptr[b + 1]
+            while lo < hi:  # b's neighbours are sorted
+                mid = (lo + hi) // 2
+                if nbr[mid] < a:
+                    lo = mid + 1
+                else:
+                    hi = mid
+            if lo < indptr[b + 1] and nbr[lo] == a:
+                mate[k] = lo
+    return mate
+
+
+@njit(nogil=True, cache=True)
+def _cut_slot(k, mate, cut, n_real, owner_of, nbr, affected, n_aff):
+    if cut[k]:
+        return n_aff
+    cut[k] = 1
+    m = mate[k]
+    if m >= 0:
+        cut[m] = 1
+    a = owner_of[k]
+    b = nbr[k]
+    if not affected[a]:
+        affected[a] = True
+        n_aff += 1
+    if b < n_real and not affected[b]:
+        affected[b] = True
+        n_aff += 1
+    return n_aff
+
+
+@njit(nogil=True, cache=True)
+def slot_owners(indptr):
+    """Owner particle of every slot (M,) int64."""
+    n = indptr.shape[0] - 1
+    own = np.empty(indptr[n], np.int64)
+    for a in range(n):
+        for k in range(indptr[a], indptr[a + 1]):
+            own[k] = a
+    return own
+
+
+@njit(nogil=True, cache=True)
+def cut_by_plane(a, N, side, Xall, indptr, nbr, n_real, mate, owner_of, cut, half, dim, affected):
+    """Cut the pairs the crack plane of particle ``a`` crosses (module docstring, step 4).
+
+    Scans the slots of ``a`` and of its real neighbours: a crossing pair has an endpoint
+    within ``h + half·sqrt(d) < 2h`` of ``X_a``, which these lists hold.
+    Returns the number of particles newly marked in ``affected``.
+    """
+    tol = 1e-9 * half
+    n_aff = 0
+    xa0 = Xall[a, 0]
+    xa1 = Xall[a, 1]
+    xa2 = Xall[a, 2]
+    for q in range(indptr[a] - 1, indptr[a + 1]):
+        b = a if q < indptr[a] else nbr[q]
+        if b >= n_real:
+            continue
+        sb = side * (N[0] * (Xall[b, 0] - xa0) + N[1] * (Xall[b, 1] - xa1) + N[2] * (Xall[b, 2] - xa2))
+        for k in range(indptr[b], indptr[b + 1]):
+            if cut[k]:
+                continue
+            c = nbr[k]
+            sc = side * (N[0] * (Xall[c, 0] - xa0) + N[1] * (Xall[c, 1] - xa1) + N[2] * (Xall[c, 2] - xa2))
+            if (sb >= -tol) == (sc >= -tol):
+                continue  # same side (the plane itself counts with a's side)
+            den = sb - sc
+            t = sb / den if den != 0.0 else 0.0
+            if sb >= -tol and sb <= tol:
+                t = 0.0
+            if sc >= -tol and sc <= tol:
+                t = 1.0
+            inside = True
+            for i in range(dim):
+                y = Xall[b, i] + t * (Xall[c, i] - Xall[b, i])
+                if abs(y - Xall[a, i]) > half + tol:
+                    inside = False
+            if inside:
+                n_aff = _cut_slot(k, mate, cut, n_real, owner_of, nbr, affected, n_aff)
+    return n_aff
+
+
+@njit(inline="always", nogil=True, cache=True)
+def _crosses_segment(p0, ex, ey, L2, Xall, a, b):
+    """2-D: does the pair segment ``X_a–X_b`` cross the segment from ``p0`` along ``(ex, ey)``?
+    An endpoint exactly on the line counts with the side ``e×(X−p0) ≥ 0``."""
+    sa = ex * (Xall[a, 1] - p0[1]) - ey * (Xall[a, 0] - p0[0])
+    sb = ex * (Xall[b, 1] - p0[1]) - ey * (Xall[b, 0] - p0[0])
+    if (sa >= 0.0) == (sb >= 0.0):
+        return False
+    t = sa / (sa - sb)
+    y0 = Xall[a, 0] + t * (Xall[b, 0] - Xall[a, 0])
+    y1 = Xall[a, 1] + t * (Xall[b, 1] - Xall[a, 1])
+    s = ((y0 - p0[0]) * ex + (y1 - p0[1]) * ey) / L2
+    return s >= 0.0 and s <= 1.0
+
+
+@njit(nogil=True, cache=True)
+def cut_by_segment(p0, p1, Xall, indptr, nbr, n_real, mate, owner_of, cut, affected):
+    """2-D: cut every pair whose segment properly crosses the segment ``p0–p1`` (a notch or a
+    pre-crack). An endpoint exactly on the line counts with the side ``(p1−p0)×(X−p0) ≥ 0``."""
+    n_aff = 0
+    ex = p1[0] - p0[0]
+    ey = p1[1] - p0[1]
+    L2 = ex * ex + ey * ey
+    for a in range(n_real):
+        for k in range(indptr[a], indptr[a + 1]):
+            if not cut[k] and _crosses_segment(p0, ex, ey, L2, Xall, a, nbr[k]):
+                n_aff = _cut_slot(k, mate, cut, n_real, owner_of, nbr, affected, n_aff)
+    return n_aff
+
+
+@njit(nogil=True, cache=True)
+def cut_by_segment_local(p0, p1, a, Xall, indptr, nbr, n_real, mate, owner_of, cut, affected,
+                         visited):
+    """2-D: `cut_by_segment` restricted to the pairs of ``a``, its neighbours and theirs (two
+    rings, radius 4h): a crack-tip extension of at most ``1.5 Δx`` starting within
+    ``1.5 Δx`` of ``X_a`` is crossed only by pairs with an endpoint there."""
+    n_aff = 0
+    ex = p1[0] - p0[0]
+    ey = p1[1] - p0[1]
+    L2 = ex * ex + ey * ey
+    ring = np.empty(1 + (indptr[a + 1] - indptr[a]) * 40, np.int64)
+    m = 0
+    ring[m] = a
+    m += 1
+    visited[a] = True
+    for k in range(indptr[a], indptr[a + 1]):
+        b = nbr[k]
+        if b < n_real and not visited[b]:
+            visited[b] = True
+            ring[m] = b
+            m += 1
+    m1 = m
+    for q in range(1, m1):
+        b = ring[q]
+        for k in range(indptr[b], indptr[b + 1]):
+            c = nbr[k]
+            if c < n_real and not visited[c] and m < ring.shape[0]:
+                visited[c] = True
+                ring[m] = c
+                m += 1
+    for q in range(m):
+        b = ring[q]
+        visited[b] = False
+        for k in range(indptr[b], indptr[b + 1]):
+            if not cut[k] and _crosses_segment(p0, ex, ey, L2, Xall, b, nbr[k]):
+                n_aff = _cut_slot(k, mate, cut, n_real, owner_of, nbr, affected, n_aff)
+    return n_aff
+
+
+# ----------------------------------------------------------------------------- rebuild
+@njit(inline="always", nogil=True, cache=True)
+def _masked_L(a, Xall, vol, indptr, nbr, cut, h, dim, L):
+    m = np.zeros((3, 3))
+    for k in range(indptr[a], indptr[a + 1]):
+        if cut[k]:
+            continue
+        b = nbr[k]
+        d0 = Xall[b, 0] - Xall[a, 0]
+        d1 = Xall[b, 1] - Xall[a, 1]
+        d2 = Xall[b, 2] - Xall[a, 2]
+        r = np.sqrt(d0 * d0 + d1 * d1 + d2 * d2)
+        w = -vol[b] * wendland_c2_dr(r, h, dim) / r
+        g = (w * d0, w * d1, w * d2)
+        dd = (d0, d1, d2)
+        for i in range(3):
+            for j in range(3):
+                m[i, j] += g[i] * dd[j]
+    w = np.empty(3)
+    V = np.empty((3, 3))
+    if dim == 2:
+        m[0, 2] = m[1, 2] = m[2, 0] = m[2, 1] = 0.0
+        m[2, 2] = 1.0
+    jacobi_eig3(m, w, V)
+    lmin = min(w[0], min(w[1], w[2]))
+    # a thin stencil (SPLINTER < λ < FLOOR) keeps its inverse but not the full amplification:
+    # eigenvalues of m below FLOOR are raised to it, so |L| stays at most 1/FLOOR, what a
+    # corner of the uncut body has (an unbounded |L| on a crack's damaged rim outran the
+    # CFL step: energy grew e-fold per microsecond on Kalthoff-Winkler at dx = 1 mm)
+    if SPLINTER < lmin < FLOOR:
+        for e in range(3):
+            if w[e] < FLOOR:
+                for i in range(3):
+                    for j in range(3):
+                        m[i, j] += (FLOOR - w[e]) * V[i, e] * V[j, e]
+    # m = Σ Ω_b |W'|/r d⊗d is symmetric and ≈ I for a full stencil (smallest eigenvalue ≈ 0.5
+    # at a free face, ≈ 0.3 in a corner). A particle left with a degenerate stencil (a
+    # splinter: two or three neighbours in a line) gets L = 0: its F is frozen and it is moved
+    # only by its neighbours' stresses (measured: inverting such an m, det L ~ 50–400, made
+    # F collapse and J < 0 within a few steps on the 3 MPa branching plate).
+    if lmin > SPLINTER:
+        c = np.empty((3, 3))
+        cofactor3(m, c)
+        det = det3(m)
+        for i in range(3):
+            for j in range(3):
+                L[a, i, j] = c[j, i] / det
+    else:
+        for i in range(3):
+            for j in range(3):
+                L[a, i, j] = 0.0
+
+
+@njit(inline="always", nogil=True, cache=True)
+def _pair(a, k, Xall, vol, L, nbr, cut, h, dim, Xab, Xba, Cn):
+    if cut[k]:
+        for i in range(3):
+            Xab[k, i] = 0.0
+            Xba[k, i] = 0.0
+        for i in range(4):
+            Cn[k, i] = 0.0
+        return
+    pair_vector_one(a, nbr[k], k, Xall, vol, L, h, dim, Xab, Xba)
+    pair_normal_one(Xab, Xba, Cn, k)
+
+
+@njit(inline="always", nogil=True, cache=True)
+def _area(a, indptr, Xab, Xba, A):
+    s0 = s1 = s2 = 0.0
+    for k in range(indptr[a], indptr[a + 1]):
+        s0 += Xab[k, 0] - Xba[k, 0]
+        s1 += Xab[k, 1] - Xba[k, 1]
+        s2 += Xab[k, 2] - Xba[k, 2]
+    A[a, 0] = -s0
+    A[a, 1] = -s1
+    A[a, 2] = -s2
+
+
+@njit(nogil=True, cache=True)
+def _fragment(a, indptr, nbr, cut, n_real, members):
+    """Breadth-first search from ``a`` over intact pairs, stopped once ``members`` (its
+    capacity) is full. Returns how many particles were reached: below the capacity, that is
+    the whole fragment ``a`` belongs to, listed in ``members``."""
+    cap = members.shape[0]
+    members[0] = a
+    m = 1
+    head = 0
+    while head < m:
+        c = members[head]
+        head += 1
+        for k in range(indptr[c], indptr[c + 1]):
+            if cut[k]:
+                continue
+            b = nbr[k]
+            if b >= n_real:
+                continue
+            new = True
+            for j in range(m):
+                if members[j] == b:
+                    new = False
+                    break
+            if new:
+                if m == cap:
+                    return cap
+                members[m] = b
+                m += 1
+    return m
+
+
+@njit(nogil=True, cache=True)
+def rebuild_local(affected, Xall, vol, indptr, nbr, mate, cut, h, dim, n_real, L, Xab, Xba, A, Cn):
+    """Rebuild ``L`` of the ``affected`` particles, every pair vector that reads one of them,
+    and the area vectors of their neighbourhoods. Returns the number of slots rewritten."""
+    n_slots = 0
+    # fragments smaller than half a full stencil cannot carry a gradient: their members get
+    # L = 0 (frozen F, moved by nothing but their momentum: rigid lumps) and are rebuilt too
+    nfull = 0
+    for a in range(n_real):
+        nfull = max(nfull, indptr[a + 1] - indptr[a])
+    small = max(nfull // 2, 2)
+    members = np.empty(small, np.int64)
+    frozen = np.zeros(n_real, np.bool_)
+    for a in range(n_real):
+        if affected[a] and not frozen[a]:
+            m = _fragment(a, indptr, nbr, cut, n_real, members)
+            if m < small:
+                for j in range(m):
+                    frozen[members[j]] = True
+    for a in range(n_real):
+        if frozen[a]:
+            affected[a] = True
+    for a in range(n_real):
+        if affected[a]:
+            if frozen[a]:
+                for i in range(3):
+                    for j in range(3):
+                        L[a, i, j] = 0.0
+            else:
+                _masked_L(a, Xall, vol, indptr, nbr, cut, h, dim, L)
+    for a in range(n_real):
+        if affected[a]:
+            for k in range(indptr[a], indptr[a + 1]):
+                _pair(a, k, Xall, vol, L, nbr, cut, h, dim, Xab, Xba, Cn)
+                n_slots += 1
+                m = mate[k]
+                if m >= 0:
+                    _pair(nbr[k], m, Xall, vol, L, nbr, cut, h, dim, Xab, Xba, Cn)
+                    n_slots += 1
+    for a in range(n_real):
+        if affected[a]:
+            _area(a, indptr, Xab, Xba, A)
+            for k in range(indptr[a], indptr[a + 1]):
+                b = nbr[k]
+                if b < n_real:
+                    _area(b, indptr, Xab, Xba, A)
+    return n_slots
+
+
+@njit(parallel=True, nogil=True, cache=True)
+def rebuild_all_pairs(Xall, vol, L, indptr, nbr, cut, h, dim, Xab, Xba, A, Cn):
+    """Every pair vector and area vector from ``L`` and the cut mask (ghost ``L`` changed)."""
+    n = indptr.shape[0] - 1
+    for a in prange(n):
+        for k in range(indptr[a], indptr[a + 1]):
+            _pair(a, k, Xall, vol, L, nbr, cut, h, dim, Xab, Xba, Cn)
+    for a in prange(n):
+        _area(a, indptr, Xab, Xba, A)
+
+
