@@ -129,8 +129,7 @@ class Discretisation:
             ghost_tensors(N, src, Sg, Tg, self.P_ext)
             if self.Hn_ext.shape[0] > 1:
                 ghost_tensors(N, src, Tg, Tg, self.Hn_ext)
-        gradient_pass(mat, self.space, ref.indptr, ref.nbr, ref.Xab, ref.volume, self.v_ext, S["F"], H,
-                      self.G_ext, R["F"], dH, dJ)
+        gradient_pass(mat, self.space, self.pairs, self.v_ext, S["F"], H, self.G_ext, R["F"], dH, dJ)
         if has_ghosts and not isinstance(self.recon, Constant):
             ghost_tensors(N, src, Sg, Tg, self.G_ext)
         if self.phi.shape[0] > 1:

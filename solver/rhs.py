@@ -211,13 +211,14 @@ def ghost_scalars(n_real, src, u):
 
 
 @njit(parallel=True, nogil=True, cache=True)
-def gradient_pass(mat, space, indptr, nbr, Xab, vol, v_ext, F, H, G_ext, dF, dH, dJ):
+def gradient_pass(mat, space, pairs, v_ext, F, H, G_ext, dF, dH, dJ):
     """Velocity gradient ``G_a`` and the geometric rates ``dF = G``, ``dH = F⨯G``, ``dJ = H:G``.
 
-    ``dH``/``dJ`` are written only when the material carries ``H``/``J`` (their arrays are
-    one-row dummies otherwise). A material that carries ``J`` but not ``H`` gets
-    ``dJ = cof(F) : G``.
+    ``pairs``: `Pairs` (``indptr``, ``nbr``, ``Xab``, ``vol`` read). ``dH``/``dJ`` are
+    written only when the material carries ``H``/``J`` (their arrays are one-row dummies
+    otherwise). A material that carries ``J`` but not ``H`` gets ``dJ = cof(F) : G``.
     """
+    indptr, nbr, Xab, vol = pairs.indptr, pairs.nbr, pairs.Xab, pairs.vol
     n = indptr.shape[0] - 1
     carry_J = dJ.shape[0] == n
     D3 = is_3d(space)

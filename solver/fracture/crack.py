@@ -20,6 +20,8 @@ from solver import materials as M
 from solver.errors import SceneError
 from solver.fracture.analytic import critical_stress
 from solver.fracture.cutting import (
+    Corrections,
+    PairGraph,
     cut_by_segment,
     mate_slots,
     rebuild_all_pairs,
@@ -30,7 +32,6 @@ from solver.fracture.kernels import (
     CrackArrays,
     InsertionRule,
     Kinematics,
-    PairGraph,
     insert_cracks,
     pay_cohesive_debts,
     principal_pass,
@@ -119,8 +120,7 @@ def setup(sim) -> CrackState:
         p1 = np.asarray(seg[1], float)[:2]
         if not (np.all(np.isfinite(p0)) and np.all(np.isfinite(p1))) or np.allclose(p0, p1):
             bad("fracture.precracks", [list(p0), list(p1)], "two distinct finite points")
-        cut_by_segment(p0, p1, ref.Xall, ref.indptr, ref.nbr, N, cs.mate, cs.owner, cs.cut,
-                       affected)
+        cut_by_segment(p0, p1, pair_graph(sim), N, cs.cut, affected)
         u = np.zeros(3)
         u[:2] = (p1 - p0) / np.linalg.norm(p1 - p0)
         for end, direction in ((p1, u), (p0, -u)):
@@ -157,15 +157,15 @@ def rebuild(sim, affected):
     ref = sim.ref
     cs = sim.cracks
     N = ref.n
-    n_slots = rebuild_local(affected, ref.Xall, ref.vol_all, ref.indptr, ref.nbr, cs.mate,
-                            cs.cut, ref.h, sim.dim, N, ref.L, ref.Xab, ref.Xba, ref.A, ref.Cn)
+    g = PairGraph(ref.Xall, ref.vol_all, ref.indptr, ref.nbr, cs.mate, cs.owner)
+    corr = Corrections(ref.L, ref.Xab, ref.Xba, ref.A, ref.Cn)
+    n_slots = rebuild_local(affected, g, cs.cut, ref.h, sim.dim, N, corr)
     src = ref.ghost_src
     if src.shape[0] and affected[src].any():
         # a ghost's stencil mirrors its source's: refresh them and every pair vector
         T = ref.ghost_T
         ref.L[N:] = np.einsum("gij,gjk,glk->gil", T, ref.L[src], T)
-        rebuild_all_pairs(ref.Xall, ref.vol_all, ref.L, ref.indptr, ref.nbr, cs.cut, ref.h,
-                          sim.dim, ref.Xab, ref.Xba, ref.A, ref.Cn)
+        rebuild_all_pairs(g, cs.cut, ref.h, sim.dim, corr)
         n_slots = ref.n_pairs
     return n_slots
 

@@ -6,6 +6,8 @@ lost pairs (`rebuild_local`, `rebuild_all_pairs`; splinters and fragments get ``
 
 from __future__ import annotations
 
+from typing import NamedTuple
+
 import numpy as np
 from numba import njit, prange
 
@@ -13,6 +15,34 @@ from solver.kernels import wendland_c2_dr
 from solver.materials.plasticity import jacobi_eig3
 from solver.reference import pair_normal_one, pair_vector_one
 from solver.tensor import cofactor3, det3
+
+
+# ----------------------------------------------------------------------------- bundles
+class PairGraph(NamedTuple):
+    """The pair graph the cutting and insertion kernels walk: positions ``Xall`` (reference,
+    ghosts after the real particles) and volumes ``vol`` of every particle, CSR neighbours
+    ``indptr``/``nbr``, each slot's ``mate`` (the reverse pair, −1 for ghosts) and
+    ``owner`` (the particle whose row the slot is in)."""
+
+    Xall: np.ndarray
+    vol: np.ndarray
+    indptr: np.ndarray
+    nbr: np.ndarray
+    mate: np.ndarray
+    owner: np.ndarray
+
+
+class Corrections(NamedTuple):
+    """The reference's corrected-gradient arrays a rebuild rewrites in place: ``L``
+    (N+G,3,3) the correction matrices, ``Xab``, ``Xba`` (M,3) the pair vectors, ``A`` (N,3)
+    the boundary area vectors, ``Cn`` (M,4) the upwind normals and ``|C_ab|``."""
+
+    L: np.ndarray
+    Xab: np.ndarray
+    Xba: np.ndarray
+    A: np.ndarray
+    Cn: np.ndarray
+
 
 #: Smallest eigenvalue of a particle's moment matrix below which its stencil counts as
 #: degenerate after cracking (see `_masked_L`).
@@ -77,13 +107,15 @@ def slot_owners(indptr):
 
 
 @njit(nogil=True, cache=True)
-def cut_by_plane(a, N, side, Xall, indptr, nbr, n_real, mate, owner_of, cut, half, dim, affected):
+def cut_by_plane(a, N, side, g, n_real, cut, half, dim, affected):
     """Cut the pairs the crack plane of particle ``a`` crosses (module docstring, step 4).
+    ``g``: `PairGraph`.
 
     Scans the slots of ``a`` and of its real neighbours: a crossing pair has an endpoint
     within ``h + half·sqrt(d) < 2h`` of ``X_a``, which these lists hold.
     Returns the number of particles newly marked in ``affected``.
     """
+    Xall, indptr, nbr, mate, owner_of = g.Xall, g.indptr, g.nbr, g.mate, g.owner
     tol = 1e-9 * half
     n_aff = 0
     xa0 = Xall[a, 0]
@@ -133,9 +165,11 @@ def _crosses_segment(p0, ex, ey, L2, Xall, a, b):
 
 
 @njit(nogil=True, cache=True)
-def cut_by_segment(p0, p1, Xall, indptr, nbr, n_real, mate, owner_of, cut, affected):
+def cut_by_segment(p0, p1, g, n_real, cut, affected):
     """2-D: cut every pair whose segment properly crosses the segment ``p0–p1`` (a notch or a
-    pre-crack). An endpoint exactly on the line counts with the side ``(p1−p0)×(X−p0) ≥ 0``."""
+    pre-crack). An endpoint exactly on the line counts with the side ``(p1−p0)×(X−p0) ≥ 0``.
+    ``g``: `PairGraph`."""
+    Xall, indptr, nbr, mate, owner_of = g.Xall, g.indptr, g.nbr, g.mate, g.owner
     n_aff = 0
     ex = p1[0] - p0[0]
     ey = p1[1] - p0[1]
@@ -148,11 +182,11 @@ def cut_by_segment(p0, p1, Xall, indptr, nbr, n_real, mate, owner_of, cut, affec
 
 
 @njit(nogil=True, cache=True)
-def cut_by_segment_local(p0, p1, a, Xall, indptr, nbr, n_real, mate, owner_of, cut, affected,
-                         visited):
+def cut_by_segment_local(p0, p1, a, g, n_real, cut, affected, visited):
     """2-D: `cut_by_segment` restricted to the pairs of ``a``, its neighbours and theirs (two
     rings, radius 4h): a crack-tip extension of at most ``1.5 Δx`` starting within
     ``1.5 Δx`` of ``X_a`` is crossed only by pairs with an endpoint there."""
+    Xall, indptr, nbr, mate, owner_of = g.Xall, g.indptr, g.nbr, g.mate, g.owner
     n_aff = 0
     ex = p1[0] - p0[0]
     ey = p1[1] - p0[1]
@@ -296,9 +330,12 @@ def _fragment(a, indptr, nbr, cut, n_real, members):
 
 
 @njit(nogil=True, cache=True)
-def rebuild_local(affected, Xall, vol, indptr, nbr, mate, cut, h, dim, n_real, L, Xab, Xba, A, Cn):
+def rebuild_local(affected, g, cut, h, dim, n_real, c):
     """Rebuild ``L`` of the ``affected`` particles, every pair vector that reads one of them,
-    and the area vectors of their neighbourhoods. Returns the number of slots rewritten."""
+    and the area vectors of their neighbourhoods. Returns the number of slots rewritten.
+    ``g``: `PairGraph` (with the volumes of particles and ghosts); ``c``: `Corrections`."""
+    Xall, vol, indptr, nbr, mate = g.Xall, g.vol, g.indptr, g.nbr, g.mate
+    L, Xab, Xba, A, Cn = c.L, c.Xab, c.Xba, c.A, c.Cn
     n_slots = 0
     # fragments smaller than half a full stencil cannot carry a gradient: their members get
     # L = 0 (frozen F, moved by nothing but their momentum: rigid lumps) and are rebuilt too
@@ -345,8 +382,11 @@ def rebuild_local(affected, Xall, vol, indptr, nbr, mate, cut, h, dim, n_real, L
 
 
 @njit(parallel=True, nogil=True, cache=True)
-def rebuild_all_pairs(Xall, vol, L, indptr, nbr, cut, h, dim, Xab, Xba, A, Cn):
-    """Every pair vector and area vector from ``L`` and the cut mask (ghost ``L`` changed)."""
+def rebuild_all_pairs(g, cut, h, dim, c):
+    """Every pair vector and area vector from ``L`` and the cut mask (ghost ``L`` changed).
+    ``g``: `PairGraph` (volumes of particles and ghosts); ``c``: `Corrections`."""
+    Xall, vol, indptr, nbr = g.Xall, g.vol, g.indptr, g.nbr
+    L, Xab, Xba, A, Cn = c.L, c.Xab, c.Xba, c.A, c.Cn
     n = indptr.shape[0] - 1
     for a in prange(n):
         for k in range(indptr[a], indptr[a + 1]):

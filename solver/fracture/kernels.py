@@ -26,20 +26,6 @@ warnings.filterwarnings("ignore", category=NumbaIRAssumptionWarning)
 
 
 # ----------------------------------------------------------------------------- bundles
-class PairGraph(NamedTuple):
-    """The pair graph the cutting and insertion kernels walk: positions ``Xall`` (reference,
-    ghosts after the real particles) and volumes ``vol`` of every particle, CSR neighbours
-    ``indptr``/``nbr``, each slot's ``mate`` (the reverse pair, −1 for ghosts) and
-    ``owner`` (the particle whose row the slot is in)."""
-
-    Xall: np.ndarray
-    vol: np.ndarray
-    indptr: np.ndarray
-    nbr: np.ndarray
-    mate: np.ndarray
-    owner: np.ndarray
-
-
 class CrackArrays(NamedTuple):
     """The crack state the kernels write (`solver.fracture.crack.CrackState`): ``cut`` (M,)
     pair slots, ``crack`` (N,) flags, ``crack_normal`` (N,3), ``visited`` (N,),
@@ -344,7 +330,7 @@ def insert_cracks(mat, accepted, normals, forced, st, g, c, rule, affected, segs
     `InsertionRule`.
     """
     F, H, J, p, carry_H, carry_J = st.F, st.H, st.J, st.p, st.carry_H, st.carry_J
-    Xall, vol, indptr, nbr, mate, owner_of = g.Xall, g.vol, g.indptr, g.nbr, g.mate, g.owner
+    Xall, vol, indptr, nbr = g.Xall, g.vol, g.indptr, g.nbr
     cut, crack, crack_normal, visited, debt, energies = (c.cut, c.crack, c.crack_normal,
                                                          c.visited, c.debt, c.energies)
     dim, dx, half, G_f, rho, cohesive = rule.dim, rule.dx, rule.half, rule.G_f, rule.rho, rule.cohesive
@@ -439,11 +425,9 @@ def insert_cracks(mat, accepted, normals, forced, st, g, c, rule, affected, segs
         for i in range(3):
             crack_normal[a, i] = N[i]
         if use_seg[q]:
-            cut_by_segment_local(segs[q, 0], segs[q, 1], a, Xall, indptr, nbr, n_real, mate,
-                                 owner_of, cut, affected, visited)
+            cut_by_segment_local(segs[q, 0], segs[q, 1], a, g, n_real, cut, affected, visited)
         else:
-            cut_by_plane(a, N, side, Xall, indptr, nbr, n_real, mate, owner_of, cut, half, dim,
-                         affected)
+            cut_by_plane(a, N, side, g, n_real, cut, half, dim, affected)
     ncut1 = 0
     for k in range(cut.shape[0]):
         ncut1 += cut[k]
