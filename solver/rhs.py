@@ -295,34 +295,75 @@ def gradient_pass(mat, space, pairs, v_ext, F, H, G_ext, dF, dH, dJ):
             dJ[a] = s
 
 
+#: reconstructed increments ``|G_a d/2|_i`` at or below this fraction of the body's velocity
+#: scale ``max_a |v_a|`` set no bound in `limiter_pass` (round-off, see there)
+LIMITER_TOL = 1e-10
+
+
+@njit(inline="always")
+def _bj_bound(f, dv, up, down, eps):
+    """Barth–Jespersen: ``f`` lowered so that ``f dv`` stays within ``[down, up]`` (``down <= 0
+    <= up``); increments ``|dv| <= eps`` set no bound."""
+    if dv > eps:
+        return min(f, up / dv)
+    if dv < -eps:
+        return min(f, down / dv)
+    return f
+
+
 @njit(parallel=True, nogil=True, cache=True)
-def limiter_pass(indptr, nbr, Xall, v_ext, G_ext, phi):
+def limiter_pass(indptr, nbr, Xall, v_ext, G_ext, phi, tol=LIMITER_TOL):
     """Barth–Jespersen limiter ``φ_a ∈ [0, 1]`` per particle.
 
     The reconstructed midpoint values ``v_a + φ_a G_a d/2`` are kept within the range of
     ``v`` over ``a`` and its neighbours, component by component.
+
+    Increments ``|G_a d/2|_i <= tol · V`` with ``V = max_a |v_a|`` over the real
+    particles (the velocity scale of this stage) set no bound: they are round-off, not
+    data. The bound ``(v_max − v_a)/dv`` is scale-invariant, so without this floor it reads
+    round-off as if it were data. It does so (i) at a particle with ``v_a = v_max`` (a
+    driven face; a free face the velocity is extremal across and uniform along), where the
+    bound from a transverse gradient that is zero in exact arithmetic (``G_xy`` of a 1-D
+    wave) is ``0/round-off``: ``φ_a`` is 0 or not with the sign of the round-off; and (ii) in the precursor ahead of a front (``|v| ~ 1e-40 .. 1e-15`` m/s),
+    where the values are round-off in relative terms. The scalar ``φ_a`` scales the whole
+    gradient, so either breaks the mirror symmetry of a 1-D wave at O(1), and (ii) grows
+    with the front as it arrives (uniaxial strip, tests/test_limiter.py: |v_y| 9.6e-3
+    against 1 m/s with ``tol = 0``, 6e-15 with ``tol = 1e-10``). Bounds at or above
+    ``1e-14 V`` are untouched (the strip's overshoot is the same, 12.53 %, for
+    ``tol = 1e-14 .. 1e-4``).
     """
     n = indptr.shape[0] - 1
+    vv = 0.0
+    for a in range(n):
+        vv = max(vv, v_ext[a, 0] * v_ext[a, 0] + v_ext[a, 1] * v_ext[a, 1] + v_ext[a, 2] * v_ext[a, 2])
+    eps = tol * np.sqrt(vv)
     for a in prange(n):
+        v0 = v_ext[a, 0]
+        v1 = v_ext[a, 1]
+        v2 = v_ext[a, 2]
+        lo0 = hi0 = v0
+        lo1 = hi1 = v1
+        lo2 = hi2 = v2
+        for k in range(indptr[a], indptr[a + 1]):
+            b = nbr[k]
+            lo0 = min(lo0, v_ext[b, 0])
+            hi0 = max(hi0, v_ext[b, 0])
+            lo1 = min(lo1, v_ext[b, 1])
+            hi1 = max(hi1, v_ext[b, 1])
+            lo2 = min(lo2, v_ext[b, 2])
+            hi2 = max(hi2, v_ext[b, 2])
         f = 1.0
-        for i in range(3):
-            vmin = v_ext[a, i]
-            vmax = v_ext[a, i]
-            for k in range(indptr[a], indptr[a + 1]):
-                vb = v_ext[nbr[k], i]
-                vmin = min(vmin, vb)
-                vmax = max(vmax, vb)
-            for k in range(indptr[a], indptr[a + 1]):
-                b = nbr[k]
-                dv = 0.5 * (
-                    G_ext[a, i, 0] * (Xall[b, 0] - Xall[a, 0])
-                    + G_ext[a, i, 1] * (Xall[b, 1] - Xall[a, 1])
-                    + G_ext[a, i, 2] * (Xall[b, 2] - Xall[a, 2])
-                )
-                if dv > 1e-300:
-                    f = min(f, (vmax - v_ext[a, i]) / dv)
-                elif dv < -1e-300:
-                    f = min(f, (vmin - v_ext[a, i]) / dv)
+        for k in range(indptr[a], indptr[a + 1]):
+            b = nbr[k]
+            d0 = Xall[b, 0] - Xall[a, 0]
+            d1 = Xall[b, 1] - Xall[a, 1]
+            d2 = Xall[b, 2] - Xall[a, 2]
+            f = _bj_bound(f, 0.5 * (G_ext[a, 0, 0] * d0 + G_ext[a, 0, 1] * d1 + G_ext[a, 0, 2] * d2),
+                          hi0 - v0, lo0 - v0, eps)
+            f = _bj_bound(f, 0.5 * (G_ext[a, 1, 0] * d0 + G_ext[a, 1, 1] * d1 + G_ext[a, 1, 2] * d2),
+                          hi1 - v1, lo1 - v1, eps)
+            f = _bj_bound(f, 0.5 * (G_ext[a, 2, 0] * d0 + G_ext[a, 2, 1] * d1 + G_ext[a, 2, 2] * d2),
+                          hi2 - v2, lo2 - v2, eps)
         phi[a] = max(0.0, min(1.0, f))
 
 
