@@ -584,6 +584,7 @@ class RunController:
     # ---------------------------------------------------------------- commands
     def _do_rebuild(self, preset, P, preset_arg=None):
         from solver import session
+        from solver.session import frame_times
 
         prev_state, prev_msg = self._state, self._message
         self._state = "building"
@@ -623,7 +624,7 @@ class RunController:
         self._last_error = ""
         self._t_end = float(P["t_end"])
         self._tol = 1e-9 * max(abs(self._t_end), 1e-30)
-        self._record_times = np.linspace(0.0, self._t_end, int(P["frames"]))
+        self._record_times = frame_times(P)  # the output times of `solidsph run`
         self._next_record = 0
         self._hist_dt = self._t_end / max(self.history_points, 1)
         self._next_hist = 0.0
