@@ -1,8 +1,11 @@
 """The ``solidsph`` command line (also ``python -m solver``).
 
-Exit status: 0 success; 2 invalid input (nothing run, nothing written or overwritten);
+Exit status: 0 success; 2 invalid input (nothing run, nothing created, emptied or
+overwritten: every input, the output paths included, is checked before any writer is made);
 3 numerical failure (the run stopped with a diagnosis, the frames so far are kept in a file
-whose ``status`` is ``failed: ...``). See ``../shared/spec/interfaces.md``.
+whose ``status`` is ``failed: ...``); 130 / 143 interrupted by SIGINT / SIGTERM (the frames
+so far kept, ``status`` ``failed: interrupted by the user`` / ``failed: terminated``). See
+``../shared/spec/interfaces.md``.
 """
 
 from __future__ import annotations
@@ -15,6 +18,7 @@ from pathlib import Path
 from solver.session import InputError, build_simulation, load_preset, resolve
 
 EXIT_OK, EXIT_INPUT, EXIT_NUMERICAL = 0, 2, 3
+EXIT_SIGINT, EXIT_SIGTERM = 130, 143  # 128 + the signal number
 
 __all__ = ["InputError", "build_simulation", "load_preset", "main", "resolve", "run_cli"]
 
@@ -99,21 +103,33 @@ def cmd_check(args):
 
 
 def cmd_run(args):
+    """``solidsph run``: SIGINT and SIGTERM end the run as exceptions (130, 143), so the
+    result set is closed with the frames so far and a ``failed: ...`` status."""
+    from solver.session import Terminated, signals_as_exceptions
+
+    with signals_as_exceptions():
+        try:
+            return _run(args)
+        except KeyboardInterrupt:  # before the outputs were made: nothing to close
+            print("interrupted", file=sys.stderr)
+            return EXIT_SIGINT
+        except Terminated:
+            print("terminated", file=sys.stderr)
+            return EXIT_SIGTERM
+
+
+def _run(args):
     from solver import observers as O
-    from solver.session import NetCDFOutput, Session, VTKOutput, check_outputs, default_out
+    from solver.session import (NetCDFOutput, Session, Terminated, VTKOutput, _critical,
+                                check_outputs, default_out)
     from solver.simulation import NumericalFailure
 
     preset, P, overrides = resolve(args.preset, args.sets, args.params)
     out = Path(args.out) if args.out else default_out(preset.name)
-    check_outputs(out, args.vtk, preset.name, args.overwrite)
+    # every output checked before the scene is built and before anything is created
+    check_outputs(out, args.vtk, preset.name, args.overwrite, create_parent=not args.out)
     session = Session(preset, P, overrides, build_simulation(preset, P, overrides))
     sim, t_end = session.sim, P["t_end"]
-    outputs = []
-    if args.vtk:
-        outputs.append(VTKOutput(args.vtk, preset, overwrite=args.overwrite))
-    outputs.insert(0, NetCDFOutput(out, preset, P, sim, overwrite=args.overwrite,
-                                   complevel=args.complevel))
-
     bar = None
     if not args.quiet:
         from tqdm import tqdm
@@ -130,7 +146,21 @@ def cmd_run(args):
             el = time.perf_counter() - wall0
             bar.set_postfix_str(f"steps={s.step_count}, {s.step_count / max(el, 1e-9):.0f} steps/s")
 
+    outputs, new_out = [], not out.exists()
     try:
+        # only now, with every input checked, are files created (or replaced with
+        # --overwrite); a signal meanwhile waits until the writers are there to be closed
+        with _critical():
+            outputs.append(NetCDFOutput(out, preset, P, sim, overwrite=args.overwrite,
+                                        complevel=args.complevel))
+            if args.vtk:
+                try:
+                    outputs.append(VTKOutput(args.vtk, preset, overwrite=args.overwrite))
+                except InputError:  # a race after check_outputs: no new result set left
+                    outputs[0].fail("the ParaView output could not be made")
+                    if new_out:
+                        out.unlink(missing_ok=True)
+                    raise
         session.run(outputs, progress=on_progress)
     except NumericalFailure as e:
         if bar is not None:
@@ -138,8 +168,21 @@ def cmd_run(args):
         print(f"numerical failure: {e}; frames so far kept in {out} (status 'failed')", file=sys.stderr)
         return EXIT_NUMERICAL
     except KeyboardInterrupt:
-        print(f"interrupted; frames so far kept in {out}", file=sys.stderr)
-        return 130
+        for o in outputs:  # closed by the session already, unless it came in between
+            o.fail("interrupted by the user")
+        if bar is not None:
+            bar.close()
+        print(f"interrupted; frames so far kept in {out} (status 'failed: interrupted by the "
+              f"user')", file=sys.stderr)
+        return EXIT_SIGINT
+    except Terminated:
+        for o in outputs:  # closed by the session already, unless it came in between
+            o.fail("terminated")
+        if bar is not None:
+            bar.close()
+        print(f"terminated; frames so far kept in {out} (status 'failed: terminated')",
+              file=sys.stderr)
+        return EXIT_SIGTERM
     if bar is not None:
         bar.close()
     wall = time.perf_counter() - wall0

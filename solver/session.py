@@ -16,7 +16,9 @@ result set, the ParaView files and the workbench's export share.
 
 from __future__ import annotations
 
+import contextlib
 import datetime as _dt
+import math
 import os
 import time
 from dataclasses import dataclass, field
@@ -26,6 +28,78 @@ from typing import Any, Callable
 
 class InputError(Exception):
     """Bad user input: printed as ``error: ...`` with exit status 2."""
+
+
+class Terminated(BaseException):
+    """SIGTERM during a run (`signals_as_exceptions`): the outputs are closed as
+    ``failed: terminated`` and ``solidsph run`` exits with 143, as ``KeyboardInterrupt``
+    (SIGINT) closes them as ``failed: interrupted by the user`` and exits with 130."""
+
+
+class _Signals:
+    """SIGINT -> `KeyboardInterrupt`, SIGTERM -> `Terminated`, raised in the main thread,
+    but never inside a `critical` section (an output frame being written): a signal that
+    arrives there is raised when the section ends, so a file never holds half a frame.
+    Once one has been raised, later signals are ignored (the outputs are being closed)."""
+
+    def __init__(self):
+        self.depth, self.pending, self.raised = 0, None, False
+
+    def handler(self, signum, frame):
+        import signal
+
+        exc = KeyboardInterrupt if signum == signal.SIGINT else Terminated
+        if self.raised:
+            return
+        if self.depth:
+            self.pending = self.pending or exc
+            return
+        self.raised = True
+        raise exc()
+
+    @contextlib.contextmanager
+    def critical(self):
+        self.depth += 1
+        try:
+            yield
+        finally:
+            self.depth -= 1
+        if not self.depth and self.pending is not None and not self.raised:
+            exc, self.pending, self.raised = self.pending, None, True
+            raise exc()
+
+
+_SIGNALS: _Signals | None = None
+
+
+@contextlib.contextmanager
+def signals_as_exceptions():
+    """Within the block, SIGINT raises `KeyboardInterrupt` and SIGTERM `Terminated` in the
+    main thread (deferred past output writing, see `_Signals`); the previous handlers are
+    restored afterwards. Outside the main thread it does nothing."""
+    import signal
+    import threading
+
+    global _SIGNALS
+    if threading.current_thread() is not threading.main_thread() or _SIGNALS is not None:
+        yield
+        return
+    sig = _Signals()
+    # a signal the process was started ignoring (a background job's SIGINT) stays ignored
+    old = {n: signal.signal(n, sig.handler) for n in (signal.SIGINT, signal.SIGTERM)
+           if signal.getsignal(n) is not signal.SIG_IGN}
+    _SIGNALS = sig
+    try:
+        yield
+    finally:
+        _SIGNALS = None
+        for n, h in old.items():
+            signal.signal(n, h)
+
+
+def _critical():
+    """The active `_Signals.critical` section, or a no-op."""
+    return _SIGNALS.critical() if _SIGNALS is not None else contextlib.nullcontext()
 
 
 
@@ -144,8 +218,30 @@ def default_out(name):
     return Path("results") / f"{name}-{stamp}.nc"
 
 
-def check_outputs(out, vtk_dir, prefix, overwrite):
-    """Refuse bad output paths before anything is built or written (exit status 2)."""
+def _nearest_existing(path):
+    """The nearest existing ancestor of ``path`` (itself if it exists)."""
+    p = Path(os.path.abspath(path))
+    while not p.exists() and p != p.parent:
+        p = p.parent
+    return p
+
+
+def _writable_dir(d):
+    """Whether new entries can be made in the existing directory ``d``."""
+    return d.is_dir() and os.access(d, os.W_OK | os.X_OK)
+
+
+def check_outputs(out, vtk_dir, prefix, overwrite, create_parent=False):
+    """Refuse bad output paths before anything is built, created, emptied or written
+    (`InputError`, exit status 2). Every output is checked here and nothing is touched:
+    the writers (`NetCDFOutput`, `VTKOutput`) are made only after this has passed.
+
+    ``out``: the result set (a ``.nc`` path, not a directory, in an existing writable
+    directory, or with ``create_parent`` (the default ``results/``) one that can be made;
+    an existing file only with ``overwrite``). ``vtk_dir``: the ParaView directory (an
+    existing writable directory, or a new one whose nearest existing ancestor is a writable
+    directory; an existing ``prefix`` series only with ``overwrite``)."""
+    out = Path(out)
     if out.suffix != ".nc":
         raise InputError(f"parameter '--out': value {str(out)!r} does not end in .nc; "
                          f"allowed: a path ending in .nc")
@@ -155,6 +251,26 @@ def check_outputs(out, vtk_dir, prefix, overwrite):
     if out.exists() and not overwrite:
         raise InputError(f"parameter '--out': value {str(out)!r} exists; "
                          f"allowed: a new path, or add --overwrite")
+    parent = Path(os.path.abspath(out)).parent
+    if parent.exists() or not create_parent:
+        if not parent.exists():
+            problem = f"is in a directory that does not exist ({str(parent)!r})"
+        elif not parent.is_dir():
+            problem = f"is under {str(parent)!r}, which is not a directory"
+        elif not _writable_dir(parent):
+            problem = f"is in a directory that cannot be written ({str(parent)!r})"
+        elif out.exists() and not os.access(out, os.W_OK):
+            problem = "exists and cannot be written"
+        else:
+            problem = None
+    else:
+        base = _nearest_existing(parent)
+        problem = (None if _writable_dir(base) else
+                   f"needs the directory {str(parent)!r}, which cannot be created under "
+                   f"{str(base)!r}")
+    if problem:
+        raise InputError(f"parameter '--out': value {str(out)!r} {problem}; "
+                         f"allowed: a .nc path in an existing, writable directory")
     if vtk_dir is None:
         return
     d = Path(vtk_dir)
@@ -165,8 +281,16 @@ def check_outputs(out, vtk_dir, prefix, overwrite):
                                          or any(d.glob(f"{prefix}_*.vtp"))):
         raise InputError(f"parameter '--vtk': value {vtk_dir!r} already holds a '{prefix}' series; "
                          f"allowed: another directory, or add --overwrite")
-
-
+    base = _nearest_existing(d)
+    if not _writable_dir(base):
+        what = ("cannot be written" if base == Path(os.path.abspath(d)) else
+                f"cannot be created under {str(base)!r}"
+                + ("" if base.is_dir() else ", which is not a directory"))
+        raise InputError(f"parameter '--vtk': value {vtk_dir!r} {what}; allowed: a writable "
+                         f"directory (new or existing)")
+    if Path(os.path.abspath(d)) == Path(os.path.abspath(out)):
+        raise InputError(f"parameter '--vtk': value {vtk_dir!r} is the --out path; "
+                         f"allowed: a directory other than the result set")
 
 
 # ----------------------------------------------------------------------------- frames
@@ -288,9 +412,10 @@ class Session:
 
         def on_frame(s):
             t0 = time.perf_counter()
-            fr = record_frame(s, probes)
-            for o in outputs:
-                o.frame(fr)
+            fr = record_frame(s, probes)  # checked finite before anything is written
+            with _critical():  # a signal waits until the frame is in every output
+                for o in outputs:
+                    o.frame(fr)
             self.output_wall += time.perf_counter() - t0
 
         cbs = [Callback(on_frame, times=frame_times(self.P))]
@@ -303,6 +428,10 @@ class Session:
         except KeyboardInterrupt:
             for o in outputs:
                 o.fail("interrupted by the user")
+            raise
+        except Terminated:
+            for o in outputs:
+                o.fail("terminated")
             raise
         except BaseException as e:
             why = str(e) if isinstance(e, NumericalFailure) else f"{type(e).__name__}: {e}"
