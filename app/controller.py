@@ -422,8 +422,9 @@ class RunController:
 
         The frames of the output schedule recorded so far are written, and (with
         ``include_current``) the current state as a last frame when it is later than the
-        last scheduled one. The file's ``status`` is ``complete`` (``failed: ...`` after a
-        numerical failure); ``workbench_run`` says where the run stood and
+        last scheduled one. The file's ``status`` is ``complete`` when the run reached
+        ``t_end``, ``partial`` for a paused or unfinished run and ``failed: ...`` after a
+        numerical failure; ``workbench_run`` says where the run stood and
         ``workbench_edits`` lists the live edits with their times. Runs in the caller's
         thread; only the snapshot of the current state is taken by the worker, between
         two steps.
@@ -443,7 +444,10 @@ class RunController:
             k += 1
         base = base + ("" if k == 1 else f"-{k}")
         result: dict[str, Any] = {"frames": len(frames)}
-        status = "complete" if info["state"] != "failed" else f"failed: {info['message']}"
+        # `complete` only for a run that reached t_end; a paused or unfinished one is
+        # `partial` (../shared/spec/interfaces.md), a failed one `failed: ...`
+        status = {"finished": "complete", "failed": f"failed: {info['message']}"}.get(
+            info["state"], "partial")
         if netcdf:
             import solver
             from solver.export.netcdf import ResultWriter
@@ -752,6 +756,7 @@ class RunController:
 
     def _do_snapshot(self, current=True):
         from solver.session import record_frame
+        from solver.simulation import NumericalFailure
 
         sim = self._sim
         if sim is None:
@@ -760,7 +765,10 @@ class RunController:
             frames = list(self._recorded)
         if current and self._state != "failed" and sim is not None and frames \
                 and sim.t > frames[-1]["time"] + self._tol:
-            frames.append(record_frame(sim))
+            try:
+                frames.append(record_frame(sim))
+            except NumericalFailure:  # a non-finite current state: the recorded frames only
+                pass
         s = self._status
         note = (f"state {self._state} at t = {sim.t:.6g} s (t_end {self._t_end:.6g} s), "
                 f"step {sim.step_count}; {len(frames)} frames")

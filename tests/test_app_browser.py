@@ -190,7 +190,7 @@ def test_workbench_in_chromium(workbench, tmp_path, capsys):
 
     for f in (path, got):
         with xr.open_dataset(f) as ds:
-            assert ds.attrs["status"] == "complete"
+            assert ds.attrs["status"] == "partial"  # exported while paused, before t_end
             assert ds.sizes["particle"] == PARTICLES and ds.sizes["time"] >= 2
             assert float(ds.time[-1]) > 0 and int(ds.step[-1]) == n
     assert not external, f"the page requested outside resources: {external[:5]}"

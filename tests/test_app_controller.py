@@ -274,7 +274,7 @@ def test_export_netcdf_and_paraview(bend, tmp_path):
     out = bend.export()
     assert out["frames"] >= 2
     with xr.open_dataset(out["netcdf"]) as ds:
-        assert ds.attrs["status"] == "complete"
+        assert ds.attrs["status"] == "partial"  # paused before t_end: not 'complete'
         assert check_schema(ds, required_fields=("x", "v", "sigma", "von_mises")) == []
         assert ds.sizes["time"] == out["frames"] and ds.sizes["particle"] == 384
         assert "probe_tip_displacement_x" in ds

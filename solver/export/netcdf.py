@@ -3,8 +3,8 @@
 The file is written in place as the run goes: static arrays when the writer opens, one
 frame per :meth:`ResultWriter.append`, with ``sync()`` after each frame, so that a run
 that dies leaves a readable file holding the frames so far. The global attribute
-``status`` is ``"running"`` while the writer is open, then ``"complete"`` or
-``"failed: <diagnosis>"``.
+``status`` is ``"running"`` while the writer is open, then ``"complete"``, ``"partial"``
+(a workbench export of an unfinished run) or ``"failed: <diagnosis>"``.
 
 Layout
 ------
@@ -412,7 +412,8 @@ class ResultWriter:
         Parameters
         ----------
         status : str
-            ``"complete"`` or ``"failed: <diagnosis>"``.
+            ``"complete"``, ``"partial"`` (a workbench export of an unfinished run) or
+            ``"failed: <diagnosis>"``.
         """
         if self._closed:
             return
@@ -505,9 +506,10 @@ def check_schema(ds, *, required_fields: Iterable[str] = ()) -> list[str]:
         except ValueError as exc:
             problems.append(f"global attribute 'parameters' is not valid JSON: {exc}")
     status = ds.attrs.get("status")
-    if status is not None and not (status in ("complete", "running")
-                                   or str(status).startswith("failed: ")):
-        problems.append(f"status {status!r} is not 'complete', 'running' or 'failed: ...'")
+    if status is not None and not (status in ("complete", "partial", "running")
+                                   or str(status).startswith(("complete: ", "failed: "))):
+        problems.append(f"status {status!r} is not 'complete', 'complete: ...', 'partial', "
+                        f"'running' or 'failed: ...'")
     if "created" in ds.attrs:
         try:
             _dt.datetime.fromisoformat(str(ds.attrs["created"]))
