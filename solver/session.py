@@ -199,9 +199,12 @@ def build_simulation(preset, P, overrides=None):
 
     try:
         scene = preset.build(P)
-        return Simulation(scene)
+        sim = Simulation(scene)
+        cp, dt = float(sim.cp), float(sim.stable_dt())
     except (ParameterError, SceneError, MaterialError) as e:
         raise InputError(str(e)) from None
+    except ArithmeticError as e:  # overflow, division by zero on extreme material values
+        raise _material_range_error(P, overrides, f"{type(e).__name__}: {e}") from None
     except ValueError as e:
         # A preset that cannot build its scene for these (individually valid) values,
         # e.g. a resolution that does not divide its geometry.
@@ -209,7 +212,36 @@ def build_simulation(preset, P, overrides=None):
         raise InputError(f"parameter 'PRESET': value {preset.name!r} cannot build its scene with "
                          f"{given} ({e}); allowed: values for which the preset's geometry is "
                          f"consistent (see 'solidsph show {preset.name}')") from None
+    if not (math.isfinite(cp) and cp > 0 and math.isfinite(dt) and dt > 0):
+        raise _material_range_error(
+            P, overrides, f"wave speed c_p = {cp:.4g} m s-1, CFL time step {dt:.4g} s")
+    return sim
 
+
+_MATERIAL_SCALES = ("youngs_modulus", "density", "bulk_modulus", "shear_modulus")
+
+
+def _material_range_error(P, overrides, what):
+    """An `InputError` for material values whose wave speed or time step is not finite and
+    positive: it names the most extreme material value given (or the first one of ``P``)."""
+    names = [k for k in P.keys() if k.rsplit(".", 1)[-1] in _MATERIAL_SCALES]
+    given = [k for k in names if k in (overrides or {})] or names
+
+    def extremity(k):
+        v = abs(float(P[k]))
+        return abs(math.log10(v)) if 0 < v < math.inf else math.inf
+
+    if not given:
+        return InputError(f"parameter 'material': the material gives {what}; allowed: "
+                          f"material values with a finite, positive wave speed and time step")
+    name = max(given, key=extremity)
+    others = ", ".join(f"{k} = {_fmt(P[k])}" for k in names if k != name)
+    return InputError(
+        f"parameter '{name}': value {_fmt(P[name])} gives a {what}, not finite and positive"
+        + (f" (with {others})" if others else "")
+        + "; allowed: material values whose wave speed (about sqrt(youngs_modulus / density)) "
+          "and CFL time step are finite and positive (values far inside the floating-point "
+          "range, which ends near 1.8e308)")
 
 
 def default_out(name):
@@ -301,24 +333,56 @@ def frame_times(P):
     return np.linspace(0.0, P["t_end"], P["frames"])
 
 
-def record_frame(sim, probes=None, safe_probes=False) -> dict:
+def record_frame(sim, probes=None, safe_probes=False, check=True) -> dict:
     """One output frame: `solver.observers.frame` plus ``probe_<name>`` for each probe
     (``probes``: name -> function of the simulation; default the scene's). With
-    ``safe_probes`` a probe that raises gives NaN instead of stopping the run."""
-    import math
+    ``safe_probes`` a probe that raises gives NaN instead of stopping the run. With
+    ``check`` every value is checked finite (`check_frame`: a `NumericalFailure` naming the
+    field otherwise), so no result set holds ``inf`` or NaN under a ``complete`` status."""
+    import numpy as np
 
     from solver import observers as O
 
-    fr = O.frame(sim)
+    with np.errstate(over="ignore", invalid="ignore"):  # reported by `check_frame` instead
+        fr = O.frame(sim)
+    unsafe = set()
     for name, fn in (sim.scene.probes if probes is None else probes).items():
         if safe_probes:
             try:
                 fr[f"probe_{name}"] = float(fn(sim))
             except Exception:  # noqa: BLE001 - a live probe must not stop the run
                 fr[f"probe_{name}"] = math.nan
+                unsafe.add(f"probe_{name}")
         else:
             fr[f"probe_{name}"] = float(fn(sim))
+    if check:
+        check_frame(fr, sim, skip=unsafe)
     return fr
+
+
+def check_frame(fr, sim, skip=()):
+    """Raise `NumericalFailure` if a value of the frame ``fr`` (fields, energies, momenta,
+    stresses, probes) is not finite; the message names the field, the particle for a
+    per-particle field, the time and the step."""
+    import numpy as np
+
+    from solver.errors import NumericalFailure
+
+    for name, value in fr.items():
+        if name in skip:
+            continue
+        a = np.asarray(value)
+        if a.dtype.kind not in "fc" or np.isfinite(a).all():
+            continue
+        where, particle = "", None
+        if a.ndim >= 1 and a.shape[0] == sim.n:
+            particle = int(np.argmax(~np.isfinite(a.reshape(sim.n, -1)).all(axis=1)))
+            where = f" at particle {particle} (X = {np.asarray(sim.X[particle]).tolist()})"
+        what = f"probe '{name[6:]}'" if name.startswith("probe_") else name
+        bad = a[~np.isfinite(a)].flat[0]
+        raise NumericalFailure(
+            f"non-finite {what} ({bad}) in the output frame{where} at t = {sim.t:.6g} s, "
+            f"step {sim.step_count}", name, particle, sim.t, sim.step_count)
 
 
 # ----------------------------------------------------------------------------- outputs
@@ -404,7 +468,10 @@ class Session:
         ``progress(sim)`` is called every ``progress_interval`` s of wall time and
         ``live(sim)`` every ``live_interval`` s (live views). On a `NumericalFailure` or an
         interrupt the outputs are closed as failed (the frames so far kept) and the
-        exception propagates; on success they are closed as ``complete``.
+        exception propagates; on success they are closed as ``complete``. Every frame is
+        checked finite before it is written (`check_frame`): a non-finite energy, momentum,
+        stress or probe is a `NumericalFailure` naming the field. Under
+        `signals_as_exceptions` a SIGTERM closes them as ``failed: terminated``.
         """
         from solver.simulation import Callback, NumericalFailure
 
