@@ -337,8 +337,8 @@ def record_frame(sim, probes=None, safe_probes=False, check=True) -> dict:
     """One output frame: `solver.observers.frame` plus ``probe_<name>`` for each probe
     (``probes``: name -> function of the simulation; default the scene's). With
     ``safe_probes`` a probe that raises gives NaN instead of stopping the run. With
-    ``check`` every value is checked finite (`check_frame`: a `NumericalFailure` naming the
-    field otherwise), so no result set holds ``inf`` or NaN under a ``complete`` status."""
+    ``check`` every value is checked (`check_frame`: a `NumericalFailure` naming the field
+    otherwise), so no result set holds ``inf`` (or a NaN field) under a ``complete`` status."""
     import numpy as np
 
     from solver import observers as O
@@ -361,9 +361,10 @@ def record_frame(sim, probes=None, safe_probes=False, check=True) -> dict:
 
 
 def check_frame(fr, sim, skip=()):
-    """Raise `NumericalFailure` if a value of the frame ``fr`` (fields, energies, momenta,
-    stresses, probes) is not finite; the message names the field, the particle for a
-    per-particle field, the time and the step."""
+    """Raise `NumericalFailure` if a value of the frame ``fr`` is not finite: any NaN or
+    ``±inf`` in the fields, energies, momenta and stresses, an ``±inf`` in a probe (a probe
+    may be NaN: the presets' "not defined yet", e.g. a crack measure before any crack).
+    The message names the field, the particle for a per-particle field, the time, the step."""
     import numpy as np
 
     from solver.errors import NumericalFailure
@@ -372,14 +373,18 @@ def check_frame(fr, sim, skip=()):
         if name in skip:
             continue
         a = np.asarray(value)
-        if a.dtype.kind not in "fc" or np.isfinite(a).all():
+        if a.dtype.kind not in "fc":
+            continue
+        probe = name.startswith("probe_")
+        bad = np.isinf(a) if probe else ~np.isfinite(a)
+        if not bad.any():
             continue
         where, particle = "", None
         if a.ndim >= 1 and a.shape[0] == sim.n:
-            particle = int(np.argmax(~np.isfinite(a.reshape(sim.n, -1)).all(axis=1)))
+            particle = int(np.argmax(bad.reshape(sim.n, -1).any(axis=1)))
             where = f" at particle {particle} (X = {np.asarray(sim.X[particle]).tolist()})"
-        what = f"probe '{name[6:]}'" if name.startswith("probe_") else name
-        bad = a[~np.isfinite(a)].flat[0]
+        what = f"probe '{name[6:]}'" if probe else name
+        bad = a[bad].flat[0]
         raise NumericalFailure(
             f"non-finite {what} ({bad}) in the output frame{where} at t = {sim.t:.6g} s, "
             f"step {sim.step_count}", name, particle, sim.t, sim.step_count)

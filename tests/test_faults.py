@@ -134,7 +134,7 @@ def test_signal_mid_run_keeps_the_frames(sig, status, code, tmp_path):
             time.sleep(0.05)
         assert out.exists(), p.communicate(timeout=10)
         size0 = out.stat().st_size  # frames are synced to disk one by one: the file grows
-        while out.stat().st_size < size0 + 50_000 and p.poll() is None \
+        while out.stat().st_size < size0 + 400_000 and p.poll() is None \
                 and time.monotonic() < deadline:
             time.sleep(0.05)
         assert p.poll() is None, p.communicate(timeout=10)
@@ -227,3 +227,24 @@ def test_workbench_export_status_follows_the_run(tmp_path):
             assert np.isfinite(ds.probe_blows_up.values).all()
     finally:
         c.close()
+
+
+def test_check_frame_allows_a_nan_probe_but_no_inf_or_nan_field():
+    """A probe may be NaN ("not defined yet", e.g. a crack measure before any crack), never
+    inf; a field or energy may be neither."""
+    from types import SimpleNamespace
+
+    from solver.session import check_frame
+    from solver.simulation import NumericalFailure
+
+    sim = SimpleNamespace(n=2, X=np.zeros((2, 3)), t=0.5, step_count=7)
+    ok = {"time": 0.5, "kinetic_energy": 1.0, "probe_crack_angle": np.nan,
+          "von_mises": np.ones(2), "crack": np.zeros(2, np.int8)}
+    check_frame(ok, sim)
+    for key, value, words in [("probe_crack_angle", np.inf, "probe 'crack_angle' (inf)"),
+                              ("kinetic_energy", np.nan, "kinetic_energy (nan)"),
+                              ("von_mises", np.array([1.0, np.inf]), "at particle 1")]:
+        with pytest.raises(NumericalFailure) as e:
+            check_frame({**ok, key: value}, sim)
+        assert words in str(e.value) and "t = 0.5 s, step 7" in str(e.value)
+        assert e.value.field == key
