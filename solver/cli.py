@@ -107,21 +107,29 @@ def cmd_run(args):
     result set is closed with the frames so far and a ``failed: ...`` status."""
     from solver.session import Terminated, signals_as_exceptions
 
-    with signals_as_exceptions():
+    with signals_as_exceptions():  # raised at safe points (between steps, after the build)
         try:
             return _run(args)
         except KeyboardInterrupt:  # before the outputs were made: nothing to close
-            print("interrupted", file=sys.stderr)
+            print("interrupted before the run started; nothing written", file=sys.stderr)
             return EXIT_SIGINT
         except Terminated:
-            print("terminated", file=sys.stderr)
+            print("terminated before the run started; nothing written", file=sys.stderr)
             return EXIT_SIGTERM
 
 
 def _run(args):
     from solver import observers as O
-    from solver.session import (NetCDFOutput, Session, Terminated, VTKOutput, _critical,
-                                check_outputs, default_out)
+    from solver.session import (
+        NetCDFOutput,
+        Session,
+        Terminated,
+        VTKOutput,
+        _critical,
+        check_outputs,
+        check_signals,
+        default_out,
+    )
     from solver.simulation import NumericalFailure
 
     preset, P, overrides = resolve(args.preset, args.sets, args.params)
@@ -129,6 +137,7 @@ def _run(args):
     # every output checked before the scene is built and before anything is created
     check_outputs(out, args.vtk, preset.name, args.overwrite, create_parent=not args.out)
     session = Session(preset, P, overrides, build_simulation(preset, P, overrides))
+    check_signals()  # a signal during the build: stop before anything is created
     sim, t_end = session.sim, P["t_end"]
     bar = None
     if not args.quiet:
@@ -168,16 +177,18 @@ def _run(args):
         print(f"numerical failure: {e}; frames so far kept in {out} (status 'failed')", file=sys.stderr)
         return EXIT_NUMERICAL
     except KeyboardInterrupt:
-        for o in outputs:  # closed by the session already, unless it came in between
-            o.fail("interrupted by the user")
+        with _critical():  # closed by the session already, unless it came in between
+            for o in outputs:
+                o.fail("interrupted by the user")
         if bar is not None:
             bar.close()
         print(f"interrupted; frames so far kept in {out} (status 'failed: interrupted by the "
               f"user')", file=sys.stderr)
         return EXIT_SIGINT
     except Terminated:
-        for o in outputs:  # closed by the session already, unless it came in between
-            o.fail("terminated")
+        with _critical():  # closed by the session already, unless it came in between
+            for o in outputs:
+                o.fail("terminated")
         if bar is not None:
             bar.close()
         print(f"terminated; frames so far kept in {out} (status 'failed: terminated')",

@@ -37,25 +37,32 @@ class Terminated(BaseException):
 
 
 class _Signals:
-    """SIGINT -> `KeyboardInterrupt`, SIGTERM -> `Terminated`, raised in the main thread,
-    but never inside a `critical` section (an output frame being written): a signal that
-    arrives there is raised when the section ends, so a file never holds half a frame.
-    Once one has been raised, later signals are ignored (the outputs are being closed)."""
+    """SIGINT -> `KeyboardInterrupt`, SIGTERM -> `Terminated`, raised in the main thread at
+    a safe point: the handler only records the first signal, and `check_signals` raises it
+    between two steps (a callback of `Session.run`), after the build and after the writers
+    are made. Raised from inside library code (numba compiling, an llvmlite ctypes callback
+    that swallows exceptions) it could be lost or leave a half-written frame. A second
+    signal raises at once (a long compile can still be stopped), except inside a
+    `critical` section (an output frame being written, the outputs being closed): it is
+    raised when the section ends."""
 
     def __init__(self):
-        self.depth, self.pending, self.raised = 0, None, False
+        self.depth, self.pending = 0, None
 
     def handler(self, signum, frame):
         import signal
 
         exc = KeyboardInterrupt if signum == signal.SIGINT else Terminated
-        if self.raised:
+        if self.pending is None:
+            self.pending = exc  # stop at the next safe point
             return
-        if self.depth:
-            self.pending = self.pending or exc
-            return
-        self.raised = True
-        raise exc()
+        if not self.depth:
+            raise exc()
+
+    def check(self):
+        if self.pending is not None and not self.depth:
+            exc, self.pending = self.pending, None  # delivered: the next one waits again
+            raise exc()
 
     @contextlib.contextmanager
     def critical(self):
@@ -64,9 +71,7 @@ class _Signals:
             yield
         finally:
             self.depth -= 1
-        if not self.depth and self.pending is not None and not self.raised:
-            exc, self.pending, self.raised = self.pending, None, True
-            raise exc()
+        self.check()
 
 
 _SIGNALS: _Signals | None = None
@@ -75,8 +80,8 @@ _SIGNALS: _Signals | None = None
 @contextlib.contextmanager
 def signals_as_exceptions():
     """Within the block, SIGINT raises `KeyboardInterrupt` and SIGTERM `Terminated` in the
-    main thread (deferred past output writing, see `_Signals`); the previous handlers are
-    restored afterwards. Outside the main thread it does nothing."""
+    main thread at the next safe point (`check_signals`, see `_Signals`); the previous
+    handlers are restored afterwards. Outside the main thread it does nothing."""
     import signal
     import threading
 
@@ -100,6 +105,12 @@ def signals_as_exceptions():
 def _critical():
     """The active `_Signals.critical` section, or a no-op."""
     return _SIGNALS.critical() if _SIGNALS is not None else contextlib.nullcontext()
+
+
+def check_signals(*_):
+    """Raise the signal received under `signals_as_exceptions`, if any (a safe point)."""
+    if _SIGNALS is not None:
+        _SIGNALS.check()
 
 
 
@@ -490,26 +501,26 @@ class Session:
                     o.frame(fr)
             self.output_wall += time.perf_counter() - t0
 
-        cbs = [Callback(on_frame, times=frame_times(self.P))]
+        cbs = [Callback(on_frame, times=frame_times(self.P)),
+               Callback(check_signals, every_steps=1)]  # a signal ends the run between steps
         if progress is not None:
             cbs.append(Callback(progress, wall_interval=progress_interval))
         if live is not None:
             cbs.append(Callback(live, wall_interval=live_interval))
         try:
             sim.run(self.P["t_end"], cbs)
-        except KeyboardInterrupt:
-            for o in outputs:
-                o.fail("interrupted by the user")
-            raise
-        except Terminated:
-            for o in outputs:
-                o.fail("terminated")
-            raise
         except BaseException as e:
-            why = str(e) if isinstance(e, NumericalFailure) else f"{type(e).__name__}: {e}"
-            for o in outputs:
-                o.fail(why)
+            if isinstance(e, KeyboardInterrupt):
+                why = "interrupted by the user"
+            elif isinstance(e, Terminated):
+                why = "terminated"
+            else:
+                why = str(e) if isinstance(e, NumericalFailure) else f"{type(e).__name__}: {e}"
+            with _critical():  # a second signal waits until the outputs are closed
+                for o in outputs:
+                    o.fail(why)
             raise
-        for o in outputs:
-            o.close("complete")
+        with _critical():
+            for o in outputs:
+                o.close("complete")
         return sim.t
