@@ -16,7 +16,9 @@ result set, the ParaView files and the workbench's export share.
 
 from __future__ import annotations
 
+import contextlib
 import datetime as _dt
+import math
 import os
 import time
 from dataclasses import dataclass, field
@@ -26,6 +28,89 @@ from typing import Any, Callable
 
 class InputError(Exception):
     """Bad user input: printed as ``error: ...`` with exit status 2."""
+
+
+class Terminated(BaseException):
+    """SIGTERM during a run (`signals_as_exceptions`): the outputs are closed as
+    ``failed: terminated`` and ``solidsph run`` exits with 143, as ``KeyboardInterrupt``
+    (SIGINT) closes them as ``failed: interrupted by the user`` and exits with 130."""
+
+
+class _Signals:
+    """SIGINT -> `KeyboardInterrupt`, SIGTERM -> `Terminated`, raised in the main thread at
+    a safe point: the handler only records the first signal, and `check_signals` raises it
+    between two steps (a callback of `Session.run`), after the build and after the writers
+    are made. Raised from inside library code (numba compiling, an llvmlite ctypes callback
+    that swallows exceptions) it could be lost or leave a half-written frame. A second
+    signal raises at once (a long compile can still be stopped), except inside a
+    `critical` section (an output frame being written, the outputs being closed): it is
+    raised when the section ends."""
+
+    def __init__(self):
+        self.depth, self.pending = 0, None
+
+    def handler(self, signum, frame):
+        import signal
+
+        exc = KeyboardInterrupt if signum == signal.SIGINT else Terminated
+        if self.pending is None:
+            self.pending = exc  # stop at the next safe point
+            return
+        if not self.depth:
+            raise exc()
+
+    def check(self):
+        if self.pending is not None and not self.depth:
+            exc, self.pending = self.pending, None  # delivered: the next one waits again
+            raise exc()
+
+    @contextlib.contextmanager
+    def critical(self):
+        self.depth += 1
+        try:
+            yield
+        finally:
+            self.depth -= 1
+        self.check()
+
+
+_SIGNALS: _Signals | None = None
+
+
+@contextlib.contextmanager
+def signals_as_exceptions():
+    """Within the block, SIGINT raises `KeyboardInterrupt` and SIGTERM `Terminated` in the
+    main thread at the next safe point (`check_signals`, see `_Signals`); the previous
+    handlers are restored afterwards. Outside the main thread it does nothing."""
+    import signal
+    import threading
+
+    global _SIGNALS
+    if threading.current_thread() is not threading.main_thread() or _SIGNALS is not None:
+        yield
+        return
+    sig = _Signals()
+    # a signal the process was started ignoring (a background job's SIGINT) stays ignored
+    old = {n: signal.signal(n, sig.handler) for n in (signal.SIGINT, signal.SIGTERM)
+           if signal.getsignal(n) is not signal.SIG_IGN}
+    _SIGNALS = sig
+    try:
+        yield
+    finally:
+        _SIGNALS = None
+        for n, h in old.items():
+            signal.signal(n, h)
+
+
+def _critical():
+    """The active `_Signals.critical` section, or a no-op."""
+    return _SIGNALS.critical() if _SIGNALS is not None else contextlib.nullcontext()
+
+
+def check_signals(*_):
+    """Raise the signal received under `signals_as_exceptions`, if any (a safe point)."""
+    if _SIGNALS is not None:
+        _SIGNALS.check()
 
 
 
@@ -125,9 +210,12 @@ def build_simulation(preset, P, overrides=None):
 
     try:
         scene = preset.build(P)
-        return Simulation(scene)
+        sim = Simulation(scene)
+        cp, dt = float(sim.cp), float(sim.stable_dt())
     except (ParameterError, SceneError, MaterialError) as e:
         raise InputError(str(e)) from None
+    except ArithmeticError as e:  # overflow, division by zero on extreme material values
+        raise _material_range_error(P, overrides, f"{type(e).__name__}: {e}") from None
     except ValueError as e:
         # A preset that cannot build its scene for these (individually valid) values,
         # e.g. a resolution that does not divide its geometry.
@@ -135,7 +223,36 @@ def build_simulation(preset, P, overrides=None):
         raise InputError(f"parameter 'PRESET': value {preset.name!r} cannot build its scene with "
                          f"{given} ({e}); allowed: values for which the preset's geometry is "
                          f"consistent (see 'solidsph show {preset.name}')") from None
+    if not (math.isfinite(cp) and cp > 0 and math.isfinite(dt) and dt > 0):
+        raise _material_range_error(
+            P, overrides, f"wave speed c_p = {cp:.4g} m s-1, CFL time step {dt:.4g} s")
+    return sim
 
+
+_MATERIAL_SCALES = ("youngs_modulus", "density", "bulk_modulus", "shear_modulus")
+
+
+def _material_range_error(P, overrides, what):
+    """An `InputError` for material values whose wave speed or time step is not finite and
+    positive: it names the most extreme material value given (or the first one of ``P``)."""
+    names = [k for k in P.keys() if k.rsplit(".", 1)[-1] in _MATERIAL_SCALES]
+    given = [k for k in names if k in (overrides or {})] or names
+
+    def extremity(k):
+        v = abs(float(P[k]))
+        return abs(math.log10(v)) if 0 < v < math.inf else math.inf
+
+    if not given:
+        return InputError(f"parameter 'material': the material gives {what}; allowed: "
+                          f"material values with a finite, positive wave speed and time step")
+    name = max(given, key=extremity)
+    others = ", ".join(f"{k} = {_fmt(P[k])}" for k in names if k != name)
+    return InputError(
+        f"parameter '{name}': value {_fmt(P[name])} gives a {what}, not finite and positive"
+        + (f" (with {others})" if others else "")
+        + "; allowed: material values whose wave speed (about sqrt(youngs_modulus / density)) "
+          "and CFL time step are finite and positive (values far inside the floating-point "
+          "range, which ends near 1.8e308)")
 
 
 def default_out(name):
@@ -144,8 +261,30 @@ def default_out(name):
     return Path("results") / f"{name}-{stamp}.nc"
 
 
-def check_outputs(out, vtk_dir, prefix, overwrite):
-    """Refuse bad output paths before anything is built or written (exit status 2)."""
+def _nearest_existing(path):
+    """The nearest existing ancestor of ``path`` (itself if it exists)."""
+    p = Path(os.path.abspath(path))
+    while not p.exists() and p != p.parent:
+        p = p.parent
+    return p
+
+
+def _writable_dir(d):
+    """Whether new entries can be made in the existing directory ``d``."""
+    return d.is_dir() and os.access(d, os.W_OK | os.X_OK)
+
+
+def check_outputs(out, vtk_dir, prefix, overwrite, create_parent=False):
+    """Refuse bad output paths before anything is built, created, emptied or written
+    (`InputError`, exit status 2). Every output is checked here and nothing is touched:
+    the writers (`NetCDFOutput`, `VTKOutput`) are made only after this has passed.
+
+    ``out``: the result set (a ``.nc`` path, not a directory, in an existing writable
+    directory, or with ``create_parent`` (the default ``results/``) one that can be made;
+    an existing file only with ``overwrite``). ``vtk_dir``: the ParaView directory (an
+    existing writable directory, or a new one whose nearest existing ancestor is a writable
+    directory; an existing ``prefix`` series only with ``overwrite``)."""
+    out = Path(out)
     if out.suffix != ".nc":
         raise InputError(f"parameter '--out': value {str(out)!r} does not end in .nc; "
                          f"allowed: a path ending in .nc")
@@ -155,6 +294,26 @@ def check_outputs(out, vtk_dir, prefix, overwrite):
     if out.exists() and not overwrite:
         raise InputError(f"parameter '--out': value {str(out)!r} exists; "
                          f"allowed: a new path, or add --overwrite")
+    parent = Path(os.path.abspath(out)).parent
+    if parent.exists() or not create_parent:
+        if not parent.exists():
+            problem = f"is in a directory that does not exist ({str(parent)!r})"
+        elif not parent.is_dir():
+            problem = f"is under {str(parent)!r}, which is not a directory"
+        elif not _writable_dir(parent):
+            problem = f"is in a directory that cannot be written ({str(parent)!r})"
+        elif out.exists() and not os.access(out, os.W_OK):
+            problem = "exists and cannot be written"
+        else:
+            problem = None
+    else:
+        base = _nearest_existing(parent)
+        problem = (None if _writable_dir(base) else
+                   f"needs the directory {str(parent)!r}, which cannot be created under "
+                   f"{str(base)!r}")
+    if problem:
+        raise InputError(f"parameter '--out': value {str(out)!r} {problem}; "
+                         f"allowed: a .nc path in an existing, writable directory")
     if vtk_dir is None:
         return
     d = Path(vtk_dir)
@@ -165,8 +324,16 @@ def check_outputs(out, vtk_dir, prefix, overwrite):
                                          or any(d.glob(f"{prefix}_*.vtp"))):
         raise InputError(f"parameter '--vtk': value {vtk_dir!r} already holds a '{prefix}' series; "
                          f"allowed: another directory, or add --overwrite")
-
-
+    base = _nearest_existing(d)
+    if not _writable_dir(base):
+        what = ("cannot be written" if base == Path(os.path.abspath(d)) else
+                f"cannot be created under {str(base)!r}"
+                + ("" if base.is_dir() else ", which is not a directory"))
+        raise InputError(f"parameter '--vtk': value {vtk_dir!r} {what}; allowed: a writable "
+                         f"directory (new or existing)")
+    if Path(os.path.abspath(d)) == Path(os.path.abspath(out)):
+        raise InputError(f"parameter '--vtk': value {vtk_dir!r} is the --out path; "
+                         f"allowed: a directory other than the result set")
 
 
 # ----------------------------------------------------------------------------- frames
@@ -177,24 +344,61 @@ def frame_times(P):
     return np.linspace(0.0, P["t_end"], P["frames"])
 
 
-def record_frame(sim, probes=None, safe_probes=False) -> dict:
+def record_frame(sim, probes=None, safe_probes=False, check=True) -> dict:
     """One output frame: `solver.observers.frame` plus ``probe_<name>`` for each probe
     (``probes``: name -> function of the simulation; default the scene's). With
-    ``safe_probes`` a probe that raises gives NaN instead of stopping the run."""
-    import math
+    ``safe_probes`` a probe that raises gives NaN instead of stopping the run. With
+    ``check`` every value is checked (`check_frame`: a `NumericalFailure` naming the field
+    otherwise), so no result set holds ``inf`` (or a NaN field) under a ``complete`` status."""
+    import numpy as np
 
     from solver import observers as O
 
-    fr = O.frame(sim)
+    with np.errstate(over="ignore", invalid="ignore"):  # reported by `check_frame` instead
+        fr = O.frame(sim)
+    unsafe = set()
     for name, fn in (sim.scene.probes if probes is None else probes).items():
         if safe_probes:
             try:
                 fr[f"probe_{name}"] = float(fn(sim))
             except Exception:  # noqa: BLE001 - a live probe must not stop the run
                 fr[f"probe_{name}"] = math.nan
+                unsafe.add(f"probe_{name}")
         else:
             fr[f"probe_{name}"] = float(fn(sim))
+    if check:
+        check_frame(fr, sim, skip=unsafe)
     return fr
+
+
+def check_frame(fr, sim, skip=()):
+    """Raise `NumericalFailure` if a value of the frame ``fr`` is not finite: any NaN or
+    ``±inf`` in the fields, energies, momenta and stresses, an ``±inf`` in a probe (a probe
+    may be NaN: the presets' "not defined yet", e.g. a crack measure before any crack).
+    The message names the field, the particle for a per-particle field, the time, the step."""
+    import numpy as np
+
+    from solver.errors import NumericalFailure
+
+    for name, value in fr.items():
+        if name in skip:
+            continue
+        a = np.asarray(value)
+        if a.dtype.kind not in "fc":
+            continue
+        probe = name.startswith("probe_")
+        bad = np.isinf(a) if probe else ~np.isfinite(a)
+        if not bad.any():
+            continue
+        where, particle = "", None
+        if a.ndim >= 1 and a.shape[0] == sim.n:
+            particle = int(np.argmax(bad.reshape(sim.n, -1).any(axis=1)))
+            where = f" at particle {particle} (X = {np.asarray(sim.X[particle]).tolist()})"
+        what = f"probe '{name[6:]}'" if probe else name
+        bad = a[bad].flat[0]
+        raise NumericalFailure(
+            f"non-finite {what} ({bad}) in the output frame{where} at t = {sim.t:.6g} s, "
+            f"step {sim.step_count}", name, particle, sim.t, sim.step_count)
 
 
 # ----------------------------------------------------------------------------- outputs
@@ -280,7 +484,10 @@ class Session:
         ``progress(sim)`` is called every ``progress_interval`` s of wall time and
         ``live(sim)`` every ``live_interval`` s (live views). On a `NumericalFailure` or an
         interrupt the outputs are closed as failed (the frames so far kept) and the
-        exception propagates; on success they are closed as ``complete``.
+        exception propagates; on success they are closed as ``complete``. Every frame is
+        checked finite before it is written (`check_frame`): a non-finite energy, momentum,
+        stress or probe is a `NumericalFailure` naming the field. Under
+        `signals_as_exceptions` a SIGTERM closes them as ``failed: terminated``.
         """
         from solver.simulation import Callback, NumericalFailure
 
@@ -288,27 +495,32 @@ class Session:
 
         def on_frame(s):
             t0 = time.perf_counter()
-            fr = record_frame(s, probes)
-            for o in outputs:
-                o.frame(fr)
+            fr = record_frame(s, probes)  # checked finite before anything is written
+            with _critical():  # a signal waits until the frame is in every output
+                for o in outputs:
+                    o.frame(fr)
             self.output_wall += time.perf_counter() - t0
 
-        cbs = [Callback(on_frame, times=frame_times(self.P))]
+        cbs = [Callback(on_frame, times=frame_times(self.P)),
+               Callback(check_signals, every_steps=1)]  # a signal ends the run between steps
         if progress is not None:
             cbs.append(Callback(progress, wall_interval=progress_interval))
         if live is not None:
             cbs.append(Callback(live, wall_interval=live_interval))
         try:
             sim.run(self.P["t_end"], cbs)
-        except KeyboardInterrupt:
-            for o in outputs:
-                o.fail("interrupted by the user")
-            raise
         except BaseException as e:
-            why = str(e) if isinstance(e, NumericalFailure) else f"{type(e).__name__}: {e}"
-            for o in outputs:
-                o.fail(why)
+            if isinstance(e, KeyboardInterrupt):
+                why = "interrupted by the user"
+            elif isinstance(e, Terminated):
+                why = "terminated"
+            else:
+                why = str(e) if isinstance(e, NumericalFailure) else f"{type(e).__name__}: {e}"
+            with _critical():  # a second signal waits until the outputs are closed
+                for o in outputs:
+                    o.fail(why)
             raise
-        for o in outputs:
-            o.close("complete")
+        with _critical():
+            for o in outputs:
+                o.close("complete")
         return sim.t
