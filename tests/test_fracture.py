@@ -1,4 +1,4 @@
-"""Dynamic fracture (solver/fracture.py): Rayleigh speed, jump state, pair cutting, local
+"""Dynamic fracture (solver/fracture/): Rayleigh speed, jump state, pair cutting, local
 rebuild of the corrections, energy at insertion, crack growth, result-set fields."""
 
 import math
