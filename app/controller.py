@@ -701,7 +701,7 @@ class RunController:
         or kinds of conditions, their geometry) is refused: it needs a rebuild.
         """
         from solver.boundary import ReplaceRefused
-        from solver.boundary.base import _same
+        from solver.boundary.base import same_value
 
         sim = self._sim
         P = type(self.P)(self.P)
@@ -725,9 +725,9 @@ class RunController:
         swaps = []
         for ob, nb in zip(old_bcs, new_bcs, strict=True):
             fields = [f for f in getattr(ob, "__dataclass_fields__", {})
-                      if not _same(getattr(ob, f), getattr(nb, f))]
+                      if not same_value(getattr(ob, f), getattr(nb, f))]
             if fields:
-                kind, _ = sim.boundary(ob.name) if getattr(ob, "name", None) else (None, None)
+                kind = next((b for b in sim.boundaries if any(r is ob for r in b.records)), None)
                 fixed = [f for f in fields if kind is None or f not in kind.LIVE_FIELDS]
                 if fixed:
                     refuse(f"it changes the {fixed[0]} of boundary condition "

@@ -138,7 +138,7 @@ class Boundary:
         old = self.records[i]
         if type(record) is not type(old):
             raise ReplaceRefused(f"a {type(old).__name__} cannot become a {type(record).__name__}")
-        changed = [f.name for f in fields(old) if not _same(getattr(old, f.name), getattr(record, f.name))]
+        changed = [f.name for f in fields(old) if not same_value(getattr(old, f.name), getattr(record, f.name))]
         fixed = [n for n in changed if n not in self.LIVE_FIELDS]
         if fixed:
             raise ReplaceRefused(f"it changes the {fixed[0]} of boundary condition "
@@ -155,7 +155,7 @@ class ReplaceRefused(ValueError):
     """A live record replacement that would change more than load data."""
 
 
-def _same(a, b) -> bool:
+def same_value(a, b) -> bool:
     """Whether two record field values are equal: regions (functions) are made anew by every
     build and count as equal; time functions compare by their tables, arrays element-wise,
     None only with None."""

@@ -12,11 +12,12 @@ the package docstring (`solver.fracture`).
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, fields
 
 import numpy as np
 
 from solver import materials as M
+from solver.boundary.base import same_value
 from solver.errors import SceneError
 from solver.fracture.analytic import critical_stress
 from solver.fracture.cutting import (
@@ -328,15 +329,11 @@ def replace_record(sim, new):
     """A live edit between two steps: the scene's `Fracture` record replaced by ``new``,
     which may differ only in `LIVE_FIELDS`; returns the names changed (``ValueError``
     naming the field otherwise)."""
-    from dataclasses import fields
-
-    from solver.boundary.base import _same
-
     old = sim.fracture
     changed = []
     for f in fields(old):
         a, b = getattr(old, f.name), getattr(new, f.name)
-        if f.name == "prescribed" or _same(a, b):
+        if f.name == "prescribed" or same_value(a, b):
             continue
         if f.name not in LIVE_FIELDS:
             raise ValueError(f"it changes the fracture {f.name}")
