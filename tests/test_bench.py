@@ -59,8 +59,7 @@ def test_convergence_orders_are_numbers(tmp_path, capsys):
     # 1.74, so the band must exclude it
     assert 1.85 <= rec["velocity_order"][0] <= 2.3
     norec = [c for c in cases if not c["reconstruction"]]
-    if norec:
-        assert norec[0]["velocity_order"][0] < 1.5
+    assert norec and norec[0]["velocity_order"][0] < 1.5  # first order without it (0.83)
 
 
 def test_plate_metrics_on_stored_series():
