@@ -176,24 +176,17 @@ def _run(args):
             bar.close()
         print(f"numerical failure: {e}; frames so far kept in {out} (status 'failed')", file=sys.stderr)
         return EXIT_NUMERICAL
-    except KeyboardInterrupt:
+    except (KeyboardInterrupt, Terminated) as e:
+        sigint = isinstance(e, KeyboardInterrupt)
+        why = "interrupted by the user" if sigint else "terminated"
         with _critical():  # closed by the session already, unless it came in between
             for o in outputs:
-                o.fail("interrupted by the user")
+                o.fail(why)
         if bar is not None:
             bar.close()
-        print(f"interrupted; frames so far kept in {out} (status 'failed: interrupted by the "
-              f"user')", file=sys.stderr)
-        return EXIT_SIGINT
-    except Terminated:
-        with _critical():  # closed by the session already, unless it came in between
-            for o in outputs:
-                o.fail("terminated")
-        if bar is not None:
-            bar.close()
-        print(f"terminated; frames so far kept in {out} (status 'failed: terminated')",
-              file=sys.stderr)
-        return EXIT_SIGTERM
+        print(f"{'interrupted' if sigint else 'terminated'}; frames so far kept in {out} "
+              f"(status 'failed: {why}')", file=sys.stderr)
+        return EXIT_SIGINT if sigint else EXIT_SIGTERM
     if bar is not None:
         bar.close()
     wall = time.perf_counter() - wall0
