@@ -701,7 +701,6 @@ class RunController:
         or kinds of conditions, their geometry) is refused: it needs a rebuild.
         """
         from solver.boundary import ReplaceRefused
-        from solver.boundary.base import same_value
 
         sim = self._sim
         P = type(self.P)(self.P)
@@ -723,16 +722,13 @@ class RunController:
             refuse("it switches fracture on or off")
         # check every replacement before applying any (an edit lands whole or not at all)
         swaps = []
-        for ob, nb in zip(old_bcs, new_bcs, strict=True):
-            fields = [f for f in getattr(ob, "__dataclass_fields__", {})
-                      if not same_value(getattr(ob, f), getattr(nb, f))]
-            if fields:
-                kind = next((b for b in sim.boundaries if any(r is ob for r in b.records)), None)
-                fixed = [f for f in fields if kind is None or f not in kind.LIVE_FIELDS]
-                if fixed:
-                    refuse(f"it changes the {fixed[0]} of boundary condition "
-                           f"'{getattr(ob, 'name', type(ob).__name__)}'")
-                swaps.append((ob, nb))
+        try:
+            for ob, nb in zip(old_bcs, new_bcs, strict=True):
+                kind, i = sim.boundary_of(ob)
+                if kind.changes(i, nb):  # refuses anything but load data
+                    swaps.append((ob, nb))
+        except ReplaceRefused as e:
+            refuse(str(e))
         changed = []
         try:
             if of is not None:

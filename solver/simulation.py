@@ -250,18 +250,23 @@ class Simulation:
                     return b, i
         raise KeyError(name)
 
+    def boundary_of(self, record):
+        """``(kind, index)`` of the scene's boundary record ``record`` (the object itself)."""
+        for b in self.boundaries:
+            for i, rec in enumerate(b.records):
+                if rec is record:
+                    return b, i
+        raise KeyError(getattr(record, "name", record))
+
     def replace_boundary(self, old, new):
         """A live edit between two steps: the scene's boundary record ``old`` (the object
         itself) replaced by ``new`` of the same kind and geometry; only load data may
         change (`solver.boundary.Boundary.replace`). Returns the fields changed."""
-        for b in self.boundaries:
-            for i, rec in enumerate(b.records):
-                if rec is old:
-                    changed = b.replace(i, new)
-                    bcs = self.scene.boundaries
-                    bcs[next(j for j, r in enumerate(bcs) if r is old)] = new
-                    return changed
-        raise KeyError(getattr(old, "name", old))
+        kind, i = self.boundary_of(old)
+        changed = kind.replace(i, new)
+        bcs = self.scene.boundaries
+        bcs[next(j for j, r in enumerate(bcs) if r is old)] = new
+        return changed
 
     def replace_fracture(self, new):
         """A live edit of the fracture strength or energy (`solver.fracture.crack.replace_record`)."""

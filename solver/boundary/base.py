@@ -93,9 +93,10 @@ class Boundary:
         the work of the correction (J).
     ``advance(sim, t, dt)``
         after a whole step from ``t`` to ``t + dt``.
-    ``replace(i, record)``
-        a live edit: record ``i`` of this kind replaced between two steps; its load data
-        (``value``, ``velocity``, ``time``) may change, nothing else (`ReplaceRefused`).
+    ``changes(i, record)``, ``replace(i, record)``
+        a live edit: record ``i`` of this kind checked against, then replaced by, a new one
+        between two steps; its load data (``value``, ``velocity``, ``time``) may change,
+        nothing else (`ReplaceRefused`).
     """
 
     RECORDS: tuple = ()
@@ -133,8 +134,9 @@ class Boundary:
     def advance(self, sim, t, dt):
         pass
 
-    def replace(self, i, record):
-        """Replace record ``i`` by ``record`` (same type and name, same geometry)."""
+    def changes(self, i, record):
+        """The fields in which ``record`` differs from record ``i``; `ReplaceRefused` when it
+        is of another type or differs in more than `LIVE_FIELDS` (a live edit's check)."""
         old = self.records[i]
         if type(record) is not type(old):
             raise ReplaceRefused(f"a {type(old).__name__} cannot become a {type(record).__name__}")
@@ -143,6 +145,11 @@ class Boundary:
         if fixed:
             raise ReplaceRefused(f"it changes the {fixed[0]} of boundary condition "
                                  f"'{getattr(old, 'name', type(old).__name__)}'")
+        return changed
+
+    def replace(self, i, record):
+        """Replace record ``i`` by ``record`` (checked by `changes`); returns the fields changed."""
+        changed = self.changes(i, record)
         self.records[i] = record
         self.replaced(i, record)
         return changed
