@@ -135,7 +135,12 @@ def test_wave_speeds_match_linearised_stress(model):
     ``ρ c_s², ρ c_s², ρ c_p²`` for every direction ``N``. 1e-6 relative: the difference is
     O(step²) = 1e-12 relative plus round-off ~1e-16 * 1e7 / 1e-6 Pa against C ~ 1e8 Pa.
     """
-    mat = rubber(model)
+    assert_linearised_wave_speeds(rubber(model))
+
+
+def assert_linearised_wave_speeds(mat, rho=RHO):
+    """The acoustic tensor of ``∂P/∂F`` at ``F = I`` (central differences) has the
+    eigenvalues ``ρ c_s², ρ c_s², ρ c_p²`` of the declared `wave_speeds` in three directions."""
     cp, cs = wave_speeds(mat)
     step = 1e-6
     C = np.empty((3, 3, 3, 3))
@@ -150,7 +155,7 @@ def test_wave_speeds_match_linearised_stress(model):
         N /= np.linalg.norm(N)
         Qac = np.einsum("iJkL,J,L->ik", C, N, N)
         ev = np.linalg.eigvalsh(0.5 * (Qac + Qac.T))
-        np.testing.assert_allclose(ev, RHO * np.array([cs**2, cs**2, cp**2]), rtol=1e-6)
+        np.testing.assert_allclose(ev, rho * np.array([cs**2, cs**2, cp**2]), rtol=1e-6)
 
 
 @pytest.mark.parametrize(

@@ -25,7 +25,13 @@ from solver.materials import (
     volumetric_stress_py,
     wave_speeds,
 )
-from tests.test_materials import _fd_piola, _random_F, _rng, _rotation
+from tests.test_materials import (
+    _fd_piola,
+    _random_F,
+    _rng,
+    _rotation,
+    assert_linearised_wave_speeds,
+)
 
 RHO, E, NU = 1100.0, 17e6, 0.45
 MU = E / (2 * (1 + NU))
@@ -108,20 +114,7 @@ def test_stress_free_reference_and_wave_speeds(case):
     lam = E * NU / ((1 + NU) * (1 - 2 * NU))
     assert cp == pytest.approx(math.sqrt((lam + 2 * MU) / RHO), rel=1e-12)
     assert cs == pytest.approx(math.sqrt(MU / RHO), rel=1e-12)
-    step = 1e-6
-    C = np.empty((3, 3, 3, 3))
-    for k in range(3):
-        for L in range(3):
-            dF = np.zeros((3, 3))
-            dF[k, L] = step
-            C[:, :, k, L] = (first_piola_py(mat, np.eye(3) + dF) - first_piola_py(mat, np.eye(3) - dF)) / (2 * step)
-    rng = _rng(3)
-    for _ in range(3):
-        N = rng.standard_normal(3)
-        N /= np.linalg.norm(N)
-        Qac = np.einsum("iJkL,J,L->ik", C, N, N)
-        ev = np.linalg.eigvalsh(0.5 * (Qac + Qac.T))
-        np.testing.assert_allclose(ev, RHO * np.array([cs**2, cs**2, cp**2]), rtol=1e-6)
+    assert_linearised_wave_speeds(mat, RHO)
 
 
 def test_zero_c2_c3_is_neo_hookean():
