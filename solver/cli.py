@@ -3,7 +3,9 @@
 Exit status: 0 success; 2 invalid input (nothing run, nothing created, emptied or
 overwritten: every input, the output paths included, is checked before any writer is made);
 3 numerical failure (the run stopped with a diagnosis, the frames so far are kept in a file
-whose ``status`` is ``failed: ...``); 130 / 143 interrupted by SIGINT / SIGTERM (the frames
+whose ``status`` is ``failed: ...``); 4 an output could not be written (disk full, file-size
+limit, I/O error: the message names the file and the cause, the file keeps every frame
+completed before the fault and ``status = failed: cannot write ...``); 130 / 143 interrupted by SIGINT / SIGTERM (the frames
 so far kept, ``status`` ``failed: interrupted by the user`` / ``failed: terminated``). See
 ``../shared/spec/interfaces.md``.
 """
@@ -17,7 +19,7 @@ from pathlib import Path
 
 from solver.session import InputError, build_simulation, load_preset, resolve
 
-EXIT_OK, EXIT_INPUT, EXIT_NUMERICAL = 0, 2, 3
+EXIT_OK, EXIT_INPUT, EXIT_NUMERICAL, EXIT_OUTPUT = 0, 2, 3, 4
 EXIT_SIGINT, EXIT_SIGTERM = 130, 143  # 128 + the signal number
 
 __all__ = ["InputError", "build_simulation", "load_preset", "main", "resolve", "run_cli"]
@@ -130,6 +132,7 @@ def _run(args):
         check_signals,
         default_out,
     )
+    from solver.errors import OutputError
     from solver.simulation import NumericalFailure
 
     preset, P, overrides = resolve(args.preset, args.sets, args.params)
@@ -176,6 +179,16 @@ def _run(args):
             bar.close()
         print(f"numerical failure: {e}; frames so far kept in {out} (status 'failed')", file=sys.stderr)
         return EXIT_NUMERICAL
+    except OutputError as e:
+        if bar is not None:
+            bar.close()
+        w = outputs[0].writer if outputs else None
+        kept = ("; nothing written" if w is None else
+                f"; {out} may not open: the write failed inside HDF5 (status not set)"
+                if w.broken else f"; the {w.frames} frames completed before it are kept in "
+                f"{out} (status 'failed: cannot write ...')")
+        print(f"output error: {e}{kept}", file=sys.stderr)
+        return EXIT_OUTPUT
     except (KeyboardInterrupt, Terminated) as e:
         sigint = isinstance(e, KeyboardInterrupt)
         why = "interrupted by the user" if sigint else "terminated"

@@ -19,3 +19,16 @@ class NumericalFailure(RuntimeError):
 
 class SceneError(ValueError):
     """A scene that cannot be built; the message names the parameter and what is allowed."""
+
+
+class OutputError(RuntimeError):
+    """An output that could not be written (disk full, file-size limit, quota, I/O error).
+
+    ``solidsph run`` exits with status 4; the result set keeps every frame completed before
+    the fault and ``status = "failed: <message>"``. Attributes: ``path`` (the file),
+    ``cause`` (e.g. ``"No space left on device"``)."""
+
+    def __init__(self, path, cause):
+        super().__init__(f"cannot write '{path}': {cause}")
+        self.path = str(path)
+        self.cause = str(cause)

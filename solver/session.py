@@ -25,6 +25,8 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, Callable
 
+from solver.errors import OutputError
+
 
 class InputError(Exception):
     """Bad user input: printed as ``error: ...`` with exit status 2."""
@@ -445,10 +447,14 @@ class VTKOutput:
                              f"--overwrite") from None
 
     def frame(self, fr):
-        self.writer.append_frame(fr)  # probes go to field data
+        try:
+            self.writer.append_frame(fr)  # probes go to field data
+        except OSError as e:  # disk full, file-size limit: the frames so far stay
+            raise OutputError(self.writer.directory, e.strerror or str(e)) from e
 
     def fail(self, why):
-        self.writer.close()
+        with contextlib.suppress(OSError):  # the .pvd as of the last frame stays
+            self.writer.close()
 
     def close(self, status="complete"):
         self.writer.close()
@@ -515,7 +521,8 @@ class Session:
             elif isinstance(e, Terminated):
                 why = "terminated"
             else:
-                why = str(e) if isinstance(e, NumericalFailure) else f"{type(e).__name__}: {e}"
+                why = (str(e) if isinstance(e, (NumericalFailure, OutputError))
+                       else f"{type(e).__name__}: {e}")
             with _critical():  # a second signal waits until the outputs are closed
                 for o in outputs:
                     o.fail(why)

@@ -248,3 +248,113 @@ def test_check_frame_allows_a_nan_probe_but_no_inf_or_nan_field():
             check_frame({**ok, key: value}, sim)
         assert words in str(e.value) and "t = 0.5 s, step 7" in str(e.value)
         assert e.value.field == key
+
+
+# ----------------------------------------------------------------------------- E
+def _long_run(out, tmp_path, preexec=None, extra=()):
+    """``solidsph run`` of the column for ever (frames every step or so) into ``out``."""
+    def pre():
+        signal.signal(signal.SIGINT, signal.SIG_DFL)  # not ignored
+        if preexec is not None:
+            preexec()
+    return subprocess.Popen(
+        [sys.executable, "-m", "solver", "run", *COLUMN, "--set", "t_end=1000",
+         "--set", "frames=100000", "--quiet", "--out", str(out), *extra], cwd=tmp_path,
+        env=ENV, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, preexec_fn=pre)
+
+
+def test_file_size_limit_keeps_every_frame_before_the_fault(tmp_path):
+    """``ulimit -f`` (about 1 MB): exit 4, a message naming the file and the cause, and a
+    file that opens with every frame completed before the fault, ``failed: cannot write``.
+    (Before: ``RuntimeError: NetCDF: HDF error``, exit 1, a file that did not open.)"""
+    import resource
+
+    import xarray as xr
+
+    out = tmp_path / "capped.nc"
+    limit = 1_000_000
+    p = _long_run(out, tmp_path, lambda: resource.setrlimit(
+        resource.RLIMIT_FSIZE, (limit, resource.getrlimit(resource.RLIMIT_FSIZE)[1])))
+    try:
+        _, err = p.communicate(timeout=240)
+    finally:
+        if p.poll() is None:
+            p.kill()
+            p.communicate()
+    assert p.returncode == 4, err
+    assert "Traceback" not in err, err
+    assert f"output error: cannot write '{out}': file size limit exceeded" in err, err
+    assert "frames completed before it are kept" in err
+    assert out.stat().st_size <= limit
+    with xr.open_dataset(out) as ds:
+        assert ds.attrs["status"].startswith(f"failed: cannot write '{out}': file size limit")
+        n = ds.sizes["time"]
+        assert n >= 5
+        assert np.isfinite(ds.x.values).all() and np.isfinite(ds.time.values).all()
+        assert (np.diff(ds.step.values) > 0).all()  # every frame whole and in order
+
+
+def test_disk_full_before_a_frame_writes_none_of_it(tmp_path, monkeypatch):
+    """The file system fills up after two frames (statvfs reports 100 kB free): the third
+    frame raises `OutputError` with nothing of it written, and the file closes as failed."""
+    import xarray as xr
+
+    import solver.export.netcdf as N
+    from solver.errors import OutputError
+
+    n = 50
+    w = N.ResultWriter(tmp_path / "full.nc", preset="p", parameters={}, dim=3,
+                       static={"X": np.zeros((n, 3)), "volume": np.ones(n), "mass": np.ones(n)})
+    frame = {"x": np.ones((n, 3)), "v": np.zeros((n, 3)), "kinetic_energy": 1.0}
+    w.append({"time": 0.0, **frame})
+    w.append({"time": 1.0, **frame})
+
+    class Full:
+        f_frsize, f_bavail = 4096, 25
+
+    monkeypatch.setattr(N.os, "statvfs", lambda p: Full())
+    with pytest.raises(OutputError, match="no space left on device") as e:
+        w.append({"time": 2.0, **frame})
+    assert e.value.path == str(tmp_path / "full.nc")
+    w.fail(str(e.value))
+    with xr.open_dataset(tmp_path / "full.nc") as ds:
+        assert ds.sizes["time"] == 2 and ds.attrs["status"].startswith("failed: cannot write")
+        assert np.isfinite(ds.x.values).all()
+
+
+def test_result_set_opens_while_written_and_after_sigkill(tmp_path):
+    """A reader in another process (default HDF5 locking) opens the file while the run
+    writes it (status ``running``, the frames synced so far); after SIGKILL it still opens."""
+    import xarray as xr
+
+    out = tmp_path / "live.nc"
+    p = _long_run(out, tmp_path)
+    reader = ("import sys, xarray as xr\n"
+              "with xr.open_dataset(sys.argv[1]) as ds:\n"
+              "    print(ds.attrs['status'], ds.sizes['time'], ds.x.shape[0])\n")
+    env = {k: v for k, v in ENV.items() if k != "HDF5_USE_FILE_LOCKING"}
+    try:
+        deadline = time.monotonic() + 240
+        while not (out.exists() and out.stat().st_size > 200_000) and p.poll() is None \
+                and time.monotonic() < deadline:
+            time.sleep(0.05)
+        assert p.poll() is None, p.communicate(timeout=10)
+        for _ in range(5):  # a read racing a frame being written may fail: retry
+            r = subprocess.run([sys.executable, "-c", reader, str(out)], env=env,
+                               capture_output=True, text=True, timeout=60)
+            if r.returncode == 0:
+                break
+        assert r.returncode == 0, r.stderr
+        status, frames, x_frames = r.stdout.split()
+        assert status == "running" and int(frames) >= 1 and int(x_frames) >= int(frames) - 1
+        p.kill()
+        p.communicate(timeout=30)
+    finally:
+        if p.poll() is None:
+            p.kill()
+            p.communicate()
+    assert p.returncode == -signal.SIGKILL
+    with xr.open_dataset(out) as ds:
+        assert ds.attrs["status"] == "running"  # killed: nobody could set it
+        assert ds.sizes["time"] >= int(frames)
+        assert np.isfinite(ds.x.values).all()

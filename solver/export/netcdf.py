@@ -6,6 +6,25 @@ that dies leaves a readable file holding the frames so far. The global attribute
 ``status`` is ``"running"`` while the writer is open, then ``"complete"``, ``"partial"``
 (a workbench export of an unfinished run) or ``"failed: <diagnosis>"``.
 
+Fault-safe writing
+------------------
+An HDF5 write that fails half-way (``EFBIG`` under ``ulimit -f``, ``ENOSPC``) leaves the
+library's metadata inconsistent: the close fails too and the file no longer opens (measured:
+``RuntimeError: NetCDF: HDF error`` and an unreadable file with every frame lost). So the
+room a frame needs is checked *before* anything of it is written (:func:`room_for`: the
+file-size limit ``RLIMIT_FSIZE`` and the free space of the file system): a frame that would
+not fit raises :class:`solver.errors.OutputError` with nothing written, and the room kept
+back (:data:`CLOSE_RESERVE`) lets :meth:`ResultWriter.fail` still write the status. A
+failure the check cannot foresee (an I/O error, a quota) is an `OutputError` as well; the
+file is then only as good as HDF5 leaves it.
+
+Reading while the run writes
+----------------------------
+The writer opens the file without an HDF5 file lock (``HDF5_USE_FILE_LOCKING=FALSE``, set
+before netCDF4 is first imported in the process), so a reader in another process can open
+the file at any time with ``xarray.open_dataset`` and sees the frames synced so far
+(reopen to see new ones; a read racing a frame being written may fail: retry).
+
 Layout
 ------
 Dimensions ``time`` (unlimited), ``particle``, ``component`` (2 or 3), ``i``, ``j`` and
@@ -23,14 +42,21 @@ Examples
 
 from __future__ import annotations
 
+import contextlib
 import datetime as _dt
 import json
 import os
 from collections.abc import Iterable, Mapping
 from typing import Any
 
-import netCDF4
 import numpy as np
+
+# Before the HDF5 library starts (it reads this once): the writer takes no file lock, so a
+# reader can open a result set while its run writes it (see the module notes).
+os.environ.setdefault("HDF5_USE_FILE_LOCKING", "FALSE")
+import netCDF4  # noqa: E402
+
+from solver.errors import OutputError  # noqa: E402
 
 __all__ = [
     "FIELDS",
@@ -115,6 +141,57 @@ def field_spec(name: str) -> tuple[str, str, str, str, str, bool]:
     raise KeyError(name)
 
 
+#: Bytes kept free beyond every frame (what closing with a longer ``status`` and HDF5's
+#: last metadata flush need when the next frame is refused).
+CLOSE_RESERVE = 256 * 1024
+#: Bytes allowed for HDF5 metadata per frame (chunk index entries) and per new variable
+#: (its object header). Measured: a first frame of 26 variables grows the file by its raw
+#: bytes plus about 6 kB per variable (the 4 kB first chunk of a scalar series included).
+FRAME_METADATA, VARIABLE_METADATA = 16 * 1024, 4 * 1024
+#: Frames per chunk of the small per-frame records (scalars, momenta).
+SMALL_CHUNK = 512
+
+
+def room_for(path: str, nbytes: int, size: int | None = None) -> str | None:
+    """Why ``nbytes`` more bytes (plus :data:`CLOSE_RESERVE`) cannot go into ``path``, or None.
+
+    Checks the soft file-size limit (``RLIMIT_FSIZE``, ``ulimit -f``) against the file's
+    current size and the free space of its file system (``statvfs``, blocks available to
+    this user). Neither check writes anything.
+
+    Parameters
+    ----------
+    path : str
+        The file (it may not exist yet: its size is then 0).
+    nbytes : int
+        Bytes the next write may add (B).
+    size : int, optional
+        The file's size now (B); default: its size on disk (0 if it does not exist).
+
+    Returns
+    -------
+    str or None
+        The cause (e.g. ``"file size limit exceeded (ulimit -f: 2048000 B, ...)"``).
+    """
+    import resource
+
+    if size is None:
+        size = os.stat(path).st_size if os.path.exists(path) else 0
+    need = int(nbytes) + CLOSE_RESERVE
+    soft = resource.getrlimit(resource.RLIMIT_FSIZE)[0]
+    if soft != resource.RLIM_INFINITY and size + need > soft:
+        return (f"file size limit exceeded (ulimit -f: {soft} B; the file has {size} B and the "
+                f"next write needs up to {need} B)")
+    where = os.path.dirname(os.path.abspath(path))
+    while not os.path.isdir(where) and os.path.dirname(where) != where:
+        where = os.path.dirname(where)  # the directory that will hold it is not made yet
+    st = os.statvfs(where)
+    free = st.f_bavail * st.f_frsize
+    if need > free:
+        return (f"no space left on device ({free} B free; the next write needs up to {need} B)")
+    return None
+
+
 def _json_default(o: Any) -> Any:
     if isinstance(o, np.generic):
         return o.item()
@@ -196,10 +273,15 @@ class ResultWriter:
         params_json = json.dumps(dict(parameters), sort_keys=True, allow_nan=False,
                                  default=_json_default)
 
+        static_bytes = sum(a.nbytes for a in arrays.values()) + len(params_json)
+        cause = room_for(self.path, static_bytes + FRAME_METADATA, size=0)  # a new file
+        if cause is not None:  # nothing created
+            raise OutputError(self.path, cause)
         parent = os.path.dirname(os.path.abspath(self.path))
         os.makedirs(parent, exist_ok=True)
         self._ds = netCDF4.Dataset(self.path, "w", format="NETCDF4", clobber=True)
         self._closed = False
+        self._broken = False  # a write failed inside HDF5: the close may fail too
         self._frames = 0
         try:
             ds = self._ds
@@ -230,9 +312,12 @@ class ResultWriter:
                 self._set_meta(var, u3, u2, long_name, per_thick)
                 var[...] = arrays[name]
             ds.sync()
-        except BaseException:
-            self._ds.close()
+        except BaseException as e:
             self._closed = True
+            with contextlib.suppress(RuntimeError, OSError):
+                self._ds.close()
+            if isinstance(e, (RuntimeError, OSError)):  # an I/O error the room check missed
+                raise OutputError(self.path, f"{type(e).__name__}: {e}") from e
             raise
 
     # ------------------------------------------------------------------ helpers
@@ -282,7 +367,7 @@ class ResultWriter:
         dims = _DIMS[cls]
         if cls == "scalar" or cls in ("component", "axis"):
             # Tiny per-frame records: uncompressed, many frames per chunk.
-            chunks = (512,) + tuple(self._ds.dimensions[d].size for d in dims[1:])
+            chunks = (SMALL_CHUNK,) + tuple(self._ds.dimensions[d].size for d in dims[1:])
             kw: dict[str, Any] = {}
         else:
             chunks = (1,) + tuple(self._ds.dimensions[d].size for d in dims[1:])
@@ -337,11 +422,32 @@ class ResultWriter:
             return a.astype(np.int64)
         return a.astype(np.float64, copy=False)
 
+    def _frame_bytes(self, values: Mapping[str, np.ndarray]) -> int:
+        """Upper bound of the bytes the next frame adds to the file (B): every per-particle
+        field uncompressed (zlib can only shrink it, but for a few bytes), a whole new chunk
+        of :data:`SMALL_CHUNK` records for a small series starting one, the headers of new
+        variables and :data:`FRAME_METADATA`."""
+        total = FRAME_METADATA
+        for name, a in values.items():
+            small = field_spec(name)[0] in ("scalar", "component", "axis")
+            if small:
+                total += a.nbytes * SMALL_CHUNK if self._frames % SMALL_CHUNK == 0 \
+                    or name not in self._vars else 0
+            else:
+                total += a.nbytes + a.nbytes // 100 + 64
+            total += VARIABLE_METADATA if name not in self._vars else 0
+        return total
+
     # ------------------------------------------------------------------ public API
     @property
     def frames(self) -> int:
         """Number of frames written so far."""
         return self._frames
+
+    @property
+    def broken(self) -> bool:
+        """Whether a write failed inside HDF5 (the file may then not open; see the notes)."""
+        return self._broken
 
     @property
     def closed(self) -> bool:
@@ -383,15 +489,23 @@ class ResultWriter:
             raise ValueError(f"unknown frame fields {unknown}; known: {sorted(FIELDS)}")
         keys = [k for k in frame if self.fields is None or k in self.fields]
         values = {k: self._shape_value(k, frame[k]) for k in keys}  # validate all first
+        # the room for the whole frame, before any of it is written (see the module notes)
+        cause = room_for(self.path, self._frame_bytes(values))
+        if cause is not None:
+            raise OutputError(self.path, cause)
         k = self._frames
-        # time first: it defines the length of the unlimited dimension.
-        for name in ["time"] + [n for n in keys if n != "time"]:
-            var = self._vars.get(name)
-            if var is None:
-                var = self._create_field(name)
-            var[k] = values[name]
+        try:
+            # time first: it defines the length of the unlimited dimension.
+            for name in ["time"] + [n for n in keys if n != "time"]:
+                var = self._vars.get(name)
+                if var is None:
+                    var = self._create_field(name)
+                var[k] = values[name]
+            self._ds.sync()
+        except (RuntimeError, OSError) as e:  # what the room check could not foresee
+            self._broken = True
+            raise OutputError(self.path, f"{type(e).__name__}: {e}") from e
         self._frames += 1
-        self._ds.sync()
         return k
 
     def set_attribute(self, name: str, value: Any) -> None:
@@ -419,9 +533,16 @@ class ResultWriter:
             return
         try:
             self._ds.setncattr("status", status)
+        except (RuntimeError, OSError):
+            if not self._broken:
+                raise
         finally:
             self._closed = True
-            self._ds.close()
+            try:
+                self._ds.close()
+            except (RuntimeError, OSError):
+                if not self._broken:  # after a failed write the close error is expected
+                    raise
 
     def fail(self, diagnosis: str) -> None:
         """Close with ``status = "failed: <diagnosis>"``; the frames written are kept.
