@@ -131,6 +131,7 @@ def _run(args):
         check_outputs,
         check_signals,
         default_out,
+        short_run_note,
     )
     from solver.errors import OutputError
     from solver.simulation import NumericalFailure
@@ -142,6 +143,9 @@ def _run(args):
     session = Session(preset, P, overrides, build_simulation(preset, P, overrides))
     check_signals()  # a signal during the build: stop before anything is created
     sim, t_end = session.sim, P["t_end"]
+    note = short_run_note(P, sim)
+    if note and not args.quiet:
+        print(note, file=sys.stderr)
     bar = None
     if not args.quiet:
         from tqdm import tqdm

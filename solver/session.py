@@ -211,13 +211,20 @@ def build_simulation(preset, P, overrides=None):
     from solver.simulation import SceneError, Simulation
 
     try:
+        _check_memory(preset, P, _particles_from_coarse(preset, P))  # before the build
         scene = preset.build(P)
+        _check_memory(preset, P, scene.X.shape[0], scene)  # before the neighbours
         sim = Simulation(scene)
         cp, dt = float(sim.cp), float(sim.stable_dt())
     except (ParameterError, SceneError, MaterialError) as e:
         raise InputError(str(e)) from None
     except ArithmeticError as e:  # overflow, division by zero on extreme material values
         raise _material_range_error(P, overrides, f"{type(e).__name__}: {e}") from None
+    except MemoryError:  # the estimate was too low for this scene: still exit 2, no traceback
+        avail, what = memory_available()
+        raise InputError(f"parameter 'PRESET': value {preset.name!r} ran out of memory while "
+                         f"building its scene ({_bytes(avail)} free, {what}); allowed: a smaller "
+                         f"scene (e.g. a lower resolution)") from None
     except ValueError as e:
         # A preset that cannot build its scene for these (individually valid) values,
         # e.g. a resolution that does not divide its geometry.
@@ -228,7 +235,184 @@ def build_simulation(preset, P, overrides=None):
     if not (math.isfinite(cp) and cp > 0 and math.isfinite(dt) and dt > 0):
         raise _material_range_error(
             P, overrides, f"wave speed c_p = {cp:.4g} m s-1, CFL time step {dt:.4g} s")
+    _check_steps(P, overrides, sim, dt)
     return sim
+
+
+#: The most steps a run may be expected to take (``t_end / dt`` at the start): beyond it the
+#: values are taken for a mistake (``density = 1e-300``: a wave speed of 1e150 m/s), not a run.
+MAX_STEPS = 1e9
+
+
+def _check_steps(P, overrides, sim, dt):
+    """Refuse (`InputError`, exit 2) what no run should be started with: more than
+    `MAX_STEPS` steps, and
+    energies that cannot be represented: the scale ``M (c_p + |v|_max)^2`` (total mass M)
+    must be finite with a factor `ENERGY_HEADROOM` to spare (``density = youngs_modulus =
+    1e306``: finite wave speed, infinite kinetic energy). The parameter named is ``t_end``
+    if it was given and no material value was, else the most extreme material value."""
+    import numpy as np
+
+    t_end = float(P["t_end"]) if "t_end" in P else None
+    name = _culprit(P, overrides)
+    with np.errstate(over="ignore", invalid="ignore"):
+        v = np.linalg.norm(sim.p, axis=1) * sim.volume / sim.mass  # p is momentum per volume
+        v_max = float(np.max(v)) if sim.n else 0.0
+        scale = float(np.sum(sim.mass)) * (float(sim.cp) + v_max) ** 2
+    if not math.isfinite(scale * ENERGY_HEADROOM):
+        name = _culprit(P, overrides, prefer=None)
+        raise InputError(
+            f"parameter '{name}': value {_fmt(P[name])} gives an energy scale M (c_p + v)^2 = "
+            f"{scale:.4g} J that overflows (total mass {float(np.sum(sim.mass)):.4g} kg, "
+            f"c_p = {float(sim.cp):.4g} m s-1); allowed: material values whose energies stay "
+            f"{ENERGY_HEADROOM:.0e} times inside the floating-point range (about 1.8e308)")
+    if t_end is None:
+        return
+    frames = int(P.get("frames", 2))
+    tol = 1e-9 * max(abs(t_end), 1e-30)  # the time tolerance of `solver.integrator.run`
+    if t_end > 0 and frames > 1 and t_end / (frames - 1) <= 10 * tol:
+        raise InputError(
+            f"parameter 't_end': value {_fmt(P['t_end'])} puts its {frames} frames closer than "
+            f"the integrator can tell times apart ({tol:.3g} s); allowed: t_end / (frames - 1) "
+            f"> {10 * tol:.3g} s (e.g. t_end >= 1e-20 s)")
+    steps = t_end / dt
+    if steps > MAX_STEPS:
+        raise InputError(
+            f"parameter '{name}': value {_fmt(P[name])} gives {steps:.3g} time steps to t_end = "
+            f"{t_end:.4g} s (CFL time step {dt:.4g} s); allowed: values for which the run takes "
+            f"at most {MAX_STEPS:.0e} steps (t_end / dt)")
+
+
+def short_run_note(P, sim):
+    """A note when ``t_end`` is shorter than one CFL step (the run is one shortened step,
+    its frames closer than a step), else None; `solidsph run` prints it."""
+    dt = float(sim.stable_dt())
+    if "t_end" in P and 0 < float(P["t_end"]) < dt:
+        return (f"note: t_end = {float(P['t_end']):.4g} s is shorter than one time step "
+                f"(dt = {dt:.4g} s): the run is a single step of {float(P['t_end']):.4g} s")
+    return None
+
+
+#: Energies must stay this far inside the floating-point range at the start of a run.
+ENERGY_HEADROOM = 1e6
+
+
+def _culprit(P, overrides, prefer="t_end"):
+    """The parameter to name for a time-step or energy refusal: ``prefer`` if given and no
+    material value was, else the most extreme material value given (or of ``P``)."""
+    overrides = overrides or {}
+    names = [k for k in P.keys() if k.rsplit(".", 1)[-1] in _MATERIAL_SCALES]
+    given = [k for k in names if k in overrides]
+    if prefer in overrides and not given or not names:
+        return prefer if prefer in P else "t_end"
+    return max(given or names, key=_extremity(P))
+
+
+def _extremity(P):
+    """Key: how far a value is from 1 in decades (inf for 0 and non-finite values)."""
+    def key(k):
+        v = abs(float(P[k]))
+        return abs(math.log10(v)) if 0 < v < math.inf else math.inf
+    return key
+
+
+# ----------------------------------------------------------------------------- memory
+#: Peak memory of a run per particle and per neighbour pair (B), fitted to the peak RSS
+#: growth of build + 3 steps + a frame (NUMBA_NUM_THREADS=1): twisting_column 3-D
+#: (73 pairs per particle) 8.5 kB per particle, crack_branching 2-D (20 pairs, fracture on)
+#: 3.4 kB per particle -> 1.42 kB + 97 B per pair; rounded up.
+BYTES_PER_PARTICLE, BYTES_PER_PAIR = 1600, 110
+
+
+def memory_estimate(n, dim, h_factor=1.3):
+    """Peak bytes of a run of ``n`` particles: ``n (A + m B)``, ``m`` the neighbours of an
+    interior particle within the kernel support ``R = SUPPORT h_factor dx`` (the ball:
+    ``4/3 π (R/dx)³`` in 3-D, ``π (R/dx)²`` in 2-D), A, B = `BYTES_PER_PARTICLE`,
+    `BYTES_PER_PAIR`."""
+    from solver.kernels import SUPPORT
+
+    r = SUPPORT * h_factor
+    pairs = 4.0 / 3.0 * math.pi * r**3 if dim == 3 else math.pi * r**2
+    return n * (BYTES_PER_PARTICLE + pairs * BYTES_PER_PAIR)
+
+
+def memory_available():
+    """``(bytes, what)``: the memory a run may still take, the least of ``MemAvailable``
+    (/proc/meminfo), the cgroup's ``memory.max - memory.current`` and the address-space
+    limit (``ulimit -v``) less what the process maps now; ``(inf, ...)`` if none is known."""
+    import resource
+
+    found = []
+    with contextlib.suppress(OSError, ValueError):
+        for line in Path("/proc/meminfo").read_text().splitlines():
+            if line.startswith("MemAvailable:"):
+                found.append((int(line.split()[1]) * 1024, "available memory"))
+    with contextlib.suppress(OSError, ValueError):
+        cg = Path("/sys/fs/cgroup")
+        top = (cg / "memory.max").read_text().strip()
+        if top != "max":
+            used = int((cg / "memory.current").read_text())
+            found.append((int(top) - used, "the cgroup's memory limit"))
+    soft = resource.getrlimit(resource.RLIMIT_AS)[0]
+    if soft != resource.RLIM_INFINITY:
+        vm = 0
+        with contextlib.suppress(OSError, ValueError):
+            for line in Path("/proc/self/status").read_text().splitlines():
+                if line.startswith("VmSize:"):
+                    vm = int(line.split()[1]) * 1024
+        found.append((soft - vm, "the address-space limit (ulimit -v)"))
+    return min(found) if found else (math.inf, "unknown")
+
+
+def _bytes(b):
+    """``b`` bytes as text with a decimal unit (``"1.3 TB"``)."""
+    for unit in ("B", "kB", "MB", "GB"):
+        if b < 1000:
+            return f"{b:.3g} {unit}"
+        b /= 1000.0
+    return f"{b:.3g} TB"
+
+
+def _particles_from_coarse(preset, P):
+    """``(n, coarse scene)``: the particle count of ``P`` without building it, from the
+    preset built at its smallest ``resolution`` scaled by ``(resolution / smallest)^dim``;
+    None if the preset has no resolution, is near it, or cannot be built there (the exact
+    count is checked after the build anyway)."""
+    if "resolution" not in P or "resolution" not in preset.params:
+        return None
+    lo = preset.params["resolution"].lo
+    if lo is None or not P["resolution"] > 2 * lo:
+        return None
+    try:
+        coarse = preset.build(type(P)({**P, "resolution": lo}))
+    except Exception:  # noqa: BLE001 - geometry that needs the real resolution: no early check
+        return None
+    return coarse.X.shape[0] * (P["resolution"] / lo) ** coarse.dim, coarse
+
+
+def _check_memory(preset, P, n, scene=None):
+    """Refuse (`InputError`, exit 2) a scene whose `memory_estimate` exceeds
+    `memory_available`, before its arrays (or its neighbour lists) are allocated."""
+    if n is None:
+        return
+    if isinstance(n, tuple):
+        n, scene = n
+    need = memory_estimate(n, scene.dim, scene.h_factor)
+    avail, what = memory_available()
+    if need <= avail:
+        return
+    name = "resolution" if "resolution" in P else "PRESET"
+    value = _fmt(P["resolution"]) if name == "resolution" else repr(preset.name)
+    fit = ""
+    if name == "resolution":
+        r, lo = int(P["resolution"] * (max(avail, 0) / need) ** (1 / scene.dim)), \
+            preset.params["resolution"].lo
+        fit = (f" (here: resolution at most about {r})" if lo is None or r >= lo else
+               f" (even the smallest resolution, {lo}, does not fit here)")
+    raise InputError(
+        f"parameter '{name}': value {value} needs about {_bytes(need)} of memory ({n:.4g} "
+        f"particles x {_bytes(need / max(n, 1))}, neighbours included); {_bytes(max(avail, 0))} "
+        f"is free ({what}); allowed: a scene that fits in memory{fit}")
 
 
 _MATERIAL_SCALES = ("youngs_modulus", "density", "bulk_modulus", "shear_modulus")
@@ -238,16 +422,10 @@ def _material_range_error(P, overrides, what):
     """An `InputError` for material values whose wave speed or time step is not finite and
     positive: it names the most extreme material value given (or the first one of ``P``)."""
     names = [k for k in P.keys() if k.rsplit(".", 1)[-1] in _MATERIAL_SCALES]
-    given = [k for k in names if k in (overrides or {})] or names
-
-    def extremity(k):
-        v = abs(float(P[k]))
-        return abs(math.log10(v)) if 0 < v < math.inf else math.inf
-
-    if not given:
+    if not names:
         return InputError(f"parameter 'material': the material gives {what}; allowed: "
                           f"material values with a finite, positive wave speed and time step")
-    name = max(given, key=extremity)
+    name = _culprit(P, overrides, prefer=None)
     others = ", ".join(f"{k} = {_fmt(P[k])}" for k in names if k != name)
     return InputError(
         f"parameter '{name}': value {_fmt(P[name])} gives a {what}, not finite and positive"

@@ -168,19 +168,73 @@ def test_overflowing_material_refused_at_build(command, tmp_path, capsys):
     assert list(tmp_path.iterdir()) == []
 
 
-def test_non_finite_energies_fail_the_run(tmp_path, capsys):
-    """density = youngs_modulus = 1e306: a finite wave speed but infinite energies, which
-    once made a ``complete`` file; now exit 3 naming the field."""
+REFUSED_AT_BUILD = {
+    # density = youngs_modulus = 1e306: a finite wave speed but an infinite kinetic energy,
+    # which once made a 'complete' file with inf energies
+    "energy_overflow": (["material.density=1e306", "material.youngs_modulus=1e306"],
+                        "parameter 'material.density': value 1e+306 gives an energy scale"),
+    # a wave speed of 1e150 m/s: a run that would never end
+    "too_many_steps": (["material.density=1e-300"],
+                       "parameter 'material.density': value 1e-300 gives 2.47e+154 time steps"),
+    # once 'complete' with 1 of 3 frames, no step taken
+    "t_end_below_time_resolution": (["t_end=1e-40", "frames=3"], "parameter 't_end': value "
+                                    "1e-40 puts its 3 frames closer than the integrator"),
+}
+
+
+@pytest.mark.parametrize("case", sorted(REFUSED_AT_BUILD))
+def test_implausible_values_refused_before_anything_is_written(case, tmp_path, capsys):
+    sets, words = REFUSED_AT_BUILD[case]
+    capsys.readouterr()
+    assert run_cli(["run", *COLUMN, *(a for v in sets for a in ("--set", v)), "--quiet",
+                    "--out", str(tmp_path / "o.nc")]) == 2
+    err = capsys.readouterr().err
+    assert err.startswith(f"error: {words}") and "allowed:" in err, err
+    assert list(tmp_path.iterdir()) == []
+
+
+def test_t_end_below_one_step_is_reported(tmp_path, capsys):
+    """t_end shorter than one CFL step: one shortened step, every frame, and a note."""
     import xarray as xr
 
     out = tmp_path / "o.nc"
     capsys.readouterr()
-    assert run_cli(["run", *COLUMN, "--set", "t_end=0.01", "--set", "material.density=1e306",
-                    "--set", "material.youngs_modulus=1e306", "--quiet", "--out", str(out)]) == 3
+    assert run_cli(["run", *COLUMN, "--set", "t_end=1e-6", "--set", "frames=3",
+                    "--out", str(out)]) == 0
     err = capsys.readouterr().err
-    assert "numerical failure: non-finite" in err and "energy" in err, err
+    assert "note: t_end = 1e-06 s is shorter than one time step (dt = 0.0004027 s)" in err, err
     with xr.open_dataset(out) as ds:
-        assert ds.attrs["status"].startswith("failed: non-finite")
+        assert ds.attrs["status"] == "complete"
+        np.testing.assert_allclose(ds.time.values, [0.0, 5e-7, 1e-6], rtol=1e-12)
+
+
+def test_memory_refused_before_the_build(tmp_path, capsys):
+    """resolution 512 of a 3-D preset (134 M particles) once died in a MemoryError
+    traceback after minutes; now refused in a fraction of a second, nothing written."""
+    t0 = time.perf_counter()
+    capsys.readouterr()
+    assert run_cli(["run", "spinning_cube", "--set", "resolution=512", "--quiet",
+                    "--out", str(tmp_path / "o.nc")]) == 2
+    err = capsys.readouterr().err
+    assert err.startswith("error: parameter 'resolution': value 512 needs about 1.3 TB of "
+                          "memory (1.342e+08 particles x 9.7 kB, neighbours included)"), err
+    assert "is free (" in err and "resolution at most about" in err
+    assert time.perf_counter() - t0 < 10
+    assert list(tmp_path.iterdir()) == []
+
+
+def test_memory_refused_for_the_workbench_too(monkeypatch):
+    """The guard sits in `session.build_simulation`, the workbench's build path as well:
+    with 1 MB "free", the column at resolution 4 (384 particles, 3.7 MB) is refused."""
+    import solver.session as S
+
+    monkeypatch.setattr(S, "memory_available", lambda: (1e6, "test"))
+    preset, P, o = S.resolve("twisting_column", ["resolution=4"])
+    assert round(S.memory_estimate(384, 3) / 1e4) == 372  # 9.7 kB per particle
+    with pytest.raises(S.InputError, match=r"parameter 'resolution': value 4 needs about "
+                       r"3.72 MB of memory \(384 particles x 9.7 kB, neighbours included\); 1 MB "
+                       r"is free \(test\); allowed: .* \(even the smallest resolution, 4,"):
+        S.build_simulation(preset, P, o)
 
 
 def test_non_finite_probe_fails_the_run_with_the_frames_kept(tmp_path, capsys):
