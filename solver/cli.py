@@ -207,10 +207,14 @@ def _run(args):
     if bar is not None:
         bar.close()
     wall = time.perf_counter() - wall0
+    if session.energy.failed_at is not None:  # said even with --quiet: the run is suspect
+        print(f"warning: {session.energy.status()}; result set {out}", file=sys.stderr)
     if not args.quiet:
         print(f"{preset.name}: t = {sim.t:.6g} s in {sim.step_count} steps, {sim.n} particles, "
               f"{wall:.2f} s wall ({sim.step_count / max(wall, 1e-9):.0f} steps/s), "
-              f"ballistic energy {O.ballistic_energy(sim):.6g}, {P['frames']} frames -> {out}"
+              f"ballistic energy {O.ballistic_energy(sim):.6g} (energy check "
+              f"{session.energy.attributes()['energy_check']}, margin "
+              f"{session.energy.attributes()['energy_margin']:.3g}), {P['frames']} frames -> {out}"
               + (f" and {args.vtk}" if args.vtk else "")
               + f" (output {100 * session.output_wall / max(wall, 1e-9):.1f} % of the run)")
     return EXIT_OK

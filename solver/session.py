@@ -581,6 +581,87 @@ def check_frame(fr, sim, skip=()):
             f"step {sim.step_count}", name, particle, sim.t, sim.step_count)
 
 
+# ----------------------------------------------------------------------------- energy
+class EnergyCertificate:
+    """The energy certificate of a run, checked at every output frame.
+
+    The semi-discrete scheme cannot create energy (method.md §4: the upwind terms only
+    dissipate), so the balance ``E = B + W_p + D_frac − W_ext`` (ballistic energy, plastic
+    work, fracture dissipation, external work) may not rise above ``E(0)``, but for the
+    time integration: TVD RK2 multiplies an undamped mode of frequency ω by
+    ``|R|² = 1 + (ω Δt)⁴/4`` per step (tests/energy_bounds.py), and the fastest mode the CFL
+    step resolves has ``ω = c_p / h``, so the allowance is one such step,
+
+        E(t) − E(0) <= ((c_p Δt_max / h)⁴ / 4 + 1e-9) S(t),
+
+    ``S(t) = |B(0)| + max_{s<=t} |W_ext(s)|``, the energy that entered legitimately (J;
+    J m-1 in 2-D), ``Δt_max`` the largest step (s), 1e-9 for round-off. (2.0e-3 at cfl 0.3: far below
+    the rises of an instability, e.g. 4.4 B(0) in issue 17.) A violation is recorded (the
+    first time, the smallest margin) and the run goes on: its status is then
+    ``complete: energy check failed at t = ...``. A rise beyond ``GROSS · S`` is no
+    integration error: a `NumericalFailure` ends the run (exit 3).
+
+    ``margin``: the smallest ``(allowed − rise) / S`` over the frames (negative: violated).
+    """
+
+    GROSS = 1.0
+    ROUND_OFF = 1e-9
+
+    def __init__(self, sim):
+        self.cp, self.h = float(sim.cp), float(sim.ref.h)
+        self.E0 = self.B0 = None
+        self.scale = 0.0
+        self.dt_max = 0.0
+        self.margin = math.inf
+        self.failed_at = None  # (t, rise / S, allowed / S) of the first violation
+
+    def tolerance(self):
+        """The allowed rise relative to ``S``: ``(c_p Δt_max / h)⁴ / 4 + 1e-9``."""
+        return 0.25 * (self.cp * self.dt_max / self.h) ** 4 + self.ROUND_OFF
+
+    def check(self, fr, sim):
+        """Check one output frame ``fr`` (`record_frame`); raise `NumericalFailure` if gross."""
+        from solver.errors import NumericalFailure
+
+        parts = [float(fr.get(k, 0.0)) for k in ("ballistic_energy", "plastic_work",
+                                                  "fracture_dissipation", "external_work")]
+        E = parts[0] + parts[1] + parts[2] - parts[3]
+        if self.E0 is None:
+            self.E0, self.B0 = E, abs(parts[0])
+        # what entered legitimately: the energy at the start and the work done so far
+        self.scale = max(self.scale, self.B0 + abs(parts[3]))
+        self.dt_max = max(self.dt_max, float(fr.get("dt", 0.0)), float(sim.stable_dt()))
+        if E == self.E0:
+            return
+        rise = (E - self.E0) / self.scale if self.scale > 0.0 else math.copysign(math.inf,
+                                                                                E - self.E0)
+        tol = self.tolerance()
+        self.margin = min(self.margin, tol - rise)
+        if rise > tol and self.failed_at is None:
+            self.failed_at = (sim.t, rise, tol)
+        if rise > self.GROSS:
+            raise NumericalFailure(
+                f"energy balance B + W_p + D_frac - W_ext rose by {rise:.3g} of its scale "
+                f"({self.scale:.4g} J) above its initial value at t = {sim.t:.6g} s, step "
+                f"{sim.step_count} (allowed {tol:.3g}: an instability, not integration error)",
+                "ballistic_energy", None, sim.t, sim.step_count)
+
+    def status(self):
+        """``complete`` or ``complete: energy check failed at t = ... s (...)``."""
+        if self.failed_at is None:
+            return "complete"
+        t, rise, tol = self.failed_at
+        return (f"complete: energy check failed at t = {t:.6g} s (B + W_p + D_frac - W_ext rose "
+                f"{rise:.3g} of its scale, allowed {tol:.3g})")
+
+    def attributes(self):
+        """Global attributes for the result set: the margin, the tolerance, the verdict."""
+        return {"energy_check": "failed" if self.failed_at is not None else "passed",
+                "energy_margin": float(self.margin if math.isfinite(self.margin) else
+                                       self.tolerance()),
+                "energy_tolerance": float(self.tolerance())}
+
+
 # ----------------------------------------------------------------------------- outputs
 class NetCDFOutput:
     """The result set (`solver.export.netcdf.ResultWriter`) as an output callback."""
@@ -603,6 +684,11 @@ class NetCDFOutput:
 
     def frame(self, fr):
         self.writer.append(fr)
+
+    def set_attributes(self, attrs):
+        """Extra global attributes (e.g. the energy certificate's margin)."""
+        for k, v in attrs.items():
+            self.writer.set_attribute(k, v)
 
     def fail(self, why):
         self.writer.fail(why)
@@ -652,6 +738,7 @@ class Session:
     overrides: dict = field(default_factory=dict)
     sim: Any = None
     output_wall: float = 0.0  # s spent in the outputs
+    energy: Any = None  # the `EnergyCertificate` of the last `run`
 
     @classmethod
     def open(cls, preset_arg, sets=(), params=None) -> Session:
@@ -668,7 +755,9 @@ class Session:
         ``progress(sim)`` is called every ``progress_interval`` s of wall time and
         ``live(sim)`` every ``live_interval`` s (live views). On a `NumericalFailure` or an
         interrupt the outputs are closed as failed (the frames so far kept) and the
-        exception propagates; on success they are closed as ``complete``. Every frame is
+        exception propagates; on success they are closed with the `EnergyCertificate`'s
+        status (``complete``, or ``complete: energy check failed at t = ...``) and its
+        margin as attributes (``energy_check``, ``energy_margin``, ``energy_tolerance``). Every frame is
         checked finite before it is written (`check_frame`): a non-finite energy, momentum,
         stress or probe is a `NumericalFailure` naming the field. Under
         `signals_as_exceptions` a SIGTERM closes them as ``failed: terminated``.
@@ -676,10 +765,12 @@ class Session:
         from solver.simulation import Callback, NumericalFailure
 
         sim, probes = self.sim, dict(self.sim.scene.probes)
+        self.energy = cert = EnergyCertificate(sim)
 
         def on_frame(s):
             t0 = time.perf_counter()
             fr = record_frame(s, probes)  # checked finite before anything is written
+            cert.check(fr, s)  # a gross energy rise fails the run before the frame is kept
             with _critical():  # a signal waits until the frame is in every output
                 for o in outputs:
                     o.frame(fr)
@@ -707,5 +798,7 @@ class Session:
             raise
         with _critical():
             for o in outputs:
-                o.close("complete")
+                if hasattr(o, "set_attributes"):
+                    o.set_attributes(cert.attributes())
+                o.close(cert.status())
         return sim.t
