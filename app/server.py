@@ -17,6 +17,7 @@ from __future__ import annotations
 
 import html
 import math
+import re
 import sys
 import threading
 import time
@@ -109,6 +110,7 @@ class Workbench:
         self.host = host
         self.port = port
         self.server = None
+        self.access = None  # app.access.Access: who may use both ports
 
     # ------------------------------------------------------------------ serving
     def page(self):
@@ -118,9 +120,15 @@ class Workbench:
     @property
     def url(self) -> str:
         host = "127.0.0.1" if self.host in ("0.0.0.0", "") else self.host
-        return f"http://{host}:{self.port}/"
+        if ":" in host:
+            host = f"[{host}]"
+        token = self.access.token if self.access is not None else None
+        return f"http://{host}:{self.port}/" + (f"?token={token}" if token else "")
 
     def stop(self):
+        from app.access import uninstall_tornado
+
+        uninstall_tornado(self.port)
         if self.server is not None:
             try:
                 self.server.stop()
@@ -672,19 +680,29 @@ def _origins(host: str, port: int) -> list[str]:
 
 def start(preset: str = "twisting_column", host: str = "127.0.0.1", port: int = 8080, *,
           overrides=None, export_dir="results/workbench", viser_port: int | None = None,
-          block: bool = False, verbose: bool = False) -> Workbench:
+          block: bool = False, verbose: bool = False, token: str | None = None) -> Workbench:
     """Start controller, viewer and page server; returns the `Workbench`.
+
+    Every request to either port is checked (`app.access`): Host and Origin always, the
+    token when one is given or generated (a bind to anything but loopback); ``wb.url``
+    carries it.
 
     With ``block=False`` the page server runs in a background thread (tests); stop it
     with `Workbench.stop`. Raises `EditRefused` for a bad preset or override.
     """
     import panel as pn
 
+    from app.access import Access, guard_viser, install_tornado
+
     export_dir = Path(export_dir)
     export_dir.mkdir(parents=True, exist_ok=True)
     controller = RunController(preset, overrides, export_dir=export_dir)
-    viewer = Viewer(controller, host=host, port=viser_port or port + 1)
+    access = Access.for_bind(host, [port, viser_port or port + 1], token)
+    install_tornado(access, port)  # Host, Origin and token on every route of the page server
+    with guard_viser(access):  # ... and of the 3-D view's port
+        viewer = Viewer(controller, host=host, port=viser_port or port + 1)
     wb = Workbench(controller, viewer, host, port)
+    wb.access = access
     pn.extension(notifications=False, sizing_mode=None)
     kw = dict(port=port, address=host, websocket_origin=_origins(host, port), show=False,
               title="solidsph workbench", verbose=verbose,
@@ -711,37 +729,70 @@ def _wait_port(host, port, timeout=20.0):
     raise TimeoutError(f"the workbench did not open {h}:{port} in {timeout} s")
 
 
-def _port_free(host, port) -> bool:
+def _bind_problem(host, port) -> str | None:
+    """Why ``host:port`` cannot be bound (in use, not an address of this machine), or None."""
+    import errno
     import socket
 
-    with socket.socket() as s:
+    try:
+        infos = socket.getaddrinfo(host, port, type=socket.SOCK_STREAM)
+    except (socket.gaierror, UnicodeError) as e:
+        return (f"parameter '--host': value {host!r} is not a known host name or address "
+                f"({e}); allowed: 127.0.0.1 (default), 0.0.0.0 (every interface, needs the "
+                f"token) or an address of this machine")
+    family, _, _, _, addr = infos[0]
+    with socket.socket(family, socket.SOCK_STREAM) as s:
         s.setsockopt(socket.SOL_SOCKET, socket.SO_REUSEADDR, 1)
         try:
-            s.bind(("" if host in ("0.0.0.0",) else host, port))
-            return True
-        except OSError:
-            return False
+            s.bind(addr)
+        except OSError as e:
+            if e.errno == errno.EADDRINUSE:
+                return (f"parameter '--port': value {port} is in use on {host}; "
+                        f"allowed: a free port (try --port {port + 10})")
+            if e.errno in (errno.EACCES, errno.EPERM):
+                return (f"parameter '--port': value {port} may not be bound here ({e.strerror}); "
+                        f"allowed: a port from 1024 to 65534")
+            return (f"parameter '--host': value {host!r} cannot be bound ({e.strerror}); "
+                    f"allowed: 127.0.0.1 (default), 0.0.0.0 or an address of this machine")
+    return None
 
 
 def serve(preset: str = "twisting_column", host: str = "127.0.0.1", port: int = 8080,
           **kw) -> int:
     """`solidsph serve`: start the workbench, print its address and block (Ctrl-C stops).
 
-    Returns the exit status: 0 after Ctrl-C, 2 for a bad preset (the CLI's message),
-    1 when the port is taken.
+    Returns the exit status: 0 after Ctrl-C, 2 for a bad preset (the CLI's message), a bad
+    or unusable ``--host``/``--port`` (in use, not this machine's, out of range).
+    A bind to anything but loopback needs a token (``--token`` or a generated one), printed
+    in the URL.
     """
-    if not _port_free(host, port):
-        print(f"error: parameter '--port': value {port} is in use on {host}; "
-              f"allowed: a free port (try --port {port + 10})", file=sys.stderr)
-        return 1
+    if not 1 <= int(port) <= 65534:
+        print(f"error: parameter '--port': value {port} is out of range; allowed: 1 to 65534 "
+              f"(the 3-D view takes the next port)", file=sys.stderr)
+        return 2
+    token = kw.get("token")
+    if token is not None and not re.fullmatch(r"[A-Za-z0-9_.~-]{8,200}", token):
+        print(f"error: parameter '--token': value {token!r} is not a token; allowed: 8 to 200 "
+              f"letters, digits or _.~- (or leave it out for a generated one)", file=sys.stderr)
+        return 2
+    problem = _bind_problem(host, port)
+    if problem:
+        print(f"error: {problem}", file=sys.stderr)
+        return 2
     try:
         wb = start(preset, host, port, block=True, **kw)
     except EditRefused as e:
         print(e.cli_line, file=sys.stderr)
         return 2
+    except KeyboardInterrupt:  # Ctrl-C while the preset builds or the kernels compile
+        print("\nstopped before the workbench started", file=sys.stderr)
+        return 130
     print(f"solidsph workbench: {wb.url}  (preset {wb.controller.preset.name}; 3-D view on port "
           f"{wb.viewer.port}; exports in {wb.controller.export_dir.resolve()}; Ctrl-C stops)",
           flush=True)
+    if wb.access.token is not None:
+        print(f"token required (bound to {host}): open the URL above with its ?token=...; "
+              f"anyone with it can run and edit this workbench", flush=True)
     try:
         wb.server.start()
         wb.server.io_loop.start()
@@ -753,9 +804,10 @@ def serve(preset: str = "twisting_column", host: str = "127.0.0.1", port: int = 
 
 
 def serve_command(args) -> int:
-    """``solidsph serve PRESET --host --port``: the CLI reaches this through the entry point
-    ``solidsph.commands:serve`` (pyproject.toml); ``args`` is its parsed namespace."""
-    return serve(args.preset, host=args.host, port=args.port)
+    """``solidsph serve PRESET --host --port [--token]``: the CLI reaches this through the
+    entry point ``solidsph.commands:serve`` (pyproject.toml); ``args`` is its parsed namespace."""
+    return serve(args.preset, host=args.host, port=args.port,
+                 token=getattr(args, "token", None))
 
 
 if __name__ == "__main__":  # python -m app.server [PRESET]

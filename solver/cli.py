@@ -50,7 +50,9 @@ def _parser(full_bench=False):
     sv = sub.add_parser("serve", help="the browser workbench")
     sv.add_argument("preset", nargs="?", default="twisting_column")
     sv.add_argument("--host", default="127.0.0.1")
-    sv.add_argument("--port", type=int, default=8080)
+    sv.add_argument("--port", type=int, default=8080, help="page port (the 3-D view takes the next)")
+    sv.add_argument("--token", help="token required on every request (default: none on "
+                                    "loopback, a generated one for any other --host)")
     b = sub.add_parser("bench", help="benchmarks (table, PNG figures and JSON into --out)",
                        description="Benchmarks. Each (but throughput) writes NAME.md, NAME.json and "
                                    "PNG figures into --out (default bench-out/NAME/) and prints the "

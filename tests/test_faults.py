@@ -412,3 +412,174 @@ def test_result_set_opens_while_written_and_after_sigkill(tmp_path):
         assert ds.attrs["status"] == "running"  # killed: nobody could set it
         assert ds.sizes["time"] >= int(frames)
         assert np.isfinite(ds.x.values).all()
+
+
+# ----------------------------------------------------------------------------- F
+def _free_port_pair(host="127.0.0.1"):
+    import socket
+
+    for _ in range(50):
+        with socket.socket() as s:
+            s.bind((host, 0))
+            port = s.getsockname()[1]
+        with socket.socket() as s2:  # the 3-D view goes on the next port
+            try:
+                s2.bind((host, port + 1))
+                return port
+            except OSError:
+                continue
+    raise RuntimeError("no free pair of ports")
+
+
+def _get(port, path="/", headers=None, method="GET"):
+    import http.client
+
+    c = http.client.HTTPConnection("127.0.0.1", port, timeout=60)
+    try:
+        c.request(method, path, headers=headers or {})
+        r = c.getresponse()
+        return r.status, r.getheader("Set-Cookie") or "", r.read()
+    finally:
+        c.close()
+
+
+@pytest.fixture(scope="module")
+def open_workbench(tmp_path_factory):
+    """A workbench bound to every interface (0.0.0.0): a token is generated."""
+    from app.server import start
+
+    d = tmp_path_factory.mktemp("wb")
+    port = _free_port_pair("0.0.0.0")
+    wb = start("twisting_column", "0.0.0.0", port, export_dir=d / "exports",
+               overrides={"resolution": 4, "twist_rate": 20.0, "t_end": 5000.0})
+    (d / "exports" / "secret.nc").write_bytes(b"exported data")
+    yield wb
+    wb.stop()
+
+
+WS_UPGRADE = {"Upgrade": "websocket", "Connection": "Upgrade", "Sec-WebSocket-Version": "13",
+              "Sec-WebSocket-Key": "dGhlIHNhbXBsZSBub25jZQ=="}
+
+
+def test_non_loopback_bind_requires_the_token(open_workbench):
+    """0.0.0.0: page, websocket, /exports/ (page port) and the 3-D view's page and websocket
+    are refused without the token, served with it (cookie set from ?token=, or a header)."""
+    wb = open_workbench
+    tok = wb.access.token
+    assert tok and f"?token={tok}" in wb.url
+    page, view = wb.port, wb.viewer.port
+    cookie = {"Cookie": f"solidsph_token={tok}"}
+    for port, path in [(page, "/"), (page, "/exports/secret.nc"), (page, "/ws"),
+                       (view, "/"), (view, "/?token=wrong")]:
+        status, _, body = _get(port, path)
+        assert status == 403 and b"needs its token" in body, (port, path, status, body[:80])
+    status, _, body = _get(page, "/ws", WS_UPGRADE)
+    assert status == 403 and b"needs its token" in body
+    status, _, body = _get(view, "/", WS_UPGRADE)
+    assert status == 403 and b"needs its token" in body
+    status, set_cookie, _ = _get(page, f"/?token={tok}")  # kept as a cookie, dropped from the URL
+    assert status == 302 and f"solidsph_token={tok}" in set_cookie and "HttpOnly" in set_cookie
+    assert _get(page, "/", cookie)[0] == 200
+    assert _get(page, "/exports/secret.nc", cookie)[2] == b"exported data"
+    assert _get(page, "/exports/secret.nc", {"Authorization": f"Bearer {tok}"})[0] == 200
+    assert _get(view, "/", cookie)[0] == 200
+
+
+def test_host_and_origin_checked_on_both_ports(open_workbench):
+    """A DNS-rebinding page (its own name in Host) and another site's Origin are refused on
+    both ports, even with the token; an IP literal and this machine's names are served."""
+    wb = open_workbench
+    cookie = f"solidsph_token={wb.access.token}"
+    for port in (wb.port, wb.viewer.port):
+        for headers, words in [({"Host": f"rebind.example:{port}"}, b"Host 'rebind.example"),
+                               ({"Origin": "http://evil.example"}, b"Origin 'http://evil"),
+                               ({"Origin": "null"}, b"Origin 'null'"),
+                               ({"Host": "localhost:1"}, b"Host 'localhost:1'")]:
+            status, _, body = _get(port, "/exports/secret.nc" if port == wb.port else "/",
+                                   {"Cookie": cookie, **headers})
+            assert status == 403 and words in body, (port, headers, status, body[:80])
+        for host in (f"127.0.0.1:{port}", f"localhost:{port}", f"10.1.2.3:{port}"):
+            assert _get(port, "/", {"Cookie": cookie, "Host": host})[0] == 200, host
+        ok_origin = f"http://localhost:{wb.port}"
+        assert _get(port, "/", {"Cookie": cookie, "Origin": ok_origin})[0] == 200
+
+
+@pytest.mark.parametrize("host, port, words", [
+    ("127.0.0.1", 70000, "parameter '--port': value 70000 is out of range; allowed: 1 to 65534"),
+    ("no-such-host.invalid", 8080, "parameter '--host': value 'no-such-host.invalid' is not "
+                                   "a known host name or address"),
+    ("192.0.2.1", 8080, "parameter '--host': value '192.0.2.1' cannot be bound"),
+])
+def test_serve_host_and_port_validated(host, port, words, capsys):
+    """Clear errors, exit 2, no traceback (a bad host was once reported as 'port in use')."""
+    capsys.readouterr()
+    assert run_cli(["serve", "twisting_column", "--host", host, "--port", str(port)]) == 2
+    err = capsys.readouterr().err
+    assert err.startswith(f"error: {words}") and "Traceback" not in err, err
+
+
+def test_serve_refuses_a_bad_token(capsys):
+    capsys.readouterr()
+    assert run_cli(["serve", "twisting_column", "--token", "a b"]) == 2
+    assert "parameter '--token': value 'a b' is not a token" in capsys.readouterr().err
+
+
+# ----------------------------------------------------------------------------- G
+def test_energy_certificate_passes_a_stable_run_and_records_the_margin(tmp_path, capsys):
+    """The column at its minimum resolution (stable: tests/test_column_stability.py):
+    ``complete``, ``energy_check = passed`` and a positive margin in the result set."""
+    import xarray as xr
+
+    out = tmp_path / "o.nc"
+    capsys.readouterr()
+    assert run_cli(["run", *COLUMN, "--set", "t_end=0.05", "--out", str(out)]) == 0
+    err = capsys.readouterr()
+    assert "energy check passed, margin" in err.out and "warning" not in err.err
+    with xr.open_dataset(out) as ds:
+        assert ds.attrs["status"] == "complete" and ds.attrs["energy_check"] == "passed"
+        tol = ds.attrs["energy_tolerance"]
+        assert 1e-3 < tol < 2.1e-3  # (c_p dt / h)^4 / 4 at cfl 0.3
+        assert 0 < ds.attrs["energy_margin"]
+
+
+def test_energy_certificate_fails_an_undamped_run(tmp_path, capsys):
+    """Without the upwind stabilisation RK2 feeds the column's fast modes: the balance rises
+    above its start by 0.28 % of its scale by t = 0.013 s (allowed: 0.20 %; 93 % by t = 1 s).
+    The run ends ``complete: energy check failed at t = ...``, exit 0, the CLI says so even
+    with --quiet."""
+    import xarray as xr
+
+    out = tmp_path / "o.nc"
+    capsys.readouterr()
+    assert run_cli(["run", *COLUMN, "--set", "stabilisation.kind=none", "--set", "t_end=0.1",
+                    "--quiet", "--out", str(out)]) == 0
+    err = capsys.readouterr().err
+    assert "warning: complete: energy check failed at t = 0.0133333 s" in err, err
+    with xr.open_dataset(out) as ds:
+        assert ds.attrs["status"].startswith("complete: energy check failed at t = 0.0133333 s")
+        assert ds.attrs["energy_check"] == "failed" and ds.attrs["energy_margin"] < -1e-3
+
+
+def test_energy_certificate_rule():
+    """Unit check of the rule on synthetic frames: within the one-step allowance passes, a
+    larger rise is recorded (first time, smallest margin), a rise above the scale fails."""
+    from types import SimpleNamespace
+
+    from solver.session import EnergyCertificate
+    from solver.simulation import NumericalFailure
+
+    sim = SimpleNamespace(cp=1.0, ref=SimpleNamespace(h=1.0), t=0.0, step_count=0,
+                          stable_dt=lambda: 0.3)
+    c = EnergyCertificate(sim)
+    tol = 0.25 * 0.3**4 + 1e-9
+    for t, B, W in [(0.0, 1.0, 0.0), (1.0, 1.0 + 0.5 * tol, 0.0), (2.0, 2.0, 1.0)]:
+        sim.t = t
+        c.check({"ballistic_energy": B, "external_work": W, "dt": 0.3}, sim)
+    assert c.status() == "complete" and c.margin == pytest.approx(0.5 * tol, rel=2e-3)
+    sim.t = 3.0
+    c.check({"ballistic_energy": 1.0 + 10 * tol * 2.0, "dt": 0.3}, sim)  # scale 2: rise 10 tol
+    assert c.status().startswith("complete: energy check failed at t = 3 s")
+    assert c.attributes()["energy_margin"] == pytest.approx(-9 * tol)
+    sim.t = 4.0
+    with pytest.raises(NumericalFailure, match="energy balance .* rose by 1.5 of its scale"):
+        c.check({"ballistic_energy": 4.0, "dt": 0.3}, sim)
