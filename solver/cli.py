@@ -41,7 +41,7 @@ def _parser(full_bench=False):
                        help="override one parameter (repeatable; dotted names)")
         r.add_argument("--params", metavar="FILE.toml", help="parameters from a TOML file (--set wins)")
         if name == "run":
-            r.add_argument("--out", metavar="FILE.nc", help="result set (default results/<preset>-<timestamp>.nc)")
+            r.add_argument("--out", metavar="FILE.nc", help="result set (default results/<preset>-<YYYYmmdd-HHMMSS-us>.nc)")
             r.add_argument("--vtk", metavar="DIR", help="also write ParaView files (.vtp per frame + .pvd)")
             r.add_argument("--overwrite", action="store_true", help="replace existing output")
             r.add_argument("--quiet", action="store_true", help="no progress bar, no summary")
@@ -293,6 +293,9 @@ def run_cli(argv=None) -> int:
     except (InputError, ParameterError) as e:
         print(f"error: {e}", file=sys.stderr)
         return EXIT_INPUT
+    except KeyboardInterrupt:  # Ctrl-C while a command starts (imports, a build, a compile)
+        print("interrupted", file=sys.stderr)
+        return EXIT_SIGINT
 
 
 def main(argv=None):
@@ -302,7 +305,12 @@ def main(argv=None):
     ``python -m solver``, the console script and a preset's ``main(["run", __file__])``
     all give the same exit status. Use `run_cli` to get the status as a return value.
     """
-    sys.exit(run_cli(argv))
+    try:
+        code = run_cli(argv)
+    except KeyboardInterrupt:  # Ctrl-C before a command's own handling (argument parsing)
+        print("interrupted", file=sys.stderr)
+        code = EXIT_SIGINT
+    sys.exit(code)
 
 
 if __name__ == "__main__":

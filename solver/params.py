@@ -34,6 +34,7 @@ import dataclasses
 import difflib
 import json
 import math
+import re
 import numbers
 from collections.abc import Iterable, Iterator, Mapping
 from typing import Any
@@ -277,7 +278,7 @@ class Param:
             raise self._error(value, "is a boolean, not a number")
         if isinstance(value, str):
             try:
-                v = float(value.strip())
+                v = float(_ascii_number(value.strip()))
             except ValueError:
                 raise self._error(value, "is not a number") from None
         elif isinstance(value, numbers.Real):
@@ -293,6 +294,8 @@ class Param:
             raise self._error(value, "is a boolean, not an integer")
         if isinstance(value, str):
             s = value.strip()
+            if not _NUMBER_RE.fullmatch(s):
+                raise self._error(value, "is not an integer")
             try:
                 return int(s)
             except ValueError:
@@ -385,6 +388,20 @@ class Param:
         d["choices"] = list(self.choices)
         d["allowed"] = self.allowed()
         return d
+
+
+# What a number typed as text may look like: ASCII digits, one optional sign, point and
+# exponent, or inf/nan (refused later as "not finite"). Python's int() and float() also take
+# fullwidth and other Unicode digits and '_' separators ("１０", "1_0"), which are typos here.
+_NUMBER_RE = re.compile(r"[+-]?(?:(?:[0-9]+\.?[0-9]*|\.[0-9]+)(?:[eE][+-]?[0-9]+)?"
+                        r"|inf(?:inity)?|nan)", re.IGNORECASE | re.ASCII)
+
+
+def _ascii_number(s: str) -> str:
+    """``s`` if it is a plain ASCII number (see `_NUMBER_RE`), else `ValueError`."""
+    if not _NUMBER_RE.fullmatch(s):
+        raise ValueError(f"not a plain number: {s!r}")
+    return s
 
 
 class Params(dict):

@@ -232,6 +232,18 @@ def build_simulation(preset, P, overrides=None):
         raise InputError(f"parameter 'PRESET': value {preset.name!r} cannot build its scene with "
                          f"{given} ({e}); allowed: values for which the preset's geometry is "
                          f"consistent (see 'solidsph show {preset.name}')") from None
+    except InputError:
+        raise
+    except Exception as e:  # noqa: BLE001 - a preset's own bug (TypeError, KeyError, ...)
+        given = ", ".join(f"{k}={_fmt(v)}" for k, v in (overrides or {}).items()) or "the defaults"
+        where = ""
+        tb = e.__traceback__
+        while tb is not None:  # the innermost frame: where the preset (or what it calls) broke
+            where = f" at {tb.tb_frame.f_code.co_filename}:{tb.tb_lineno}"
+            tb = tb.tb_next
+        raise InputError(f"parameter 'PRESET': value {preset.name!r} failed to build its scene "
+                         f"with {given} ({type(e).__name__}: {e}{where}); allowed: a preset whose "
+                         f"build(P) returns a Scene") from None
     if not (math.isfinite(cp) and cp > 0 and math.isfinite(dt) and dt > 0):
         raise _material_range_error(
             P, overrides, f"wave speed c_p = {cp:.4g} m s-1, CFL time step {dt:.4g} s")
@@ -436,9 +448,12 @@ def _material_range_error(P, overrides, what):
 
 
 def default_out(name):
-    """``results/<preset>-<timestamp>.nc``: the result set's name when none is given."""
-    stamp = _dt.datetime.now().strftime("%Y%m%d-%H%M%S")
-    return Path("results") / f"{name}-{stamp}.nc"
+    """``results/<preset>-<YYYYmmdd-HHMMSS-microseconds>.nc``: the result set's name when
+    none is given."""
+    # microseconds: runs started together (a batch script) get names of their own
+    stamp = _dt.datetime.now().strftime("%Y%m%d-%H%M%S-%f")
+    path = Path("results") / f"{name}-{stamp}.nc"
+    return path if not path.exists() else path.with_name(f"{path.stem}-{os.getpid()}.nc")
 
 
 def _nearest_existing(path):

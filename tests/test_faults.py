@@ -583,3 +583,80 @@ def test_energy_certificate_rule():
     sim.t = 4.0
     with pytest.raises(NumericalFailure, match="energy balance .* rose by 1.5 of its scale"):
         c.check({"ballistic_energy": 4.0, "dt": 0.3}, sim)
+
+
+# ----------------------------------------------------------------------------- H
+@pytest.mark.parametrize("value", ["１０", "1_0", "٨"])
+def test_integers_are_plain_ascii(value, capsys):
+    """Python's int() takes fullwidth or Arabic-Indic digits and '_' separators; a typed
+    resolution may not."""
+    capsys.readouterr()
+    assert run_cli(["check", "twisting_column", "--set", f"resolution={value}"]) == 2
+    assert (f"parameter 'resolution': value {value!r} is not an integer"
+            in capsys.readouterr().err)
+
+
+def test_numbers_are_plain_ascii(capsys):
+    capsys.readouterr()
+    assert run_cli(["check", *COLUMN, "--set", "material.density=1_000"]) == 2
+    assert "value '1_000' is not a number" in capsys.readouterr().err
+
+
+BROKEN_PRESET = '''"""A test preset whose build has a bug (a TypeError)."""
+from solver.presets import material_parameters, standard_parameters
+
+PARAMETERS = standard_parameters(resolution=4, resolution_help="across", t_end=0.01) + \\
+    material_parameters(model="neo_hookean", density=1000.0, youngs_modulus=1e6,
+                        poisson_ratio=0.3)
+
+
+def build(P):
+    return None + P["resolution"]
+'''
+
+
+def test_preset_build_raising_anything_is_exit_2(tmp_path, capsys):
+    preset = tmp_path / "broken.py"
+    preset.write_text(BROKEN_PRESET)
+    capsys.readouterr()
+    assert run_cli(["run", str(preset), "--quiet", "--out", str(tmp_path / "o.nc")]) == 2
+    err = capsys.readouterr().err
+    assert err.startswith("error: parameter 'PRESET': value 'broken' failed to build its scene "
+                          "with the defaults (TypeError: unsupported operand"), err
+    assert "broken.py:10" in err and "Traceback" not in err
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["broken.py"]
+
+
+def test_default_output_names_have_sub_second_resolution(tmp_path, monkeypatch):
+    """Three runs started within a second once got one name (the second exited 2): the name
+    carries microseconds, and a name taken anyway gets the process id."""
+    import datetime
+
+    import solver.session as S
+
+    monkeypatch.chdir(tmp_path)
+    frozen = datetime.datetime(2026, 1, 2, 3, 4, 5, 678901)
+
+    class Frozen(datetime.datetime):
+        @classmethod
+        def now(cls, tz=None):
+            return frozen
+
+    monkeypatch.setattr(S._dt, "datetime", Frozen)
+    first = S.default_out("p")
+    assert first == Path("results") / "p-20260102-030405-678901.nc"
+    first.parent.mkdir()
+    first.write_text("")
+    assert S.default_out("p") == Path("results") / f"p-20260102-030405-678901-{os.getpid()}.nc"
+
+
+def test_ctrl_c_during_start_up_is_exit_130_without_traceback(tmp_path):
+    """SIGINT while `solidsph check` imports, builds and compiles: "interrupted", 130."""
+    p = subprocess.Popen([sys.executable, "-m", "solver", "check", "spinning_cube", "--set",
+                          "resolution=60"], cwd=tmp_path, env=ENV, stdout=subprocess.PIPE,
+                         stderr=subprocess.PIPE, text=True,
+                         preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_DFL))
+    time.sleep(1.0)
+    p.send_signal(signal.SIGINT)
+    _, err = p.communicate(timeout=120)
+    assert p.returncode == 130 and "Traceback" not in err and "interrupted" in err, err
