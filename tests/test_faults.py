@@ -498,10 +498,11 @@ def test_host_and_origin_checked_on_both_ports(open_workbench):
             status, _, body = _get(port, "/exports/secret.nc" if port == wb.port else "/",
                                    {"Cookie": cookie, **headers})
             assert status == 403 and words in body, (port, headers, status, body[:80])
+        path = "/exports/secret.nc" if port == wb.port else "/"  # no page render: fast
         for host in (f"127.0.0.1:{port}", f"localhost:{port}", f"10.1.2.3:{port}"):
-            assert _get(port, "/", {"Cookie": cookie, "Host": host})[0] == 200, host
+            assert _get(port, path, {"Cookie": cookie, "Host": host})[0] == 200, host
         ok_origin = f"http://localhost:{wb.port}"
-        assert _get(port, "/", {"Cookie": cookie, "Origin": ok_origin})[0] == 200
+        assert _get(port, path, {"Cookie": cookie, "Origin": ok_origin})[0] == 200
 
 
 @pytest.mark.parametrize("host, port, words", [
@@ -660,3 +661,49 @@ def test_ctrl_c_during_start_up_is_exit_130_without_traceback(tmp_path):
     p.send_signal(signal.SIGINT)
     _, err = p.communicate(timeout=120)
     assert p.returncode == 130 and "Traceback" not in err and "interrupted" in err, err
+
+
+# ----------------------------------------------------------------------------- I
+@pytest.mark.slow
+@pytest.mark.xfail(strict=True, reason="measured: page renders run one at a time on the "
+                   "page server's IO loop (1.3 s each, about 80 % of it panel's server_doc); "
+                   "5 concurrent loads took 1.2-5.8 s and blocked the loop for 3.6 s")
+def test_concurrent_page_loads_do_not_stall_open_tabs(tmp_path):
+    """Five concurrent page loads while a probe (a static GET every 50 ms, standing for an
+    open tab's updates) measures the IO loop: no probe may wait more than 1 s."""
+    import threading
+
+    from app.server import start
+
+    port = _free_port_pair()
+    wb = start("twisting_column", "127.0.0.1", port, export_dir=tmp_path / "exports",
+               overrides={"resolution": 4, "twist_rate": 20.0, "t_end": 5000.0})
+    try:
+        (tmp_path / "exports" / "x.txt").write_text("x")
+        assert _get(port, "/")[0] == 200  # warm
+        probe, loads, stop = [], [], threading.Event()
+
+        def prober():
+            while not stop.is_set():
+                t0 = time.perf_counter()
+                _get(port, "/exports/x.txt")
+                probe.append(time.perf_counter() - t0)
+                time.sleep(0.05)
+
+        def load():
+            t0 = time.perf_counter()
+            loads.append((_get(port, "/")[0], time.perf_counter() - t0))
+
+        p = threading.Thread(target=prober)
+        p.start()
+        ts = [threading.Thread(target=load) for _ in range(5)]
+        for t in ts:
+            t.start()
+        for t in ts:
+            t.join()
+        stop.set()
+        p.join()
+        assert all(s == 200 for s, _ in loads)
+        assert max(probe) < 1.0, f"IO loop blocked {max(probe):.2f} s; loads {loads}"
+    finally:
+        wb.stop()
