@@ -257,12 +257,18 @@ MAX_STEPS = 1e9
 
 
 def _check_steps(P, overrides, sim, dt):
-    """Refuse (`InputError`, exit 2) what no run should be started with: more than
-    `MAX_STEPS` steps, and
-    energies that cannot be represented: the scale ``M (c_p + |v|_max)^2`` (total mass M)
-    must be finite with a factor `ENERGY_HEADROOM` to spare (``density = youngs_modulus =
-    1e306``: finite wave speed, infinite kinetic energy). The parameter named is ``t_end``
-    if it was given and no material value was, else the most extreme material value."""
+    """Refuse (`InputError`, exit 2) what no run should be started with:
+
+    * energies that cannot be represented: the scale ``M (c_p + |v|_max)^2`` (total mass
+      M, kg; J) must be finite with a factor `ENERGY_HEADROOM` to spare (``density =
+      youngs_modulus = 1e306``: a finite wave speed, an infinite kinetic energy);
+    * frames the integrator cannot tell apart (``t_end / (frames - 1)`` within ten times
+      its time tolerance ``1e-9 max(t_end, 1e-30)``: ``t_end = 1e-40`` once gave one frame
+      of three and ``complete``);
+    * more than `MAX_STEPS` steps ``t_end / dt`` (``density = 1e-300``).
+
+    The parameter named is ``t_end`` if it was given and no material value was, else the
+    most extreme material value. (``t_end`` below one step is run: `short_run_note`.)"""
     import numpy as np
 
     t_end = float(P["t_end"]) if "t_end" in P else None

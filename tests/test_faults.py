@@ -707,3 +707,34 @@ def test_concurrent_page_loads_do_not_stall_open_tabs(tmp_path):
         assert max(probe) < 1.0, f"IO loop blocked {max(probe):.2f} s; loads {loads}"
     finally:
         wb.stop()
+
+
+def test_paraview_output_failing_is_exit_4_with_the_result_set_closed(tmp_path, capsys,
+                                                                      monkeypatch):
+    """A disk-full error writing a .vtp (the third frame): exit 4 naming the directory and
+    the cause; the result set keeps its frames and says why it stopped."""
+    import errno
+
+    import xarray as xr
+
+    from solver.export.vtk import VTKWriter
+
+    real, calls = VTKWriter.append_frame, []
+
+    def full(self, frame):
+        calls.append(1)
+        if len(calls) == 3:
+            raise OSError(errno.ENOSPC, os.strerror(errno.ENOSPC))
+        return real(self, frame)
+
+    monkeypatch.setattr(VTKWriter, "append_frame", full)
+    out, vtk = tmp_path / "o.nc", tmp_path / "vtk"
+    capsys.readouterr()
+    assert run_cli(["run", *COLUMN, "--set", "t_end=0.01", "--quiet", "--out", str(out),
+                    "--vtk", str(vtk)]) == 4
+    err = capsys.readouterr().err
+    assert f"output error: cannot write '{vtk}': No space left on device" in err, err
+    with xr.open_dataset(out) as ds:
+        assert ds.attrs["status"] == f"failed: cannot write '{vtk}': No space left on device"
+        assert ds.sizes["time"] == 3  # the netCDF frame went first; nothing after
+    assert (vtk / "twisting_column.pvd").exists()
