@@ -124,6 +124,7 @@ def cmd_run(args):
 
 def _run(args):
     from solver import observers as O
+    from solver.errors import OutputError
     from solver.session import (
         NetCDFOutput,
         Session,
@@ -135,7 +136,6 @@ def _run(args):
         default_out,
         short_run_note,
     )
-    from solver.errors import OutputError
     from solver.simulation import NumericalFailure
 
     preset, P, overrides = resolve(args.preset, args.sets, args.params)

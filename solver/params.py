@@ -34,8 +34,8 @@ import dataclasses
 import difflib
 import json
 import math
-import re
 import numbers
+import re
 from collections.abc import Iterable, Iterator, Mapping
 from typing import Any
 
