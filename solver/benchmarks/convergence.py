@@ -35,7 +35,8 @@ def from_args(args):
     tiny = args.tiny
     return run(resolutions_2d=_given(args.resolutions, [4, 8] if tiny else [4, 8, 16, 32]),
                resolutions_3d=_given(args.resolutions_3d, [4] if tiny else [4, 8, 16]),
-               h_factors=args.h_factors or ([1.3] if tiny else [1.3, 1.6]), threads=args.threads)
+               h_factors=args.h_factors or ([1.3] if tiny else [1.3, 1.6]), threads=args.threads,
+               boundaries=((8, 16), (10, 20)) if tiny else ((16, 32, 64), (25, 50, 100)))
 
 
 def _given(value, default):
@@ -43,7 +44,7 @@ def _given(value, default):
 
 
 def run(resolutions_2d=(4, 8, 16, 32), resolutions_3d=(4, 8, 16), h_factors=(1.3, 1.6),
-        dims=(2, 3), threads=None):
+        dims=(2, 3), threads=None, boundaries=None):
     nthreads = set_threads(threads)
     cases = []
     for dim in dims:
@@ -79,6 +80,12 @@ def run(resolutions_2d=(4, 8, 16, 32), resolutions_3d=(4, 8, 16), h_factors=(1.3
           "volume-weighted L2 errors of v and sigma relative to the exact amplitude, RMS over "
           "21 frames across half a shear period; orders between consecutive resolutions. "
           f"{nthreads} numba threads.\n\n" + md_table(headers, rows) + "\n")
+    extra = {}
+    if boundaries:  # the free strip and the driven wave (solver.benchmarks.boundary_cases)
+        from solver.benchmarks.boundary_cases import report
+
+        bmd, extra = report(*boundaries)
+        md += "\n" + bmd
     fig, ax = figure(len({c['dim'] for c in cases}) or 1, 2, w=5.0, h=3.8)
     dim_row = {d: i for i, d in enumerate(sorted({c["dim"] for c in cases}))}
     for c in cases:
@@ -99,5 +106,5 @@ def run(resolutions_2d=(4, 8, 16, 32), resolutions_3d=(4, 8, 16), h_factors=(1.3
                 a.legend(fontsize=7)
                 a.grid(True, which="both", alpha=0.3)
     fig.tight_layout()
-    return Report("convergence", md, {"cases": cases, "threads": nthreads},
+    return Report("convergence", md, {"cases": cases, "threads": nthreads, **extra},
                   {"convergence.png": fig})
