@@ -311,6 +311,9 @@ class Reference:
     dx: float
     dim: int
     Cn: np.ndarray | None = None
+    #: factor (<= 1) on the CFL step: the free-face closure raises the upwind stiffness
+    #: ``max_a Σ_b |C_ab| / Ω_a`` (`solver.boundary.faces.upwind_stiffness`) by this inverse
+    dt_scale: float = 1.0
 
     def __post_init__(self):
         if self.Cn is None:
@@ -326,8 +329,14 @@ class Reference:
         return self.nbr.shape[0]
 
 
-def build_reference(X, volume, dx, dim, h_factor=1.3, planes=()):
-    """Build the frozen `Reference` for real particles ``X`` (N,3) with volumes ``volume``."""
+def build_reference(X, volume, dx, dim, h_factor=1.3, planes=(), close_faces=True):
+    """Build the frozen `Reference` for real particles ``X`` (N,3) with volumes ``volume``.
+
+    ``close_faces``: on a lattice body, the pair vectors and volumes within a few ``h`` of
+    its free faces get the summation-by-parts closure of `solver.boundary.faces` (second
+    order at free surfaces, issue 13); ``volume`` itself is not changed. False keeps the
+    kernel's pair vectors and the given volumes everywhere.
+    """
     X = np.ascontiguousarray(X, dtype=np.float64)
     volume = np.ascontiguousarray(volume, dtype=np.float64)
     h = h_factor * dx
@@ -348,9 +357,18 @@ def build_reference(X, volume, dx, dim, h_factor=1.3, planes=()):
     Xab = np.empty((nbr.shape[0], 3))
     Xba = np.empty((nbr.shape[0], 3))
     _pair_vectors(Xall, vol_all, L, indptr, nbr, float(h), int(dim), Xab, Xba)
+    dt_scale = 1.0
+    if close_faces:
+        from solver.boundary.faces import close_free_faces, upwind_stiffness
+
+        before = upwind_stiffness(indptr, Xab, Xba, volume)
+        if close_free_faces(Xall, vol_all, indptr, nbr, N, src.astype(np.int64), T, Xab, Xba,
+                            h, dx, dim).any():
+            volume = vol_all[:N].copy()
+            dt_scale = min(1.0, before / upwind_stiffness(indptr, Xab, Xba, volume))
     C = Xab - Xba
     A = -np.add.reduceat(C, indptr[:-1], axis=0) if nbr.size else np.zeros((N, 3))
     empty = np.diff(indptr) == 0
     A[empty] = 0.0
     return Reference(X, volume, Xall, vol_all, src.astype(np.int64), T, S, indptr, nbr, L,
-                     Xab, Xba, A, float(h), float(dx), int(dim))
+                     Xab, Xba, A, float(h), float(dx), int(dim), dt_scale=float(dt_scale))

@@ -108,7 +108,9 @@ class Simulation:
             raise SceneError(f"parameter 'boundaries': {e}") from None
         planes = [pl for b in self.boundaries for pl in b.mirror_planes(b.records)]
         try:
-            self.ref = build_reference(scene.X, scene.volume, scene.dx, scene.dim, scene.h_factor, planes)
+            # cracks rebuild pair vectors from L (solver.fracture): no face closure with them
+            self.ref = build_reference(scene.X, scene.volume, scene.dx, scene.dim, scene.h_factor, planes,
+                                       close_faces=scene.fracture is None)
         except ValueError as e:
             raise SceneError(str(e)) from None
         ref = self.ref
@@ -308,13 +310,14 @@ class Simulation:
 
     # ------------------------------------------------------------------ time stepping
     def stable_dt(self):
-        """CFL time step ``cfl · h / max_a(c_p / λ_min,a)`` (s)."""
+        """CFL time step ``cfl · h / max_a(c_p / λ_min,a)`` (s), times the reference's
+        ``dt_scale`` (<= 1: the free-face closure's stiffer boundary operator)."""
         if self._scan_cache is not None and self._scan_cache[0] == self.step_count:
             smin = self._scan_cache[1]
         else:
             smin = I.scan(self.F, self._views.get("J", self._dummy1), self.carry_J, self.dim)[2]
         smin = max(smin, 1e-12)
-        return self.scene.cfl * self.ref.h * smin / self.cp
+        return self.scene.cfl * self.ref.h * smin / self.cp * self.ref.dt_scale
 
     def step(self, dt=None):
         """Advance one step of size ``dt`` (default: the CFL step). Returns ``dt``."""

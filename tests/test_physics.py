@@ -340,8 +340,8 @@ def spinning_preset():
 
 @pytest.mark.xfail(strict=True, reason=(
     "known energy violation (docs/benchmarks.md, stability: fast spin): the free spinning "
-    "cube's ballistic energy rises 5.60e-05 B0 above its start by step 3 (2.3e-05 B0 in one "
-    "step) against RK2's bound (ω Δt)⁴/4 = 1.6e-07 per step; with reconstruction nothing "
+    "cube's ballistic energy rises 4.28e-05 B0 above its start by step 3 (5.60e-05 before "
+    "the free-face closure of issue 13) against RK2's bound (ω Δt)⁴/4 = 1.6e-07 per step; with reconstruction nothing "
     "damps a rigid rotation's truncation error"))
 def test_spinning_cube_energy_never_rises_above_its_start(spinning_preset):
     r = spinning_preset
@@ -351,11 +351,11 @@ def test_spinning_cube_energy_never_rises_above_its_start(spinning_preset):
 
 def test_spinning_cube_energy_rise_as_measured(spinning_preset):
     """Regression guard of today's figure (not a claim of correctness: see the strict xfail
-    above): the rise peaks early at 5.6e-5 B0, then the dissipation takes over
-    (B(0.1 s) = 0.965 B0)."""
+    above): the rise peaks early at 4.28e-5 B0 (5.6e-5 before the free-face closure,
+    solver.boundary.faces), then the dissipation takes over (B(0.1 s) = 0.965 B0)."""
     r = spinning_preset
     rise = (r["B"] - r["B"][0]) / r["B"][0]
-    assert 4.5e-5 <= rise.max() <= 7e-5, rise.max()
+    assert 3.5e-5 <= rise.max() <= 5.5e-5, rise.max()
     assert int(np.argmax(rise)) <= 10
     assert 0.95 <= r["B"][-1] / r["B"][0] <= 0.98
 
@@ -451,7 +451,8 @@ def test_single_pair_upwind_force():
         n = C / np.linalg.norm(C)
         S = cp * np.outer(n, n) + cs * (np.eye(3) - np.outer(n, n))
         D = 0.5 * LE.rho * np.linalg.norm(C) * S @ vb
-        np.testing.assert_allclose(r[a], D / V[a], rtol=1e-12, atol=1e-12 * np.abs(D / V[a]).max())
+        Va = ref.volume[a]  # the free-face closure changes the volumes near the faces
+        np.testing.assert_allclose(r[a], D / Va, rtol=1e-12, atol=1e-12 * np.abs(D / Va).max())
         assert r[a] @ vb > 0.0  # pulled towards v_b
         checked += 1
     assert checked > 15

@@ -144,10 +144,10 @@ def _faces(dim, lo=0.0, hi=1.0):
     return out
 
 
-def _box_ref(dim, n, planes=(), lo=0.0, hi=1.0):
+def _box_ref(dim, n, planes=(), lo=0.0, hi=1.0, close_faces=True):
     dx = (hi - lo) / n
     X, V = box_particles([lo] * dim, [hi] * dim, dx, dim)
-    return build_reference(X, V, dx, dim, H_FACTOR, planes)
+    return build_reference(X, V, dx, dim, H_FACTOR, planes, close_faces=close_faces)
 
 
 @pytest.fixture(scope="module")
@@ -290,16 +290,18 @@ def test_area_vectors_sum_to_faces(dim, ref2, ref3):
 
 
 @pytest.mark.parametrize("dim", [2, 3])
-def test_area_vectors_reach_two_support_radii(dim, ref2, ref3):
-    """Where A_a lives: zero in the interior, non-zero in FOUR layers at h = 1.3 dx.
+def test_area_vectors_reach_two_support_radii(dim):
+    """Where the kernel's A_a lives (without the free-face closure, as on a particle set
+    that is not a lattice): zero in the interior, non-zero in FOUR layers at h = 1.3 dx.
 
     ``A_a = −Σ_b (X_ab − X_ba)`` and ``X_ba`` carries the neighbour's correction ``L_b``,
     which differs from the lattice value for ``b`` within one support radius (2h = 2.6 dx) of
     the surface; so ``A_a`` is non-zero up to two support radii (5.2 dx), i.e. in the layers
     at 0.5, 1.5, 2.5 and 3.5 dx. (So a traction band must be 4h deep, not 2h; see
-    tests/test_physics.py::test_patch_test_with_tractions.)
+    tests/test_physics.py::test_patch_test_with_tractions.) With the closure it lives in two
+    layers (tests/test_boundary_accuracy.py).
     """
-    ref = ref2 if dim == 2 else ref3
+    ref = _box_ref(dim, 16 if dim == 2 else 12, close_faces=False)
     A = ref.A
     X = ref.X
     scale = np.abs(A).max()

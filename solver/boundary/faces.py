@@ -1,0 +1,294 @@
+"""Free-surface closure of the pair vectors: summation by parts with face values (issue 13).
+
+Why. With ``Q`` the gradient matrix (``(Q v)_a = Σ_b X_ab (v_b − v_a)``, ``Ω_a`` the norm)
+the momentum flux of the scheme is ``−Qᵀ P`` (the discrete energy identity
+``Σ_a v_a·(−Qᵀ P)_a = −Σ_a Ω_a P_a : (Q v)_a / Ω_a`` holds for any pair vectors). Writing
+``E = Q + Qᵀ``, the momentum operator is ``Ω⁻¹(Q P − E P)``: the strong (linearly exact)
+divergence minus a boundary operator. With the kernel's pair vectors ``E`` spreads the
+surface over the outer layers with alternating signs (``A_a = E 1``: −1.43, +0.35, +0.07 Δx
+per layer at a lattice face), so ``Ω⁻¹ E P`` is not the face flux of ``P``: the momentum
+operator's truncation error is O(1) in the outer layers, and the stress there converges at
+first order (free strip, docs/method-decisions.md). Particles sit at cell centres: there is
+no particle on the face to carry the face value.
+
+What. Following generalized summation-by-parts operators with nodes off the boundary
+(Fernández, Boom & Zingg, J. Comput. Phys. 266, 2014; Del Rey Fernández, Hicken & Zingg,
+Comput. Fluids 95, 2014), the pair vectors and volumes of the particles within `BAND`
+``h`` of a free face are replaced by the least-norm change that makes
+
+    (c1)  X_ab + X_ba = E_ab            for every pair (a ≠ b),
+    (c2)  Σ_b X_ab ⊗ (X_b − X_a) = Ω_a I (the gradient stays exact for linear fields),
+    (c3)  Σ_b X_ab = −½ E_aa,
+    E     = Rᵀ B R,   E_ab = Σ_f r_fa r_fb |A_f| N_f,
+
+with ``f`` the faces of the lattice cells that have no neighbour cell (real or mirror
+ghost), ``|A_f| N_f`` their area vectors and ``r_f`` the linear extrapolation of a
+particle's value to its face along the normal (``(3/2, −1/2)`` on the particle and the one
+behind it). The volumes ``Ω_a`` of the band particles are unknowns of the solve too (the
+norm of a summation-by-parts operator is not uniform at a boundary); their sum is kept
+(``Σ_a Ω_a`` is the exact integral of 1, and the solve keeps it to round-off: the
+integration identity ``1ᵀ Q x = 1ᵀ Ω 1`` holds for the face quadrature). Then
+``A_a = (E 1)_a = Σ_f r_fa |A_f| N_f`` (a traction ``t̄`` enters particle ``a`` as
+``t̄ (N̄·A_a)``, i.e. ``Rᵀ B t̄``, unchanged code) and the momentum operator is
+``Ω⁻¹[Q P + Rᵀ B (t̄ − (R P) N)]``: the linearly exact divergence plus a face penalty on
+the mismatch between the extrapolated face traction and the prescribed one, whose
+truncation error is O(Δx) in every layer.
+
+Energy. The kernels are unchanged, so the semi-discrete energy identity holds as before:
+``d/dt (K + Π) = Σ_f t̄_f·(R v)_f |A_f| − D`` (the traction's work at the extrapolated face
+velocity) with ``D ≥ 0`` the upwind dissipation; for a free surface ``t̄ = 0`` and the
+ballistic energy can only decay.
+
+Where. Only particle sets on a lattice (cell-centred, spacing ``Δx``) are closed this way,
+where faces follow from the lattice; other particle sets keep the kernel's pair vectors.
+"""
+
+from __future__ import annotations
+
+import warnings
+
+import numpy as np
+import scipy.sparse as sp
+from numba import njit, prange
+
+#: the particles whose pair vectors and volumes may change: within BAND h of a face particle
+BAND = 4.0
+#: the solve must satisfy every constraint to this fraction of its scale, else nothing changes
+SOLVE_TOL = 1e-9
+
+
+def on_lattice(X, dx, dim):
+    """Whether every point of ``X`` is a cell centre of one lattice of spacing ``dx``."""
+    q = (X[:, :dim] - X[0, :dim]) / dx
+    return bool(np.all(np.abs(q - np.rint(q)) < 1e-6))
+
+
+def lattice_faces(X, Xall, n_real, dx, dim):
+    """The free faces of a cell-centred lattice body.
+
+    A face is a side of a particle's cell with no point of ``Xall`` (particles and mirror
+    ghosts) across it. Returns ``(owner, inner, vec)``: the particle, the particle one
+    spacing behind it along the inward normal (−1 if there is none among the real ones),
+    and the face's area vector ``Δx^(d−1) N`` (outward), arrays of length F.
+    """
+    base = Xall[0, :dim]
+    keys = np.rint((Xall[:, :dim] - base) / dx).astype(np.int64)
+    index = {tuple(k): i for i, k in enumerate(keys)}
+    owner, inner, vec = [], [], []
+    for a in range(n_real):
+        ka = keys[a]
+        for ax in range(dim):
+            for sgn in (-1, 1):
+                kb = ka.copy()
+                kb[ax] += sgn
+                if tuple(kb) in index:
+                    continue
+                kb[ax] -= 2 * sgn
+                b = index.get(tuple(kb), -1)
+                owner.append(a)
+                inner.append(b if 0 <= b < n_real else -1)
+                v = np.zeros(3)
+                v[ax] = sgn * dx ** (dim - 1)
+                vec.append(v)
+    return (np.asarray(owner, np.int64), np.asarray(inner, np.int64),
+            np.asarray(vec, float).reshape(-1, 3))
+
+
+@njit(parallel=True, nogil=True, cache=True)
+def mate_slots(Xall, indptr, nbr, n_real, ghost_src, ghost_T, tol, mate, Tm):
+    """Where each slot's ``X_ba`` lives: ``mate[k]`` the slot of ``b`` (real) or of the
+    ghost's source ``s`` (the slot of the neighbour at ``X_s + Tᵀ(X_a − X_g)``), and
+    ``Tm[k]`` the map (identity, or the ghost's ``T``): ``X_ba = Tm[k] X_ab[mate[k]]``.
+    ``mate[k] = −1`` if none is found (a ghost whose source misses the image)."""
+    n = indptr.shape[0] - 1
+    for a in prange(n):
+        for k in range(indptr[a], indptr[a + 1]):
+            b = nbr[k]
+            mate[k] = -1
+            if b < n_real:
+                for i in range(3):
+                    for j in range(3):
+                        Tm[k, i, j] = 1.0 if i == j else 0.0
+                for m in range(indptr[b], indptr[b + 1]):
+                    if nbr[m] == a:
+                        mate[k] = m
+                        break
+                continue
+            g = b - n_real
+            s = ghost_src[g]
+            for i in range(3):
+                for j in range(3):
+                    Tm[k, i, j] = ghost_T[g, i, j]
+            e0 = Xall[a, 0] - Xall[b, 0]
+            e1 = Xall[a, 1] - Xall[b, 1]
+            e2 = Xall[a, 2] - Xall[b, 2]
+            q0 = Tm[k, 0, 0] * e0 + Tm[k, 1, 0] * e1 + Tm[k, 2, 0] * e2
+            q1 = Tm[k, 0, 1] * e0 + Tm[k, 1, 1] * e1 + Tm[k, 2, 1] * e2
+            q2 = Tm[k, 0, 2] * e0 + Tm[k, 1, 2] * e1 + Tm[k, 2, 2] * e2
+            for m in range(indptr[s], indptr[s + 1]):
+                c = nbr[m]
+                if (abs(Xall[c, 0] - Xall[s, 0] - q0) < tol and abs(Xall[c, 1] - Xall[s, 1] - q1) < tol
+                        and abs(Xall[c, 2] - Xall[s, 2] - q2) < tol):
+                    mate[k] = m
+                    break
+
+
+def _face_operator(owner, inner, vec, n_real):
+    """``E = Rᵀ B R``: diagonal ``Ed`` (N,3) and off-diagonal entries as a dict
+    ``(a, b) -> (3,)``; and the extrapolation weights ``(r_owner, r_inner)``."""
+    Ed = np.zeros((n_real, 3))
+    Eo = {}
+    for a, b, v in zip(owner, inner, vec):
+        if b < 0:
+            Ed[a] += v
+            continue
+        ra, rb = 1.5, -0.5
+        Ed[a] += ra * ra * v
+        Ed[b] += rb * rb * v
+        Eo[(a, b)] = Eo.get((a, b), 0.0) + ra * rb * v
+        Eo[(b, a)] = Eo.get((b, a), 0.0) + ra * rb * v
+    return Ed, Eo
+
+
+def upwind_stiffness(indptr, Xab, Xba, volume):
+    """``max_a Σ_b |C_ab| / Ω_a`` (m-1): the upwind term's rate at particle ``a`` is
+    ``c_p`` times this over 2, so the stable explicit step scales with its inverse. The
+    closure raises it at edges and corners (3-D cube 1/Δx = 8: ×1.73; 2-D strip: ×1.10; a
+    1 × 1 × 6 column 3 particles across: ×1.51, unstable at cfl 0.3 without the rescaling,
+    tests/test_physics.py::test_twisting_column_stable)."""
+    C = np.sqrt(np.sum((Xab - Xba) ** 2, axis=1))
+    s = np.add.reduceat(C, indptr[:-1]) if C.size else np.zeros(volume.shape[0])
+    s[np.diff(indptr) == 0] = 0.0
+    return float(np.max(s / volume))
+
+
+@njit(nogil=True, cache=True)
+def _dot(u, w):
+    """``u·w`` without BLAS (whose threads oversubscribe a loaded machine: 6 ms per dot of
+    2e5 entries on 2 shared cores against 0.1 ms serial)."""
+    s = 0.0
+    for i in range(u.shape[0]):
+        s += u[i] * w[i]
+    return s
+
+
+def least_norm(C, b, tol, maxiter=200000):
+    """The least-norm solution of the consistent system ``C x = b`` (CG on ``C Cᵀ y = b``,
+    ``x = Cᵀ y``: Craig's method), to ``|C x − b|_∞ <= tol`` or until the residual has not
+    halved in 200 iterations (the round-off floor)."""
+    Ct = C.T.tocsr()
+    x = np.zeros(C.shape[1])
+    r = b.copy()
+    p = Ct @ r
+    rr = _dot(r, r)
+    best, since = np.inf, 0
+    for _ in range(maxiter):
+        res = np.abs(r).max()
+        if res <= tol:
+            break
+        # at the round-off floor the residual stops falling: stop there (the caller checks it)
+        best, since = (res, 0) if res < 0.5 * best else (best, since + 1)
+        if since > 200:
+            break
+        alpha = rr / _dot(p, p)
+        x += alpha * p
+        r -= alpha * (C @ p)
+        rr_new = _dot(r, r)
+        p = Ct @ r + (rr_new / rr) * p
+        rr = rr_new
+    return x
+
+
+def close_free_faces(Xall, vol_all, indptr, nbr, n_real, src, T, Xab, Xba, h, dx, dim):
+    """Apply the closure (module docstring) in place to ``Xab``, ``Xba`` (M,3) and the
+    volumes ``vol_all`` (N+G,). Returns the (N,) mask of the particles whose volumes or pair
+    vectors may have changed (all False when the body has no free face or is not on a
+    lattice)."""
+    changed = np.zeros(n_real, bool)
+    X = Xall[:n_real]
+    if n_real == 0 or not on_lattice(Xall, dx, dim):
+        return changed
+    owner, inner, vec = lattice_faces(X, Xall, n_real, dx, dim)
+    if owner.size == 0:
+        return changed
+    M = nbr.shape[0]
+    mate = np.empty(M, np.int64)
+    Tm = np.empty((M, 3, 3))
+    mate_slots(Xall, indptr, nbr, n_real, src, T, 1e-6 * dx, mate, Tm)
+    if np.any(mate < 0):
+        return changed
+    face_p = np.unique(np.concatenate([owner, inner[inner >= 0]]))
+    # band: within BAND h of a face particle (a lattice distance test on the face keys)
+    from scipy.spatial import cKDTree
+
+    dist, _ = cKDTree(X[face_p, :dim]).query(X[:, :dim])
+    band = dist < BAND * h
+    slot_owner = np.repeat(np.arange(n_real), np.diff(indptr))
+    Ed, Eo = _face_operator(owner, inner, vec, n_real)
+    # unknowns: d components of every slot owned by a band particle, then the band volumes
+    slot_free = band[slot_owner]
+    slot_col = np.full(M, -1, np.int64)
+    slot_col[slot_free] = np.arange(int(slot_free.sum()))
+    nsl = int(slot_free.sum())
+    vol_col = np.full(n_real, -1, np.int64)
+    vol_col[band] = d_cols = nsl * dim + np.arange(int(band.sum()))
+    ncol = nsl * dim + d_cols.size
+    rows, cols, vals, rhs = [], [], [], []
+    r = 0
+    y0 = Xab[:, :dim]
+    # (c1): slots touching the band (own or mate's slot free)
+    touch = np.nonzero(slot_free | slot_free[mate])[0]
+    for k in touch:
+        a, b = slot_owner[k], nbr[k]
+        Eab = Eo.get((a, b)) if b < n_real else None
+        m = mate[k]
+        for i in range(dim):
+            target = 0.0 if Eab is None else Eab[i]
+            if slot_col[k] >= 0:
+                rows.append(r), cols.append(slot_col[k] * dim + i), vals.append(1.0)
+            else:
+                target -= y0[k, i]
+            for j in range(dim):
+                t = Tm[k, i, j]
+                if t == 0.0:
+                    continue
+                if slot_col[m] >= 0:
+                    rows.append(r), cols.append(slot_col[m] * dim + j), vals.append(t)
+                else:
+                    target -= t * y0[m, j]
+            rhs.append(target)
+            r += 1
+    # (c2), (c3) of the band particles (their slots are all unknowns)
+    scale = dx ** (dim - 1)
+    for a in np.nonzero(band)[0]:
+        ks = np.arange(indptr[a], indptr[a + 1])
+        D = Xall[nbr[ks]] - Xall[a]
+        for i in range(dim):
+            for l in range(dim):
+                for k, dl in zip(ks, D[:, l]):
+                    rows.append(r), cols.append(slot_col[k] * dim + i), vals.append(dl)
+                if i == l:  # unknown Ω_a / Δx^(d−1): its column is O(Δx^(d−1)) like the others
+                    rows.append(r), cols.append(vol_col[a]), vals.append(-scale)
+                rhs.append(0.0)
+                r += 1
+        for i in range(dim):
+            for k in ks:
+                rows.append(r), cols.append(slot_col[k] * dim + i), vals.append(1.0)
+            rhs.append(-0.5 * Ed[a, i])
+            r += 1
+    C = sp.csr_matrix((vals, (rows, cols)), shape=(r, ncol))
+    x0 = np.concatenate([y0[slot_free].ravel(), vol_all[:n_real][band] / scale])
+    rhs = np.asarray(rhs)
+    res = rhs - C @ x0
+    x = x0 + least_norm(C, res, 1e-15 * max(np.abs(rhs).max(), scale))
+    err = np.abs(C @ x - rhs).max()
+    if not err <= SOLVE_TOL * max(np.abs(rhs).max(), scale):
+        warnings.warn(f"free-face closure: constraints not met (residual {err:.3g}); the "
+                      "kernel's pair vectors are kept", RuntimeWarning, stacklevel=3)
+        return changed
+    Xab[slot_free, :dim] = x[: nsl * dim].reshape(nsl, dim)
+    Xba[:] = np.einsum("kij,kj->ki", Tm, Xab[mate])
+    vol_all[:n_real][band] = x[nsl * dim:] * scale
+    vol_all[n_real:] = vol_all[:n_real][src]
+    changed[band] = True
+    return changed
