@@ -146,6 +146,9 @@ class Scene:
     probes : name -> callable(sim) -> float, scalar series a preset wants recorded.
     fracture : optional `Fracture`; absent, the scene carries no crack state and pays
         nothing for it.
+    close_faces : the summation-by-parts closure of free faces on lattice bodies
+        (`solver.boundary.faces`, issue 13; not with fracture); False keeps the kernel's pair
+        vectors (first order in stress at free surfaces, a cheaper set-up and step).
     """
 
     X: np.ndarray
@@ -166,6 +169,7 @@ class Scene:
     probes: dict = field(default_factory=dict)
     name: str = "scene"
     fracture: Fracture | None = None
+    close_faces: bool = True
 
 
 def region_all(X):

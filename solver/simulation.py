@@ -110,7 +110,7 @@ class Simulation:
         try:
             # cracks rebuild pair vectors from L (solver.fracture): no face closure with them
             self.ref = build_reference(scene.X, scene.volume, scene.dx, scene.dim, scene.h_factor, planes,
-                                       close_faces=scene.fracture is None)
+                                       close_faces=scene.close_faces and scene.fracture is None)
         except ValueError as e:
             raise SceneError(str(e)) from None
         ref = self.ref

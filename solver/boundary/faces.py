@@ -55,6 +55,8 @@ from numba import njit, prange
 BAND = 4.0
 #: the solve must satisfy every constraint to this fraction of its scale, else nothing changes
 SOLVE_TOL = 1e-9
+#: CG iterations without the residual halving after which the solve stops (round-off floor)
+PATIENCE = 20000
 
 
 def on_lattice(X, dx, dim):
@@ -175,7 +177,7 @@ def _dot(u, w):
 def least_norm(C, b, tol, maxiter=200000):
     """The least-norm solution of the consistent system ``C x = b`` (CG on ``C Cᵀ y = b``,
     ``x = Cᵀ y``: Craig's method), to ``|C x − b|_∞ <= tol`` or until the residual has not
-    halved in 200 iterations (the round-off floor)."""
+    halved in `PATIENCE` iterations (the round-off floor)."""
     Ct = C.T.tocsr()
     x = np.zeros(C.shape[1])
     r = b.copy()
@@ -188,7 +190,7 @@ def least_norm(C, b, tol, maxiter=200000):
             break
         # at the round-off floor the residual stops falling: stop there (the caller checks it)
         best, since = (res, 0) if res < 0.5 * best else (best, since + 1)
-        if since > 200:
+        if since > PATIENCE:
             break
         alpha = rr / _dot(p, p)
         x += alpha * p
@@ -280,7 +282,12 @@ def close_free_faces(Xall, vol_all, indptr, nbr, n_real, src, T, Xab, Xba, h, dx
     x0 = np.concatenate([y0[slot_free].ravel(), vol_all[:n_real][band] / scale])
     rhs = np.asarray(rhs)
     res = rhs - C @ x0
-    x = x0 + least_norm(C, res, 1e-15 * max(np.abs(rhs).max(), scale))
+    # unit rows: the same solution set and least-norm solution, a better-conditioned C Cᵀ
+    # (a row is empty where a particle's slot to its own mirror ghost maps onto itself: the
+    # component along the plane's normal is then 0 = 0)
+    norm = np.sqrt(np.asarray(C.multiply(C).sum(axis=1)).ravel())
+    w = np.divide(1.0, norm, out=np.zeros_like(norm), where=norm > 0)
+    x = x0 + least_norm(sp.diags(w) @ C, w * res, 1e-15 * np.abs(w * rhs).max())
     err = np.abs(C @ x - rhs).max()
     if not err <= SOLVE_TOL * max(np.abs(rhs).max(), scale):
         warnings.warn(f"free-face closure: constraints not met (residual {err:.3g}); the "
