@@ -340,8 +340,8 @@ def spinning_preset():
 
 @pytest.mark.xfail(strict=True, reason=(
     "known energy violation (docs/benchmarks.md, stability: fast spin): the free spinning "
-    "cube's ballistic energy rises 4.28e-05 B0 above its start by step 3 (5.60e-05 before "
-    "the free-face closure of issue 13) against RK2's bound (ω Δt)⁴/4 = 1.6e-07 per step; with reconstruction nothing "
+    "cube's ballistic energy rises 5.6e-06 B0 above its start by step 3 (5.60e-05 before "
+    "the free-face closure of issue 13 and its smaller step, dt_scale 0.58) against RK2's bound (ω Δt)⁴/4 per step (1.6e-07 at the step before the closure); with reconstruction nothing "
     "damps a rigid rotation's truncation error"))
 def test_spinning_cube_energy_never_rises_above_its_start(spinning_preset):
     r = spinning_preset
@@ -351,11 +351,12 @@ def test_spinning_cube_energy_never_rises_above_its_start(spinning_preset):
 
 def test_spinning_cube_energy_rise_as_measured(spinning_preset):
     """Regression guard of today's figure (not a claim of correctness: see the strict xfail
-    above): the rise peaks early at 4.28e-5 B0 (5.6e-5 before the free-face closure,
-    solver.boundary.faces), then the dissipation takes over (B(0.1 s) = 0.965 B0)."""
+    above): the rise peaks early at 5.6e-6 B0 (5.6e-5 before the free-face closure,
+    solver.boundary.faces, whose stiffer edges lower the step: dt_scale 0.58), then the
+    dissipation takes over (B(0.1 s) = 0.965 B0)."""
     r = spinning_preset
     rise = (r["B"] - r["B"][0]) / r["B"][0]
-    assert 3.5e-5 <= rise.max() <= 5.5e-5, rise.max()
+    assert 4e-6 <= rise.max() <= 8e-6, rise.max()
     assert int(np.argmax(rise)) <= 10
     assert 0.95 <= r["B"][-1] / r["B"][0] <= 0.98
 
