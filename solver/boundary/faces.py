@@ -45,7 +45,11 @@ where faces follow from the lattice; other particle sets keep the kernel's pair 
 
 from __future__ import annotations
 
+import hashlib
+import os
+import tempfile
 import warnings
+from pathlib import Path
 
 import numpy as np
 import scipy.sparse as sp
@@ -201,11 +205,96 @@ def least_norm(C, b, tol, maxiter=200000):
     return x
 
 
+def cache_dir():
+    """Where solved closures are kept: ``$SOLIDSPH_CACHE_DIR`` (an empty value: nowhere),
+    else ``$XDG_CACHE_HOME/solidsph/closure`` (default ``~/.cache``).
+
+    Why a cache: the least-norm solve costs seconds (CG, 2e3–2e4 iterations; a sparse
+    direct factorisation fills in badly in 3-D), while its result depends only on its
+    inputs, so a second build of the same body (every workbench reset, every test of the
+    same preset) reads it back bit-identically."""
+    d = os.environ.get("SOLIDSPH_CACHE_DIR")
+    if d is not None:
+        return Path(d) if d else None
+    base = os.environ.get("XDG_CACHE_HOME") or Path.home() / ".cache"
+    return Path(base) / "solidsph" / "closure"
+
+
+def _cache_key(arrays, scalars):
+    """SHA-256 of this module's source, numpy's and scipy's versions and every input."""
+    import scipy
+
+    k = hashlib.sha256(Path(__file__).read_bytes())
+    k.update(f"{np.__version__} {scipy.__version__} {scalars!r}".encode())
+    for a in arrays:
+        a = np.ascontiguousarray(a)
+        k.update(f"{a.dtype.str}{a.shape}".encode())
+        k.update(a.tobytes())
+    return k.hexdigest()
+
+
+def _cache_load(path, Xab, Xba, vol_all, n_real):
+    """The cached ``changed`` mask, the arrays updated in place; None if absent/unreadable."""
+    try:
+        with np.load(path) as z:
+            ok = (z["Xab"].shape == Xab.shape and z["Xba"].shape == Xba.shape
+                  and z["vol_all"].shape == vol_all.shape and z["changed"].shape == (n_real,))
+            if not ok:
+                return None
+            Xab[:], Xba[:], vol_all[:] = z["Xab"], z["Xba"], z["vol_all"]
+            if str(z["warning"]):
+                warnings.warn(str(z["warning"]), RuntimeWarning, stacklevel=4)
+            return z["changed"].copy()
+    except Exception:  # absent, partial or foreign file: solve again
+        return None
+
+
+def _cache_store(path, Xab, Xba, vol_all, changed, warning):
+    """Write atomically (a partial file is never read); a failure only costs the next solve."""
+    try:
+        path.parent.mkdir(parents=True, exist_ok=True)
+        fd, tmp = tempfile.mkstemp(dir=path.parent, suffix=".tmp")
+        with os.fdopen(fd, "wb") as f:
+            np.savez(f, Xab=Xab, Xba=Xba, vol_all=vol_all, changed=changed,
+                     warning=np.array(warning))
+        os.replace(tmp, path)
+    except OSError:
+        try:
+            os.unlink(tmp)
+        except (OSError, UnboundLocalError):
+            pass
+
+
 def close_free_faces(Xall, vol_all, indptr, nbr, n_real, src, T, Xab, Xba, h, dx, dim):
     """Apply the closure (module docstring) in place to ``Xab``, ``Xba`` (M,3) and the
     volumes ``vol_all`` (N+G,). Returns the (N,) mask of the particles whose volumes or pair
     vectors may have changed (all False when the body has no free face or is not on a
-    lattice)."""
+    lattice). Solved closures are read back from `cache_dir` when the inputs are the same."""
+    where = cache_dir()
+    if where is None or n_real == 0:
+        return _close_free_faces(Xall, vol_all, indptr, nbr, n_real, src, T, Xab, Xba, h, dx,
+                                 dim)
+    key = _cache_key((Xall, vol_all, indptr, nbr, src, T, Xab, Xba),
+                     (int(n_real), float(h), float(dx), int(dim)))
+    path = where / f"{key}.npz"
+    changed = _cache_load(path, Xab, Xba, vol_all, n_real)
+    if changed is not None:
+        return changed
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("always")
+        changed = _close_free_faces(Xall, vol_all, indptr, nbr, n_real, src, T, Xab, Xba, h,
+                                    dx, dim)
+    message = ""
+    for w in caught:  # re-issued as they came; the closure's own one is stored with the result
+        if issubclass(w.category, RuntimeWarning) and "free-face closure" in str(w.message):
+            message = str(w.message)
+        warnings.warn_explicit(w.message, w.category, w.filename, w.lineno)
+    _cache_store(path, Xab, Xba, vol_all, changed, message)
+    return changed
+
+
+def _close_free_faces(Xall, vol_all, indptr, nbr, n_real, src, T, Xab, Xba, h, dx, dim):
+    """The closure's solve (`close_free_faces` without the cache)."""
     changed = np.zeros(n_real, bool)
     X = Xall[:n_real]
     if n_real == 0 or not on_lattice(Xall, dx, dim):
