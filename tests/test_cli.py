@@ -100,6 +100,7 @@ COARSE = {
     "beam_impact_mixed_mode": ["resolution=10"],
     "notched_plate_hole": ["resolution=20"],
     "plate_hole_notch_position": ["resolution=20"],
+    "mesh_body": ["resolution=4"],
 }
 
 

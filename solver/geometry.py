@@ -1,0 +1,325 @@
+"""Bodies from closed surface meshes: particles, volumes and boundary information.
+
+A user brings a shape as a closed, manifold, triangulated surface (STL, OBJ, PLY, VTK/VTP,
+anything `pyvista.read` understands). `read_surface` reads and checks it; `mesh_particles`
+fills it with particles at the **cell centres** of a lattice of spacing ``Δx`` (the layout of
+`solver.reference.box_particles`, ``Ω_a = Δx³``): a centre is kept when its signed distance
+to the surface is negative,
+
+    d(X) = ± min_{y ∈ S} |X − y|,   (− inside),
+
+computed by VTK's implicit poly-data distance on the surface after its face normals were
+oriented outward (``auto_orient_normals``). The particle set's volume ``N Δx³`` converges
+to the enclosed volume at first order in ``Δx`` (the cut cells along the surface), with
+errors that partly cancel (``tests/test_geometry.py`` measures it).
+
+For a boundary treatment, `MeshBody` also carries, per particle, the distance to the
+surface, the nearest face and its outward unit normal, and the flag ``near`` of the
+particles within ``2h`` of the surface (``h = h_factor Δx``): the particles whose kernel
+support is cut by the surface.
+
+Optionally (``relax > 0``) the lattice is relaxed towards a boundary-conforming,
+irregular set (`relax_particles`); the volumes are then the Shepard volumes
+`solver.reference.shepard_volumes` scaled to the enclosed volume.
+
+Bad input raises `MeshError` (a `solver.params.ParameterError`: the command line maps it to
+exit status 2) naming the parameter that gave the mesh or the resolution, the value and
+what is allowed: a missing or unreadable file, an empty, open or non-manifold surface, or a
+mesh too small for the spacing.
+
+Reference: VTK ``vtkImplicitPolyDataDistance`` (signed distance from the closest point and
+the angle-weighted pseudo-normal); Bærentzen & Aanæs, IEEE TVCG 11 (2005) for signed
+distances to triangle meshes.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+from solver.params import ParameterError
+
+__all__ = ["MeshBody", "MeshError", "mesh_particles", "read_surface", "relax_particles",
+           "surface_band"]
+
+#: Fewest particles a mesh body may have (a corrected gradient needs a full stencil).
+MIN_PARTICLES = 8
+
+
+class MeshError(ParameterError):
+    """A surface mesh that cannot become a body (names the parameter, value, what is allowed)."""
+
+
+def _error(param, value, problem, allowed):
+    return MeshError(f"parameter {param!r}: value {str(value)!r} {problem}; allowed: {allowed}",
+                     name=param, value=value, allowed=allowed)
+
+
+def read_surface(path, param="mesh"):
+    """Read a closed surface mesh and check that it encloses a volume.
+
+    Parameters
+    ----------
+    path : str or path-like
+        STL, OBJ, PLY, VTK, VTP, ... (anything `pyvista.read` reads); volume meshes are
+        reduced to their outer surface.
+    param : str
+        Name of the parameter that gave ``path`` (for the error messages).
+
+    Returns
+    -------
+    pyvista.PolyData
+        Triangulated, cleaned (duplicate points merged) surface whose cell normals (array
+        ``"Normals"``) point outward.
+
+    Raises
+    ------
+    MeshError
+        The file is missing or unreadable, or the surface is empty, not closed (open
+        edges) or not manifold (an edge shared by more than two faces).
+    """
+    import pyvista as pv
+
+    allowed = "a closed, manifold surface mesh file (STL, OBJ, PLY, VTK, VTP)"
+    p = Path(str(path)).expanduser()
+    if not p.is_file():
+        raise _error(param, path, "is not an existing file", allowed)
+    mesh, why = _quiet_read(p)
+    if why is None and isinstance(mesh, pv.MultiBlock):
+        mesh = mesh.combine()
+    if why is None and (mesh is None or mesh.n_cells == 0):
+        why = "no cells"
+    if why is not None:
+        raise _error(param, path, f"cannot be read as a surface mesh ({why})", allowed)
+    surf = mesh.extract_surface(algorithm="dataset_surface").triangulate().clean()
+    if surf.n_cells == 0 or not np.all(np.isfinite(surf.points)):
+        raise _error(param, path, "holds no surface faces with finite points", allowed)
+    edges = dict(boundary_edges=False, non_manifold_edges=False, feature_edges=False,
+                 manifold_edges=False)
+    n_nonmanifold = surf.extract_feature_edges(**dict(edges, non_manifold_edges=True)).n_cells
+    if n_nonmanifold:
+        raise _error(param, path, f"is not manifold ({n_nonmanifold} edges shared by more "
+                     "than two faces)", allowed)
+    n_open = surf.extract_feature_edges(**dict(edges, boundary_edges=True)).n_cells
+    if n_open:
+        raise _error(param, path, f"is not closed ({n_open} open edges)", allowed)
+    surf = surf.compute_normals(cell_normals=True, point_normals=False,
+                                consistent_normals=True, auto_orient_normals=True)
+    if not surf.volume > 0.0:
+        raise _error(param, path, "encloses no volume", allowed)
+    return surf
+
+
+def _quiet_read(path):
+    """``pyvista.read`` without VTK's multi-line reports on stderr: returns ``(mesh, None)``
+    or ``(None, the first line of what went wrong)`` (the command line prints one line)."""
+    import logging
+    import warnings
+
+    import pyvista as pv
+
+    previous = logging.root.manager.disable
+    logging.disable(logging.CRITICAL)  # pyvista forwards VTK's output window to logging
+    try:
+        with warnings.catch_warnings(record=True) as caught, pv.vtk_verbosity("off"):
+            warnings.simplefilter("always")
+            try:
+                mesh = pv.read(path)
+            except Exception as e:  # VTK and pyvista raise several kinds; all mean one thing here
+                return None, f"{type(e).__name__}: {str(e).strip().splitlines()[0]}"
+    finally:
+        logging.disable(previous)
+    if mesh is None or getattr(mesh, "n_cells", 0) == 0:
+        msgs = [str(w.message).strip().splitlines()[0] for w in caught]
+        return None, msgs[0] if msgs else "no cells"
+    return mesh, None
+
+
+@dataclass
+class MeshBody:
+    """Particles filling a closed surface, with what a boundary treatment needs.
+
+    Attributes
+    ----------
+    X : (N, 3) float64
+        Reference positions (m).
+    volume : (N,) float64
+        Reference volumes (m³); ``Δx³`` each on the lattice.
+    dx : float
+        Spacing (m).
+    distance : (N,) float64
+        Distance from each particle to the surface (m, positive: the particles are inside).
+    face : (N,) int64
+        Index of the nearest surface face (a cell of ``surface``).
+    normal : (N, 3) float64
+        Outward unit normal of that face.
+    near : (N,) bool
+        ``distance < 2 h`` (``h = h_factor Δx``): the kernel support is cut by the surface.
+    surface : pyvista.PolyData
+        The checked surface (`read_surface`).
+    mesh_volume : float
+        The volume the surface encloses (m³).
+    """
+
+    X: np.ndarray
+    volume: np.ndarray
+    dx: float
+    distance: np.ndarray
+    face: np.ndarray
+    normal: np.ndarray
+    near: np.ndarray
+    surface: object
+    mesh_volume: float
+
+    @property
+    def n(self) -> int:
+        return self.X.shape[0]
+
+
+def signed_distance(surface, X):
+    """Signed distance (m, negative inside) of points ``X`` (N,3) to a checked surface."""
+    import pyvista as pv
+
+    pts = pv.PolyData(np.ascontiguousarray(X, dtype=np.float64))
+    return np.asarray(pts.compute_implicit_distance(surface)["implicit_distance"], float)
+
+
+def nearest_faces(surface, X):
+    """Nearest face index (N,) and its outward unit normal (N,3) for points ``X`` (N,3)."""
+    cells = np.asarray(surface.find_closest_cell(np.ascontiguousarray(X, float)), np.int64)
+    cells = np.atleast_1d(cells)
+    n = np.asarray(surface.cell_data["Normals"], float)[cells]
+    return cells, n / np.linalg.norm(n, axis=1)[:, None]
+
+
+def mesh_particles(surface, dx, h_factor=1.3, relax=0, origin=None, param="mesh",
+                   resolution_param="resolution"):
+    """Fill a closed surface with particles at lattice cell centres.
+
+    Parameters
+    ----------
+    surface : pyvista.PolyData or str or path-like
+        A surface from `read_surface`, or a file it reads.
+    dx : float
+        Particle spacing (m).
+    h_factor : float
+        ``h / Δx`` of the scene (sets the ``near`` band, ``2 h``).
+    relax : int
+        Relaxation iterations (`relax_particles`); 0 keeps the lattice.
+    origin : (3,) float, optional
+        A lattice node (cell corner); default the lower corner of the surface's bounds.
+    param, resolution_param : str
+        Parameter names for the error messages (the mesh, and what set ``dx``).
+
+    Returns
+    -------
+    MeshBody
+
+    Raises
+    ------
+    MeshError
+        The mesh encloses fewer than `MIN_PARTICLES` cell centres, or a particle has too
+        few neighbours within the kernel support for a corrected gradient (a part of the
+        shape thinner than about one spacing).
+    """
+    if isinstance(surface, (str, Path)):
+        surface = read_surface(surface, param)
+    dx = float(dx)
+    lo = np.array(surface.bounds[0::2], float)
+    hi = np.array(surface.bounds[1::2], float)
+    o = lo if origin is None else np.asarray(origin, float)
+    first = np.floor((lo - o) / dx)
+    n = np.ceil((hi - o) / dx).astype(np.int64) - first.astype(np.int64)
+    if np.prod(n.astype(float)) > 5e7:
+        raise _error(resolution_param, f"dx = {dx:g} m", f"makes a lattice of {int(np.prod(n))} "
+                     f"cells over the mesh's bounds {hi - lo} m", "at most 5e7 cells")
+    axes = [o[i] + (first[i] + np.arange(n[i]) + 0.5) * dx for i in range(3)]
+    grid = np.stack(np.meshgrid(*axes, indexing="ij"), axis=-1).reshape(-1, 3)
+    d = signed_distance(surface, grid)
+    X = grid[d < 0.0]
+    extent = "x".join(f"{e:.4g}" for e in hi - lo)
+    if X.shape[0] < MIN_PARTICLES:
+        raise _error(resolution_param, f"dx = {dx:g} m", f"leaves {X.shape[0]} particles inside "
+                     f"the mesh (bounds {extent} m)",
+                     f"a spacing giving at least {MIN_PARTICLES} particles (a finer resolution)")
+    _check_stencils(X, dx, h_factor, resolution_param, extent)
+    mesh_volume = float(surface.volume)
+    volume = np.full(X.shape[0], dx**3)
+    if relax > 0:
+        X = relax_particles(X, dx, surface, relax, h_factor)
+        from solver.reference import shepard_volumes
+
+        volume = shepard_volumes(X, dx, 3, h_factor)
+        volume *= mesh_volume / volume.sum()
+    dist = -signed_distance(surface, X)
+    face, normal = nearest_faces(surface, X)
+    near = dist < 2.0 * h_factor * dx
+    return MeshBody(X, volume, dx, dist, face, normal, near, surface, mesh_volume)
+
+
+def _check_stencils(X, dx, h_factor, param, extent):
+    """Every particle needs neighbours spanning 3-D within the kernel support."""
+    from scipy.spatial import cKDTree
+
+    from solver.kernels import SUPPORT
+
+    radius = SUPPORT * h_factor * dx
+    tree = cKDTree(X)
+    lists = tree.query_ball_point(X, radius)
+    for a, nb in enumerate(lists):
+        d = X[nb] - X[a]
+        if len(nb) < 4 or np.linalg.matrix_rank(d, tol=1e-6 * dx) < 3:
+            raise _error(param, f"dx = {dx:g} m", f"is too coarse for the mesh (bounds {extent} "
+                         f"m): the particle at {np.round(X[a], 6).tolist()} has "
+                         f"{len(nb) - 1} neighbours, not spanning 3-D",
+                         "a finer resolution (every part of the shape several spacings thick)")
+
+
+def relax_particles(X, dx, surface, iterations, h_factor=1.3, step=0.05):
+    """Move particles to a more uniform, boundary-conforming distribution.
+
+    A few explicit steps of the repulsive "particle packing" flow (a uniform background
+    pressure, which is at rest only on a uniform set): each particle moves along
+    ``g_a = −Σ_b ∇W_b(X_a)`` (`solver.reference.kernel_sums`), scaled so the largest move
+    is ``step Δx``; a particle that would come nearer than ``Δx/2`` to the surface is put
+    back at ``Δx/2`` inside along the nearest face's normal.
+
+    Parameters
+    ----------
+    X : (N, 3) float64
+    dx : float
+    surface : pyvista.PolyData (from `read_surface`)
+    iterations : int
+    h_factor, step : float
+
+    Returns
+    -------
+    (N, 3) float64 relaxed positions.
+    """
+    from solver.reference import kernel_sums
+
+    X = np.array(X, float)
+    for _ in range(int(iterations)):
+        _, g = kernel_sums(X, dx, 3, h_factor)
+        gmax = np.max(np.linalg.norm(g, axis=1))
+        if gmax == 0.0:
+            break
+        X = X - step * dx * g / gmax
+        sd = signed_distance(surface, X)
+        out = sd > -0.5 * dx
+        if out.any():
+            _, n = nearest_faces(surface, X[out])
+            X[out] -= (sd[out] + 0.5 * dx)[:, None] * n
+    return X
+
+
+def surface_band(surface, width):
+    """Region callable (``X -> bool mask``) of the points within ``width`` inside ``surface``."""
+
+    def sel(X):
+        d = signed_distance(surface, X)
+        return (d < 0.0) & (d > -width)
+
+    return sel
