@@ -182,26 +182,34 @@ def neighbour_search(Xall, n_real, radius):
 
 
 @njit(parallel=True, nogil=True, cache=True)
-def _kernel_sums(Xall, indptr, nbr, h, dim, wsum, gsum):
+def _kernel_sums(Xall, indptr, nbr, h, dim, wsum, gsum, msum):
+    """``Σ_b W_ab`` (self included), ``Σ_b ∇W_b(X_a)`` and ``Σ_b W_ab (X_b − X_a)``."""
     n = indptr.shape[0] - 1
     for a in prange(n):
         w = wendland_c2(0.0, h, dim)
-        g0 = g1 = g2 = 0.0
+        g0 = g1 = g2 = m0 = m1 = m2 = 0.0
         for k in range(indptr[a], indptr[a + 1]):
             b = nbr[k]
             d0 = Xall[a, 0] - Xall[b, 0]
             d1 = Xall[a, 1] - Xall[b, 1]
             d2 = Xall[a, 2] - Xall[b, 2]
             r = np.sqrt(d0 * d0 + d1 * d1 + d2 * d2)
-            w += wendland_c2(r, h, dim)
+            wb = wendland_c2(r, h, dim)
+            w += wb
             f = wendland_c2_dr(r, h, dim) / r
             g0 += f * d0
             g1 += f * d1
             g2 += f * d2
+            m0 -= wb * d0
+            m1 -= wb * d1
+            m2 -= wb * d2
         wsum[a] = w
         gsum[a, 0] = g0
         gsum[a, 1] = g1
         gsum[a, 2] = g2
+        msum[a, 0] = m0
+        msum[a, 1] = m1
+        msum[a, 2] = m2
 
 
 def kernel_sums(X, dx, dim, h_factor=1.3, planes=()):
@@ -224,7 +232,7 @@ def kernel_sums(X, dx, dim, h_factor=1.3, planes=()):
     indptr, nbr = neighbour_search(Xall, X.shape[0], SUPPORT * h)
     wsum = np.empty(X.shape[0])
     gsum = np.empty((X.shape[0], 3))
-    _kernel_sums(Xall, indptr, nbr, float(h), int(dim), wsum, gsum)
+    _kernel_sums(Xall, indptr, nbr, float(h), int(dim), wsum, gsum, np.empty_like(gsum))
     return wsum, gsum
 
 
@@ -402,8 +410,14 @@ class Reference:
         return self.nbr.shape[0]
 
 
-def build_reference(X, volume, dx, dim, h_factor=1.3, planes=()):
-    """Build the frozen `Reference` for real particles ``X`` (N,3) with volumes ``volume``."""
+def build_reference(X, volume, dx, dim, h_factor=1.3, planes=(), consistent=None, interior=None):
+    """Build the frozen `Reference` for real particles ``X`` (N,3) with volumes ``volume``.
+
+    ``consistent``: correct the pair vectors of an irregular set
+    (`consistent_pair_vectors`) — ``None`` (default) does it when the particles are not on
+    one lattice of spacing ``dx`` (`on_lattice`), so lattice scenes stay bit-identical;
+    ``True``/``False`` force it. ``interior`` (N,) bool overrides `interior_particles` (the
+    particles where the divergence is made exact)."""
     X = np.ascontiguousarray(X, dtype=np.float64)
     volume = np.ascontiguousarray(volume, dtype=np.float64)
     h = h_factor * dx
@@ -424,9 +438,271 @@ def build_reference(X, volume, dx, dim, h_factor=1.3, planes=()):
     Xab = np.empty((nbr.shape[0], 3))
     Xba = np.empty((nbr.shape[0], 3))
     _pair_vectors(Xall, vol_all, L, indptr, nbr, float(h), int(dim), Xab, Xba)
+    if consistent is None:
+        consistent = not on_lattice(X, dx, dim)
+    if consistent and nbr.size:
+        if interior is None:
+            interior = interior_particles(Xall, indptr, nbr, float(h), int(dim))
+        Xab, Xba, info = consistent_pair_vectors(Xall, vol_all, indptr, nbr, Xab, Xba, N,
+                                                 int(dim), np.asarray(interior, bool), src, T,
+                                                 **CONSISTENT_OPTIONS)
+        vol_all = info["volume"]
+        volume = vol_all[:N].copy()
     C = Xab - Xba
     A = -np.add.reduceat(C, indptr[:-1], axis=0) if nbr.size else np.zeros((N, 3))
     empty = np.diff(indptr) == 0
     A[empty] = 0.0
     return Reference(X, volume, Xall, vol_all, src.astype(np.int64), T, S, indptr, nbr, L,
                      Xab, Xba, A, float(h), float(dx), int(dim))
+
+
+# --------------------------------------------------------------------------- irregular sets
+#: A particle is "interior" (the divergence is made exact there, `consistent_pair_vectors`)
+#: unless the kernel-weighted centroid of its neighbourhood is off by more than this many
+#: ``h``: 0.215 on the first layer of a free surface of a lattice (0.16–0.27 with ±20 %
+#: jitter), 0.008 on the second, at most 0.145 inside a ±20 % jittered set (h = 1.3 Δx,
+#: measured). Only the first layer is told apart: deeper layers, whose supports are cut by
+#: a thin cap, count as interior.
+SURFACE_MOMENT = 0.155
+
+
+CONSISTENT_OPTIONS = dict(quadratic=(True, False), volumes=True)
+
+
+def on_lattice(X, dx, dim, tol=1e-6):
+    """Whether the particles sit on one lattice of spacing ``dx`` (to ``tol Δx``)."""
+    f = (np.asarray(X)[:, :dim] - np.asarray(X)[0, :dim]) / dx
+    return bool(np.all(np.abs(f - np.rint(f)) < tol))
+
+
+def interior_particles(Xall, indptr, nbr, h, dim):
+    """``|Σ_b W_ab (X_b − X_a)| / (h Σ_b W_ab) ≤ SURFACE_MOMENT`` (self in the sum of W)."""
+    N = indptr.shape[0] - 1
+    wsum = np.empty(N)
+    msum = np.empty((N, 3))
+    _kernel_sums(Xall, indptr, nbr, float(h), int(dim), wsum, np.empty_like(msum), msum)
+    return np.linalg.norm(msum, axis=1) / (h * wsum) <= SURFACE_MOMENT
+
+
+def consistency_residuals(Xall, vol_all, indptr, nbr, Xab, Xba, N, dim):
+    """Per real particle: ``Σ_b C_ab`` (N,3) and ``Σ_b (X_b − X_a) ⊗ X_ba + Ω_a I`` (N,3,3),
+    the zeroth- and first-order defects of the momentum divergence (both vanish on the
+    interior of a regular lattice)."""
+    owner = np.repeat(np.arange(N), np.diff(indptr))
+    C = Xab - Xba
+    z = np.zeros((N, 3))
+    np.add.at(z, owner, C)
+    dX = Xall[nbr] - Xall[owner]
+    D = np.zeros((N, 3, 3))
+    np.add.at(D, owner, np.einsum("kj,ki->kij", dX, Xba))
+    D[:, np.arange(dim), np.arange(dim)] += vol_all[:N, None]
+    return z, D
+
+
+def pair_partners(Xall, indptr, nbr, N, src, T, tol):
+    """For each slot ``k`` (``a → b``), the slot ``p(k)`` whose ``X_ab`` is ``X_ba`` of ``k``, and
+    the map ``Q_k`` between them: ``X_ba[k] = Q_k X_ab[p(k)]``.
+
+    A real pair's partner is the reverse slot ``b → a`` (``Q = I``). A ghost ``g`` of source
+    ``s`` (``X_g = T X_s + c``) is the image of a real pair: slot ``a → g`` has the partner
+    ``s → h`` with ``X_h = Tᵀ (X_a − c)`` (the ghost of ``a`` that the same map sends to
+    ``a``'s side) and ``Q = T``, because ``L_g = T L_s Tᵀ``. ``p = −1`` where no partner is
+    found (a pair at the cut-off radius seen from one side only).
+
+    Returns
+    -------
+    p : (M,) int64; Q : (M, 3, 3) float64
+    """
+    M = nbr.shape[0]
+    NG = Xall.shape[0]
+    owner = np.repeat(np.arange(N), np.diff(indptr))
+    key = owner * NG + nbr  # ascending: owners in order, neighbours sorted per owner
+    p = np.full(M, -1, np.int64)
+    Q = np.broadcast_to(np.eye(3), (M, 3, 3)).copy()
+    real = np.flatnonzero(nbr < N)
+    want = nbr[real] * NG + owner[real]
+    j = np.minimum(np.searchsorted(key, want), M - 1)
+    ok = key[j] == want
+    p[real[ok]] = j[ok]
+    ghost = np.flatnonzero(nbr >= N)
+    for k in ghost:
+        g = nbr[k] - N
+        s, Tg, a = src[g], T[g], owner[k]
+        c = Xall[nbr[k]] - Tg @ Xall[s]
+        Y = Tg.T @ (Xall[a] - c)
+        lo, hi = indptr[s], indptr[s + 1]
+        cand = np.flatnonzero((nbr[lo:hi] >= N)
+                              & (np.abs(Xall[nbr[lo:hi]] - Y).max(axis=1) < tol))
+        if cand.size == 1:
+            p[k] = lo + cand[0]
+            Q[k] = Tg
+    return p, Q
+
+
+def _solve_spd(A, r):
+    """``A y = r`` for the sparse symmetric positive semi-definite ``A`` (consistent ``r``):
+    sparse LU with a symmetric minimum-degree ordering, which fills in least among those
+    tried (2-D, 256 particles: 0.28 s against 0.93 s for the default ordering, and 3.3 s for
+    Jacobi-preconditioned conjugate gradients, which need thousands of iterations; 3-D, 512
+    particles: 44 s against 177 s). Any null-space part of ``y`` is in the null space of
+    ``Bᵀ`` and does not reach the corrections."""
+    from scipy.sparse.linalg import splu
+
+    return splu(A.tocsc(), permc_spec="MMD_AT_PLUS_A").solve(r)
+
+
+def consistent_pair_vectors(Xall, vol_all, indptr, nbr, Xab, Xba, N, dim, interior, src, T,
+                            quadratic=(True, False), volumes=True, volume_weight=1.0):
+    """Consistent pair vectors and volumes for an irregular particle set: the gradient exact
+    for quadratic fields and the momentum divergence exact for linear ones on the interior,
+    with the pair structure that conserves momentum and energy.
+
+    The corrected vectors are ``X'_ab = X_ab + ε_k`` per slot ``k`` (``a → b``) and
+    ``X'_ba = X_ba + Q_k ε_p(k)`` with the partner slot of `pair_partners` (the reverse pair,
+    or the mirror image of a ghost pair), so ``X'_ba`` of ``a → b`` is still ``X'_ab`` of
+    ``b → a`` and ``C'_ab = X'_ab − X'_ba`` stays antisymmetric: momentum conservation, the
+    energy identity ``Σ_a Ω_a P_a : Ḟ_a + Σ_a v_a · f_a = 0`` (summation by parts over the
+    pairs) and with it the upwind entropy argument are unchanged, and mirror planes still
+    see the mirror image of the body. With ``volumes`` the volumes are unknowns too,
+    ``Ω'_a = Ω_a + δΩ_a`` with ``Σ_a δΩ_a = 0``. The corrections are the smallest
+    (``Σ_k |ε_k|² / |C_k| + Σ_a δΩ_a² / (w Δx^(d+1))``) that satisfy, per particle ``a``,
+    with ``ΔX = X_b − X_a``,
+
+        (G)   Σ_b ΔX_j X'_ab,i = Ω'_a δ_ij               (every particle)
+        (G2)  Σ_b ΔX_j ΔX_l X'_ab,i = 0                  (interior; ``quadratic[0]``)
+        (Z)   Σ_b C'_ab = 0                              (interior)
+        (D)   Σ_b ΔX_j X'_ba,i = −Ω'_a δ_ij              (interior)
+        (D2)  Σ_b ΔX_j ΔX_l X'_ba,i = 0                  (interior; ``quadratic[1]``)
+
+    (G), (G2) make ``Ḟ_a = Ω'_a⁻¹ Σ_b (v_b − v_a) ⊗ X'_ab`` exact for quadratic ``v`` (the
+    strain, hence the stress, then converges at second order); (Z), (D) make
+    ``Ω'_a⁻¹ Σ_b (P_a X'_ab − P_b X'_ba) = DIV P`` exact for linear ``P``. Why the volumes
+    must move: with energy-conserving pairs, exact operators imply a quadrature
+    ``Σ_a Ω_a f(X_a)`` exact for the products ``P : ∇v`` (summation by parts), which
+    ``Ω = Δx^d`` on a jittered set is not; with fixed volumes the constraints conflict and
+    the least-norm corrections grow to several times the pair vectors (measured: 9× with
+    (G2), ±20 % jitter), with free volumes they stay below half of them and the volumes
+    come out at 0.6–1.3 Δx^d. (D2) is off by default: with it the corrections are again
+    large and the total volume drifts, and the measured orders do not need it
+    (docs/benchmarks.md). On the interior of a regular lattice every row holds already
+    (odd moments vanish by symmetry): ``ε = 0``, ``δΩ = 0``.
+
+    Neighbours share unknowns, so ``B ε = r`` is solved at once: ``ε = W Bᵀ y`` with
+    ``(B W Bᵀ) y = r`` (a sparse direct solve; ``ΔX`` scaled by the spacing).
+
+    Parameters
+    ----------
+    Xall : (N+G, 3); vol_all : (N+G,); indptr (N+1,), nbr (M,) CSR; Xab, Xba : (M, 3)
+    N, dim : real particles, dimension; interior : (N,) bool; src (G,), T (G,3,3) the ghosts
+    quadratic : (bool, bool), impose (G2), (D2); volumes : correct the volumes too;
+    volume_weight : ``w``, the price of a volume change against a pair-vector change
+
+    Returns
+    -------
+    Xab, Xba : (M, 3) corrected copies; info : dict: ``volume`` (N+G,) the volumes,
+    ``residual_before``, ``residual_after`` (the largest defect of (Z), (D) on the interior
+    relative to ``Ω^((d-1)/d)``, ``Ω``), ``unknowns``, ``rows``, ``unmatched`` (slots left
+    as they were: no partner found)
+
+    Reference: consistent integration weights by a least-norm correction, in the spirit of
+    Chiu, Wang, Hu & Chen, IJNME 91 (2012) (variationally consistent integration) and of
+    the finite-volume particle method (Teleaga & Struckmeier, 2008).
+    """
+    import scipy.sparse as sp
+
+    d = dim
+    M = nbr.shape[0]
+    owner = np.repeat(np.arange(N), np.diff(indptr))
+    ell = np.max(vol_all[:N]) ** (1.0 / dim)  # the spacing, for scaling rows
+    part, Q = pair_partners(Xall, indptr, nbr, N, src, T, 1e-9 * ell)
+    has = part >= 0
+    has &= has[np.maximum(part, 0)]  # both sides of a pair, or neither
+    slots = np.flatnonzero(has)
+    col = np.full(M, -1, np.int64)
+    col[slots] = np.arange(slots.size)
+    dX = (Xall[nbr] - Xall[owner])[:, :d] / ell
+    Qd = Q[:, :d, :d]
+    pidx = np.maximum(part, 0)
+    ia = np.flatnonzero(interior)
+    first = [dX[:, j] for j in range(d)]
+    second = [dX[:, j] * dX[:, l] for j in range(d) for l in range(j, d)]
+    q_grad, q_div = (quadratic, quadratic) if isinstance(quadratic, bool) else quadratic
+    eye = np.eye(d)
+    vol = vol_all[:N] / ell**dim
+    # families: (particles, features, direct coefficient, partner coefficient, target(a, f, i))
+    # (the volume unknowns u_a = δΩ_a / Δx enter the diagonal rows of (G) and (D))
+    fams = [(np.arange(N), first, 1.0, 0.0, lambda a, f, i: vol[a] * eye[f, i] * ell**(d - 1), -1.0),
+            (ia, second if q_grad else [], 1.0, 0.0, None, 0.0),
+            (ia, [np.ones(M)], 1.0, -1.0, None, 0.0),
+            (ia, first, 0.0, 1.0, lambda a, f, i: -vol[a] * eye[f, i] * ell**(d - 1), 1.0),
+            (ia, second if q_div else [], 0.0, 1.0, None, 0.0)]
+    n_eps = slots.size * d
+    n_vol = N if volumes else 0
+    rows, cols, vals, rblocks = [], [], [], []
+    nrow = 0
+    for parts, feats, cd, cp, target, cv in fams:
+        if not feats or not parts.size:
+            continue
+        rowof = np.full(N, -1, np.int64)
+        rowof[parts] = np.arange(parts.size)
+        ks = slots[rowof[owner[slots]] >= 0]
+        base = rowof[owner[ks]] * (len(feats) * d)
+        block = np.zeros((parts.size, len(feats), d))  # right-hand side: target − current
+        for f, F in enumerate(feats):
+            cur = np.zeros((N, d))
+            np.add.at(cur, owner, F[:, None] * (cd * Xab[:, :d] + cp * Xba[:, :d]))
+            block[:, f] = -cur[parts]
+            for i in range(d):
+                if target is not None:
+                    block[:, f, i] += target(parts, f, i)
+                r = nrow + base + f * d + i
+                if cd:
+                    rows.append(r)
+                    cols.append(col[ks] * d + i)
+                    vals.append(cd * F[ks])
+                for m in range(d if cp else 0):
+                    rows.append(r)
+                    cols.append(col[pidx[ks]] * d + m)
+                    vals.append(cp * F[ks] * Qd[ks, i, m])
+                if cv and n_vol and f == i:
+                    rows.append(nrow + np.arange(parts.size) * (len(feats) * d) + f * d + i)
+                    cols.append(n_eps + parts)
+                    vals.append(np.full(parts.size, cv))
+        rblocks.append(block.reshape(-1))
+        nrow += block.size
+    if n_vol:  # the total volume is kept: Σ_a δΩ_a = 0
+        rows.append(np.full(N, nrow))
+        cols.append(n_eps + np.arange(N))
+        vals.append(np.ones(N))
+        rblocks.append(np.zeros(1))
+        nrow += 1
+    r = np.concatenate(rblocks)
+    B = sp.csr_matrix((np.concatenate(vals), (np.concatenate(rows), np.concatenate(cols))),
+                      shape=(nrow, n_eps + n_vol))
+    w = np.repeat(np.linalg.norm((Xab - Xba)[slots], axis=1), d)
+    w = np.concatenate([w, np.full(n_vol, volume_weight * ell**(d - 1))])
+    A = (B.multiply(w[None, :]).tocsr() @ B.T).tocsc()
+    y = _solve_spd(A, r)
+    sol = w * (B.T @ y)
+    eps = np.zeros((M, 3))
+    eps[slots, :d] = sol[:n_eps].reshape(-1, d)
+    vol_new = vol_all.copy()
+    if n_vol:
+        vol_new[:N] += sol[n_eps:] * ell
+        vol_new[N:] = vol_new[src]
+    Xab2 = Xab + eps
+    Xba2 = Xba + np.einsum("kij,kj->ki", Q, eps[pidx]) * has[:, None]
+    z, D = consistency_residuals(Xall, vol_all, indptr, nbr, Xab, Xba, N, dim)
+    z2, D2 = consistency_residuals(Xall, vol_new, indptr, nbr, Xab2, Xba2, N, dim)
+    area = vol_all[:N] ** ((dim - 1) / dim)
+
+    def defect(z, D):
+        if not ia.size:
+            return 0.0
+        return float(max(np.max(np.linalg.norm(z[ia], axis=1) / area[ia]),
+                         np.max(np.abs(D[ia]).max(axis=(1, 2)) / vol_all[ia])))
+
+    info = dict(residual_before=defect(z, D), residual_after=defect(z2, D2),
+                unknowns=n_eps + n_vol, rows=nrow, unmatched=int(M - slots.size),
+                volume=vol_new)
+    return Xab2, Xba2, info

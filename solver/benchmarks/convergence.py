@@ -11,6 +11,7 @@ from __future__ import annotations
 import time
 
 from solver.analysis import cube_convergence, observed_orders
+from solver.benchmarks import geometry_cases
 from solver.benchmarks.common import (
     Report,
     figure,
@@ -33,9 +34,10 @@ OPTIONS = (
 
 def from_args(args):
     tiny = args.tiny
-    return run(resolutions_2d=_given(args.resolutions, [4, 8] if tiny else [4, 8, 16, 32]),
-               resolutions_3d=_given(args.resolutions_3d, [4] if tiny else [4, 8, 16]),
-               h_factors=args.h_factors or ([1.3] if tiny else [1.3, 1.6]), threads=args.threads)
+    report = run(resolutions_2d=_given(args.resolutions, [4, 8] if tiny else [4, 8, 16, 32]),
+                 resolutions_3d=_given(args.resolutions_3d, [4] if tiny else [4, 8, 16]),
+                 h_factors=args.h_factors or ([1.3] if tiny else [1.3, 1.6]), threads=args.threads)
+    return geometry_cases.extend(report, tiny)  # jittered cube, free disc
 
 
 def _given(value, default):
