@@ -25,7 +25,7 @@ from solver.benchmarks.common import (
 
 HELP = "second-order convergence of the low-dispersion cube (2-D and 3-D)"
 OPTIONS = (
-    int_list_option("--resolutions", "2-D cube resolutions 1/dx (default 4,8,16,32)"),
+    int_list_option("--resolutions", "2-D resolutions 1/dx (default 4,8,16,32; the geometry cases 8,16,32)"),
     int_list_option("--resolutions-3d", "3-D cube resolutions (default 4,8,16; 32 costs ~70 s)"),
     (("--h-factors",), dict(type=float_list, default=None, metavar="X,X",
                             help="h/dx values (default 1.3,1.6)")),
@@ -37,7 +37,7 @@ def from_args(args):
     report = run(resolutions_2d=_given(args.resolutions, [4, 8] if tiny else [4, 8, 16, 32]),
                  resolutions_3d=_given(args.resolutions_3d, [4] if tiny else [4, 8, 16]),
                  h_factors=args.h_factors or ([1.3] if tiny else [1.3, 1.6]), threads=args.threads)
-    return geometry_cases.extend(report, tiny)  # jittered cube, free disc
+    return geometry_cases.extend(report, tiny, args.resolutions)  # jittered cube, free disc
 
 
 def _given(value, default):

@@ -188,10 +188,13 @@ def _case(label, res, fn):
     return out
 
 
-def run(tiny=False):
-    """The geometry cases: ``(markdown, data)``."""
+def run(tiny=False, resolutions=None):
+    """The geometry cases: ``(markdown, data)``; ``resolutions`` (the 2-D ones given to the
+    command) replace the defaults, 8, 16, 32 for both (``tiny``: 8, 16 and 4, 8)."""
     cube_res = [8, 16] if tiny else [8, 16, 32]
     disc_res = [4, 8] if tiny else [8, 16, 32]
+    if resolutions:
+        cube_res = disc_res = list(resolutions)
     cases = [_case(f"jittered cube +-{j:.0%} dx", cube_res, lambda n, j=j: jittered_cube(n, j))
              for j in JITTERS]
     cases.append(_case("free disc, radial mode", disc_res, free_disc))
@@ -219,9 +222,9 @@ def run(tiny=False):
     return md, {"cases": cases, "disc": dict(DISC, root=x)}
 
 
-def extend(report, tiny=False):
+def extend(report, tiny=False, resolutions=None):
     """Append the geometry cases to the convergence `Report` (markdown and ``data``)."""
-    md, data = run(tiny)
+    md, data = run(tiny, resolutions)
     report.markdown += md
     report.data["geometry"] = data
     return report
