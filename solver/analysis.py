@@ -15,7 +15,7 @@ from solver import observers as O
 from solver.simulation import Callback, Simulation
 
 
-def rms_errors_against(sim: Simulation, exact, t_end: float, frames: int = 21):
+def rms_errors_against(sim: Simulation, exact, t_end: float, frames: int = 21, regions=None):
     """Run ``sim`` to ``t_end`` and return RMS-over-frames relative L2 errors of v and σ.
 
     Parameters
@@ -23,12 +23,14 @@ def rms_errors_against(sim: Simulation, exact, t_end: float, frames: int = 21):
     exact : callable ``(X, t) -> (u, v, sigma)`` at the reference positions.
     frames : number of evenly spaced sample times in ``[0, t_end]`` (at least 20 recommended:
         a single instant can hide the error where phase and damping errors cancel).
+    regions : optional mapping name -> (N,) bool mask: the stress error on each region alone
+        (volume-weighted L2 over the region, relative to the whole body's amplitude).
 
     Returns
     -------
     dict with ``velocity`` and ``stress`` (volume-weighted L2 error over the body, relative
     to the L2 norm of the exact field's amplitude, then root-mean-square over the frames),
-    plus ``steps`` and ``wall`` (s).
+    plus ``steps``, ``wall`` (s) and ``<name>_stress`` per region.
     """
     X = sim.X
     w = sim.volume / sim.volume.sum()
@@ -41,6 +43,8 @@ def rms_errors_against(sim: Simulation, exact, t_end: float, frames: int = 21):
         ss.append(np.sqrt(np.einsum("a,aij,aij->", w, s, s)))
     vamp, samp = max(vs), max(ss)
     ev, es = [], []
+    regions = dict(regions or {})
+    er = {name: [] for name in regions}
 
     def sample(s):
         _, v, sig = exact(X, s.t)
@@ -48,6 +52,8 @@ def rms_errors_against(sim: Simulation, exact, t_end: float, frames: int = 21):
         ds = O.cauchy_stress(s) - sig
         ev.append(np.einsum("a,ai,ai->", w, dv, dv))
         es.append(np.einsum("a,aij,aij->", w, ds, ds))
+        for name, m in regions.items():
+            er[name].append(np.einsum("a,aij,aij->", w[m], ds[m], ds[m]) / w[m].sum())
 
     t0 = time.perf_counter()
     sim.run(t_end, [Callback(sample, times=times)])
@@ -57,6 +63,7 @@ def rms_errors_against(sim: Simulation, exact, t_end: float, frames: int = 21):
         "stress": math.sqrt(np.mean(es)) / samp,
         "steps": sim.step_count,
         "wall": wall,
+        **{f"{name}_stress": math.sqrt(np.mean(e)) / samp for name, e in er.items()},
     }
 
 

@@ -24,8 +24,9 @@ surface, each against an exact solution.
   ``x = 2.125749``). Particles on concentric rings (ring ``i`` at ``(i + ½) Δr``, about
   ``2π r_i / Δr`` particles each, volumes the ring's area shared out), so the outer ring
   sits ``Δr/2`` inside the exact surface, as a lattice's outer layer does; the set is
-  irregular (consistent pair vectors again). Errors as for the cube, plus the error of
-  ``σ`` on the outer ring alone (the free-surface layer; relative to the same amplitude).
+  irregular (consistent pair vectors again); and, for comparison, the cell centres of a
+  lattice inside the disc (a staircase surface). Errors as for the cube, plus the error of
+  ``σ`` on the outer layer alone (the free-surface layer; relative to the same amplitude).
   The free-surface stress depends on the boundary treatment (issue 13, items 1–3); this
   measures what the current scheme gives.
 
@@ -125,9 +126,19 @@ def disc_exact(X, t, p=DISC):
     return u, v, sig
 
 
-def disc_particles(radius, n):
-    """Concentric rings, ``n`` across the radius: positions (N,3), volumes (N,), ring index."""
+def disc_particles(radius, n, layout="rings"):
+    """``n`` particles across the radius: positions (N,3), volumes (N,), layer index (0 at
+    the centre, ``n − 1`` the outer layer). ``layout``: ``"rings"`` (concentric rings) or
+    ``"lattice"`` (the cell centres of a lattice inside the disc: a staircase surface;
+    layer = ``floor(r / Δx)``)."""
     dr = radius / n
+    if layout == "lattice":
+        from solver.reference import box_particles
+
+        X, vol = box_particles([-radius, -radius], [radius, radius], dr, 2)
+        r = np.hypot(X[:, 0], X[:, 1])
+        keep = r < radius
+        return X[keep], vol[keep], np.minimum((r[keep] / dr).astype(int), n - 1)
     X, vol, ring = [], [], []
     for i in range(n):
         ri = (i + 0.5) * dr
@@ -139,36 +150,24 @@ def disc_particles(radius, n):
     return np.concatenate(X), np.concatenate(vol), np.concatenate(ring)
 
 
-def free_disc(n, p=DISC, reconstruction=True):
-    """Errors of the free disc's radial mode at ``n`` rings across the radius, over half a
-    period: ``velocity``, ``stress`` (whole disc) and ``surface_stress`` (outer ring)."""
-    from solver import observers as O
+def free_disc(n, p=DISC, reconstruction=True, layout="rings"):
+    """Errors of the free disc's radial mode at ``n`` particles across the radius
+    (`disc_particles`), over half a period: ``velocity``, ``stress`` (whole disc) and
+    ``surface_stress`` (outer layer)."""
     from solver.materials import make_material
     from solver.scene import Scene, Stabilisation
-    from solver.simulation import Callback, Simulation
+    from solver.simulation import Simulation
 
-    X, vol, ring = disc_particles(p["radius"], n)
+    X, vol, ring = disc_particles(p["radius"], n, layout)
     mat = make_material("linear_elastic", p["density"], p["youngs_modulus"], p["poisson_ratio"])
     scene = Scene(X, vol, p["radius"] / n, 2, mat, [],
                   initial_displacement=lambda X: disc_exact(X, 0.0, p)[0],
                   stabilisation=Stabilisation(reconstruction=reconstruction),
                   angular_projection=False)
     sim = Simulation(scene)
-    t_end = math.pi / disc_constants(p)[4]
-    outer = ring == n - 1
-    w = sim.volume / sim.volume.sum()
-    samp = max(np.sqrt(np.einsum("a,aij,aij->", w, s, s))
-               for s in (disc_exact(X, t, p)[2] for t in np.linspace(0, t_end, 84)))
-    es = []
-
-    def sample(s):
-        ds = O.cauchy_stress(s) - disc_exact(X, s.t, p)[2]
-        es.append(np.einsum("a,aij,aij->", w[outer], ds[outer], ds[outer]) / w[outer].sum())
-
-    r = rms_errors_against(sim, lambda X, t: disc_exact(X, t, p), t_end, 21)
-    sim2 = Simulation(scene)  # the outer-ring measure, same run again
-    sim2.run(t_end, [Callback(sample, times=np.linspace(0.0, t_end, 21))])
-    r.update(particles=sim.n, surface_stress=math.sqrt(np.mean(es)) / samp)
+    r = rms_errors_against(sim, lambda X, t: disc_exact(X, t, p), math.pi / disc_constants(p)[4],
+                           21, regions={"surface": ring == n - 1})
+    r.update(particles=sim.n)
     return r
 
 
@@ -197,7 +196,9 @@ def run(tiny=False, resolutions=None):
         cube_res = disc_res = list(resolutions)
     cases = [_case(f"jittered cube +-{j:.0%} dx", cube_res, lambda n, j=j: jittered_cube(n, j))
              for j in JITTERS]
-    cases.append(_case("free disc, radial mode", disc_res, free_disc))
+    cases.append(_case("free disc, radial mode, rings", disc_res, free_disc))
+    cases.append(_case("free disc, radial mode, lattice", disc_res,
+                       lambda n: free_disc(n, layout="lattice")))
     rows = []
     for c in cases:
         surf = c.get("surface_stress_error")
@@ -214,11 +215,12 @@ def run(tiny=False, resolutions=None):
           "with consistent pair vectors and volumes): the jittered low-dispersion cube (shear "
           "mode, particles moved by up to the given fraction of dx) and the fundamental radial "
           f"mode of a free disc (R = {DISC['radius']} m, nu = {DISC['poisson_ratio']}, "
-          f"omega R / c_p = {x:.6f}; rings of particles, 1/dx = rings across the radius). "
-          "Errors as above; 'outer-ring stress' is the RMS error of sigma on the outermost "
-          "ring (the free-surface layer) relative to the whole disc's stress amplitude.\n\n"
+          f"omega R / c_p = {x:.6f}; 1/dx = particles across the radius, on concentric rings "
+          "(irregular, consistent) or on a lattice (cell centres inside: a staircase surface)). "
+          "Errors as above; 'outer-layer stress' is the RMS error of sigma on the outermost "
+          "layer (the free-surface layer) relative to the whole disc's stress amplitude.\n\n"
           + md_table(["case", "1/dx", "velocity error", "velocity orders", "stress error",
-                      "stress orders", "outer-ring stress error", "wall s"], rows) + "\n")
+                      "stress orders", "outer-layer stress error", "wall s"], rows) + "\n")
     return md, {"cases": cases, "disc": dict(DISC, root=x)}
 
 
