@@ -7,9 +7,11 @@ by presets/data/make_meshes.py) is filled with particles at lattice cell centres
 free body starts with v0 = velocity e_x + spin_rate e_z x (X - X_c), X_c the particles'
 centroid, and no stress; rubber (neo-Hookean).
 Expected: linear momentum constant to round-off (M velocity e_x); angular momentum constant
-to about 1e-10 relative with the angular projection; ballistic energy non-increasing (the
-upwind dissipation), the body breathing radially under the centrifugal load (mean distance
-from the spin axis oscillating above its reference value, by about rho w^2 R^2 / E).
+to about 1e-10 relative with the angular projection; ballistic energy decaying (the upwind
+dissipation; 100 steps at resolution 4: -1.8e-4, with single-step rises of about 1e-8 of it,
+RK2's known effect on a free spinning body, docs/benchmarks.md); the body breathing
+radially under the centrifugal load (mean distance from the spin axis oscillating above its
+reference value, by about rho w^2 R^2 / E).
 A missing, unreadable, open or non-manifold mesh, or one too small for the resolution, is
 refused with a message naming the parameter (exit status 2).
 Reference: ../shared/reference/benchmarks.md section 4 (the spinning cube, same checks);

@@ -260,21 +260,28 @@ def mesh_particles(surface, dx, h_factor=1.3, relax=0, origin=None, param="mesh"
 
 
 def _check_stencils(X, dx, h_factor, param, extent):
-    """Every particle needs neighbours spanning 3-D within the kernel support."""
+    """Every particle needs neighbours spanning 3-D within the kernel support: the smallest
+    eigenvalue of ``Σ_b ΔX ⊗ ΔX / Δx²`` over its neighbours must not vanish (a plane layer,
+    a line of particles or a lone one fail)."""
     from scipy.spatial import cKDTree
 
     from solver.kernels import SUPPORT
 
-    radius = SUPPORT * h_factor * dx
-    tree = cKDTree(X)
-    lists = tree.query_ball_point(X, radius)
-    for a, nb in enumerate(lists):
-        d = X[nb] - X[a]
-        if len(nb) < 4 or np.linalg.matrix_rank(d, tol=1e-6 * dx) < 3:
-            raise _error(param, f"dx = {dx:g} m", f"is too coarse for the mesh (bounds {extent} "
-                         f"m): the particle at {np.round(X[a], 6).tolist()} has "
-                         f"{len(nb) - 1} neighbours, not spanning 3-D",
-                         "a finer resolution (every part of the shape several spacings thick)")
+    pairs = cKDTree(X).query_pairs(SUPPORT * h_factor * dx, output_type="ndarray")
+    d = (X[pairs[:, 1]] - X[pairs[:, 0]]) / dx
+    m = np.zeros((X.shape[0], 3, 3))
+    outer = np.einsum("ki,kj->kij", d, d)
+    np.add.at(m, pairs[:, 0], outer)
+    np.add.at(m, pairs[:, 1], outer)
+    lam = np.linalg.eigvalsh(m)[:, 0]
+    bad = np.flatnonzero(lam < 1e-6)
+    if bad.size:
+        a = int(bad[0])
+        count = int(np.sum(pairs == a))
+        raise _error(param, f"dx = {dx:g} m", f"is too coarse for the mesh (bounds {extent} "
+                     f"m): the particle at {np.round(X[a], 6).tolist()} has {count} "
+                     "neighbours, not spanning 3-D",
+                     "a finer resolution (every part of the shape several spacings thick)")
 
 
 def relax_particles(X, dx, surface, iterations, h_factor=1.3, step=0.05):
