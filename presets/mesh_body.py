@@ -39,7 +39,8 @@ PARAMETERS = standard_parameters(
           "closed surface mesh file (STL, OBJ, PLY, VTK, VTP), m; a relative path is looked up "
           "in the working directory, then in presets/"),
     Param("relax", 0, "int", "", "relaxation iterations of the lattice (0: cell-centred "
-          "lattice, volumes dx^3; > 0: relaxed, Shepard volumes)", lo=0, hi=500),
+          "lattice, volumes dx^3; > 0: relaxed, Shepard volumes, then consistent pair vectors and "
+          "volumes, solver.reference)", lo=0, hi=500),
     Param("spin_rate", 20.0, "float", "rad s-1", "initial angular velocity about Z through the "
           "centroid", lo=-1000.0, hi=1000.0),
     Param("velocity", 1.0, "float", "m s-1", "initial uniform velocity along X",

@@ -63,6 +63,9 @@ PRESET lowdispersion_cube                   ... not found; allowed: ...; did you
 --overwrite, existing --out, nu=0.5         (as nu=0.5 above; the existing file is untouched)
 twisting_column resolution=3                parameter 'resolution': value 3 is out of range;
                                             allowed: integer, 4 <= value <= 64
+mesh_body mesh=missing.stl                  parameter 'mesh': value 'missing.stl' is not an
+                                            existing file; allowed: a closed, manifold surface
+                                            mesh file (STL, OBJ, PLY, VTK, VTP)
 ==========================================  ==================================================
 """
 
@@ -337,6 +340,8 @@ BAD_INPUTS = {
                               ["'material.poisson_ratio'", "value 0.5"], True),
     "resolution_too_coarse": (["twisting_column", "--set", "resolution=3"],
                               ["'resolution'", "value 3", "4 <= value <= 64"], False),
+    "mesh_missing": (["mesh_body", "--set", "mesh=missing.stl"],
+                     ["'mesh'", "'missing.stl'", "not an existing file"], False),
 }
 
 TOML_FILES = {
