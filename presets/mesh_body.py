@@ -3,7 +3,8 @@
 Purpose: run a body of the user's own shape. The closed surface mesh `mesh` (STL, OBJ, PLY,
 VTK, VTP; default the shipped torus, presets/data/torus.stl, R = 0.3 m, r = 0.1 m, written
 by presets/data/make_meshes.py) is filled with particles at lattice cell centres
-(`solver.geometry.mesh_particles`; `relax` > 0 relaxes them and uses Shepard volumes). The
+(`solver.geometry.mesh_particles`; `relax` > 0 relaxes them, and the irregular set gets
+consistent pair vectors and volumes). The
 free body starts with v0 = velocity e_x + spin_rate e_z x (X - X_c), X_c the particles'
 centroid, and no stress; rubber (neo-Hookean).
 Expected: linear momentum constant to round-off (M velocity e_x); angular momentum constant
@@ -39,8 +40,8 @@ PARAMETERS = standard_parameters(
           "closed surface mesh file (STL, OBJ, PLY, VTK, VTP), m; a relative path is looked up "
           "in the working directory, then in presets/"),
     Param("relax", 0, "int", "", "relaxation iterations of the lattice (0: cell-centred "
-          "lattice, volumes dx^3; > 0: relaxed, Shepard volumes, then consistent pair vectors and "
-          "volumes, solver.reference)", lo=0, hi=500),
+          "lattice, volumes dx^3; > 0: relaxed, then consistent pair vectors and volumes, "
+          "solver.reference)", lo=0, hi=500),
     Param("spin_rate", 20.0, "float", "rad s-1", "initial angular velocity about Z through the "
           "centroid", lo=-1000.0, hi=1000.0),
     Param("velocity", 1.0, "float", "m s-1", "initial uniform velocity along X",

@@ -19,8 +19,10 @@ particles within ``2h`` of the surface (``h = h_factor Δx``): the particles who
 support is cut by the surface.
 
 Optionally (``relax > 0``) the lattice is relaxed towards a boundary-conforming,
-irregular set (`relax_particles`); the volumes are then the Shepard volumes
-`solver.reference.shepard_volumes` scaled to the enclosed volume.
+irregular set (`relax_particles`); the volumes are then ``Δx³`` scaled to the enclosed
+volume, and `solver.reference.build_reference` makes volumes and pair vectors of the
+irregular set consistent (`solver.reference.consistent_pair_vectors`). This module does not
+import `solver.reference` (which re-exports it).
 
 Bad input raises `MeshError` (a `solver.params.ParameterError`: the command line maps it to
 exit status 2) naming the parameter that gave the mesh or the resolution, the value and
@@ -248,10 +250,9 @@ def mesh_particles(surface, dx, h_factor=1.3, relax=0, origin=None, param="mesh"
     mesh_volume = float(surface.volume)
     volume = np.full(X.shape[0], dx**3)
     if relax > 0:
-        X = relax_particles(X, dx, surface, relax, h_factor)
-        from solver.reference import shepard_volumes
-
-        volume = shepard_volumes(X, dx, 3, h_factor)
+        # volumes Δx³ scaled to the enclosed volume: solver.reference makes them (and the
+        # pair vectors) consistent for the irregular set, keeping their total
+        X = relax_particles(X, dx, surface, relax)
         volume *= mesh_volume / volume.sum()
     dist = -signed_distance(surface, X)
     face, normal = nearest_faces(surface, X)
@@ -284,36 +285,39 @@ def _check_stencils(X, dx, h_factor, param, extent):
                      "a finer resolution (every part of the shape several spacings thick)")
 
 
-def relax_particles(X, dx, surface, iterations, h_factor=1.3, step=0.05):
+def relax_particles(X, dx, surface, iterations, step=0.05):
     """Move particles to a more uniform, boundary-conforming distribution.
 
-    A few explicit steps of the repulsive "particle packing" flow (a uniform background
-    pressure, which is at rest only on a uniform set): each particle moves along
-    ``g_a = −Σ_b ∇W_b(X_a)`` (`solver.reference.kernel_sums`), scaled so the largest move
-    is ``step Δx``; a particle that would come nearer than ``Δx/2`` to the surface is put
-    back at ``Δx/2`` inside along the nearest face's normal.
+    A few explicit steps of a repulsive packing flow: particle ``a`` moves along
+    ``g_a = Σ_b (1 − r_ab/(2Δx))³ (X_a − X_b)/r_ab`` over its neighbours within ``2Δx`` (a
+    short-range repulsion, at rest on a uniform set), scaled so that the largest move is
+    ``step Δx``; a particle that would come nearer than ``Δx/2`` to the surface is put back
+    at ``Δx/2`` inside along the nearest face's normal.
 
     Parameters
     ----------
-    X : (N, 3) float64
-    dx : float
-    surface : pyvista.PolyData (from `read_surface`)
-    iterations : int
-    h_factor, step : float
+    X : (N, 3) float64; dx : float (m); surface : pyvista.PolyData (from `read_surface`)
+    iterations : int; step : float
 
     Returns
     -------
     (N, 3) float64 relaxed positions.
     """
-    from solver.reference import kernel_sums
+    from scipy.spatial import cKDTree
 
     X = np.array(X, float)
     for _ in range(int(iterations)):
-        _, g = kernel_sums(X, dx, 3, h_factor)
-        gmax = np.max(np.linalg.norm(g, axis=1))
+        pairs = cKDTree(X).query_pairs(2.0 * dx, output_type="ndarray")
+        d = X[pairs[:, 0]] - X[pairs[:, 1]]
+        r = np.linalg.norm(d, axis=1)
+        f = ((1.0 - r / (2.0 * dx)) ** 3 / r)[:, None] * d
+        g = np.zeros_like(X)
+        np.add.at(g, pairs[:, 0], f)
+        np.add.at(g, pairs[:, 1], -f)
+        gmax = np.max(np.linalg.norm(g, axis=1), initial=0.0)
         if gmax == 0.0:
             break
-        X = X - step * dx * g / gmax
+        X = X + step * dx * g / gmax
         sd = signed_distance(surface, X)
         out = sd > -0.5 * dx
         if out.any():

@@ -182,86 +182,26 @@ def neighbour_search(Xall, n_real, radius):
 
 
 @njit(parallel=True, nogil=True, cache=True)
-def _kernel_sums(Xall, indptr, nbr, h, dim, wsum, gsum, msum):
-    """``Σ_b W_ab`` (self included), ``Σ_b ∇W_b(X_a)`` and ``Σ_b W_ab (X_b − X_a)``."""
+def _kernel_sums(Xall, indptr, nbr, h, dim, wsum, msum):
+    """``Σ_b W_ab`` (self included) and ``Σ_b W_ab (X_b − X_a)`` per real particle."""
     n = indptr.shape[0] - 1
     for a in prange(n):
         w = wendland_c2(0.0, h, dim)
-        g0 = g1 = g2 = m0 = m1 = m2 = 0.0
+        m0 = m1 = m2 = 0.0
         for k in range(indptr[a], indptr[a + 1]):
             b = nbr[k]
-            d0 = Xall[a, 0] - Xall[b, 0]
-            d1 = Xall[a, 1] - Xall[b, 1]
-            d2 = Xall[a, 2] - Xall[b, 2]
-            r = np.sqrt(d0 * d0 + d1 * d1 + d2 * d2)
-            wb = wendland_c2(r, h, dim)
+            d0 = Xall[b, 0] - Xall[a, 0]
+            d1 = Xall[b, 1] - Xall[a, 1]
+            d2 = Xall[b, 2] - Xall[a, 2]
+            wb = wendland_c2(np.sqrt(d0 * d0 + d1 * d1 + d2 * d2), h, dim)
             w += wb
-            f = wendland_c2_dr(r, h, dim) / r
-            g0 += f * d0
-            g1 += f * d1
-            g2 += f * d2
-            m0 -= wb * d0
-            m1 -= wb * d1
-            m2 -= wb * d2
+            m0 += wb * d0
+            m1 += wb * d1
+            m2 += wb * d2
         wsum[a] = w
-        gsum[a, 0] = g0
-        gsum[a, 1] = g1
-        gsum[a, 2] = g2
         msum[a, 0] = m0
         msum[a, 1] = m1
         msum[a, 2] = m2
-
-
-def kernel_sums(X, dx, dim, h_factor=1.3, planes=()):
-    """Kernel sums ``Σ_b W_ab`` (self included) and ``Σ_b ∇W_b(X_a)`` over real particles and
-    their mirror ghosts.
-
-    Parameters
-    ----------
-    X : (N, 3) reference positions (m); dx (m); dim; h_factor ``h/Δx``; planes (`MirrorPlane`)
-
-    Returns
-    -------
-    wsum : (N,) float64 (m^-dim)
-    gsum : (N, 3) float64 (m^-dim-1), ``Σ_b W'(r_ab) (X_a − X_b)/r_ab``
-    """
-    X = np.ascontiguousarray(X, dtype=np.float64)
-    h = h_factor * dx
-    Xg, _, _, _ = make_ghosts(X, planes, SUPPORT * h)
-    Xall = np.vstack([X, Xg]) if len(Xg) else X
-    indptr, nbr = neighbour_search(Xall, X.shape[0], SUPPORT * h)
-    wsum = np.empty(X.shape[0])
-    gsum = np.empty((X.shape[0], 3))
-    _kernel_sums(Xall, indptr, nbr, float(h), int(dim), wsum, gsum, np.empty_like(gsum))
-    return wsum, gsum
-
-
-def shepard_volumes(X, dx, dim, h_factor=1.3, planes=()):
-    """Shepard (kernel-sum) volumes, normalised on the lattice:
-
-        Ω_a = S₀ / Σ_b W_ab,   S₀ = Δx^d Σ_b W(|X_a − X_b|) on the infinite lattice of
-        spacing Δx (a number: the sum on the unit lattice with h = h_factor)
-
-    so that interior particles of a regular lattice get ``Δx^d`` (to round-off) and denser
-    or sparser neighbourhoods proportionally less or more. Near a free surface the kernel
-    sum is truncated and the volumes come out too large (up to about 2× in a corner): scale
-    them (e.g. to an enclosed volume) where that matters.
-
-    Returns
-    -------
-    (N,) float64 volumes (m^dim).
-    """
-    wsum, _ = kernel_sums(X, dx, dim, h_factor, planes)
-    return _lattice_kernel_sum(dim, h_factor) / wsum
-
-
-def _lattice_kernel_sum(dim, h_factor):
-    """``S₀``: ``Σ_b W(r_b, h_factor)`` (self included) at a node of the infinite unit lattice."""
-    m = int(np.ceil(SUPPORT * h_factor)) + 1
-    ax = np.arange(-m, m + 1, dtype=float)
-    grid = np.stack(np.meshgrid(*([ax] * dim), indexing="ij"), axis=-1).reshape(-1, dim)
-    r = np.linalg.norm(grid, axis=1)
-    return float(sum(wendland_c2(float(ri), float(h_factor), dim) for ri in r))
 
 
 @njit(parallel=True, nogil=True, cache=True)
@@ -480,7 +420,7 @@ def interior_particles(Xall, indptr, nbr, h, dim):
     N = indptr.shape[0] - 1
     wsum = np.empty(N)
     msum = np.empty((N, 3))
-    _kernel_sums(Xall, indptr, nbr, float(h), int(dim), wsum, np.empty_like(msum), msum)
+    _kernel_sums(Xall, indptr, nbr, float(h), int(dim), wsum, msum)
     return np.linalg.norm(msum, axis=1) / (h * wsum) <= SURFACE_MOMENT
 
 
