@@ -63,10 +63,12 @@ SOLVE_TOL = 1e-9
 PATIENCE = 20000
 
 
-def on_lattice(X, dx, dim):
-    """Whether every point of ``X`` is a cell centre of one lattice of spacing ``dx``."""
-    q = (X[:, :dim] - X[0, :dim]) / dx
-    return bool(np.all(np.abs(q - np.rint(q)) < 1e-6))
+def on_lattice(X, dx, dim, tol=1e-6):
+    """Whether every point of ``X`` is a cell centre of one lattice of spacing ``dx`` (to
+    ``tol Δx``): the closure here applies to those, `solver.reference`'s consistent pair
+    vectors to the others."""
+    q = (np.asarray(X)[:, :dim] - np.asarray(X)[0, :dim]) / dx
+    return bool(np.all(np.abs(q - np.rint(q)) < tol))
 
 
 def lattice_faces(X, Xall, n_real, dx, dim):
