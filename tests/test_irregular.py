@@ -44,8 +44,9 @@ PLANES2 = [MirrorPlane(np.zeros(3), np.array([1.0, 0, 0])),
 def test_lattice_is_left_bit_identical():
     X, vol = box_particles([0, 0, 0], [1, 1, 1], 0.25, 3)
     assert on_lattice(X, 0.25, 3)
-    a = build_reference(X, vol, 0.25, 3)
-    b = build_reference(X, vol, 0.25, 3, consistent=False)
+    # (the lattice's free faces get the closure of solver.boundary.faces instead: off here)
+    a = build_reference(X, vol, 0.25, 3, close_faces=False)
+    b = build_reference(X, vol, 0.25, 3, consistent=False, close_faces=False)
     assert np.array_equal(a.Xab, b.Xab) and np.array_equal(a.Xba, b.Xba)
     assert np.array_equal(a.volume, vol)
 
