@@ -4,13 +4,20 @@ VENV := .venv
 PY := $(VENV)/bin/python
 STAMP := $(VENV)/.installed
 
-.PHONY: serve test test-slow lint clean
+.PHONY: serve test test-slow lint clean warm
 
+# installing also compiles every preset's kernels into numba's cache (solver/warm.py, 1-4 min
+# once), so that the first `solidsph run` or Run press starts stepping in seconds
 $(STAMP): pyproject.toml
 	test -x $(PY) || $(PYTHON) -m venv $(VENV)
 	$(PY) -m pip install --quiet --upgrade pip
 	$(PY) -m pip install --quiet -e '.[test]'
+	$(PY) -m solver.warm || echo "warning: warming the numba cache failed (see above); the first run compiles instead"
 	touch $(STAMP)
+
+# re-warm after editing the solver (numba recompiles a kernel whose source file changed)
+warm: $(STAMP)
+	$(PY) -m solver.warm
 
 # the workbench on http://$(HOST):$(PORT)/ (3-D view on PORT+1): make serve PRESET=bending_column
 PRESET ?= twisting_column
