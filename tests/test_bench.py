@@ -91,3 +91,41 @@ def test_bench_rejects_bad_out(tmp_path, capsys):
     f.write_text("x")
     assert run_cli(["bench", "convergence", "--tiny", "--out", str(f)]) == 2
     assert "--out" in capsys.readouterr().err
+
+
+FAKE_SPHINXSYS = r"""#!/bin/sh
+# stands in for SPHinXsys's test_2d_oscillating_beam: a tip series of period 0.278 s
+mkdir -p output
+awk 'BEGIN { print "run_time   Position[0]"; for (i = 0; i <= 100; i++) { t = i * 0.01;
+  printf "%.4f 0.2 %.6f\n", t, 0.1 * sin(2 * 3.14159265358979 * t / 0.278) } }' > output/BeamObserver_Position.dat
+echo "N=100 Time: 0.01	dt: 1e-4"
+echo "Total wall time for computation: 0.25 seconds."
+"""
+
+
+def test_work_precision_beside_a_sphinxsys_executable(tmp_path, capsys):
+    fake = tmp_path / "test_2d_oscillating_beam"
+    fake.write_text(FAKE_SPHINXSYS)
+    fake.chmod(0o755)
+    out = tmp_path / "wp"
+    assert run_cli(["bench", "work-precision", "--tiny", "--no-peers", "--resolutions", "",
+                    "--resolutions-3d", "", "--plate-resolutions", "", "--rounds", "2",
+                    "--sphinxsys", str(fake), "--out", str(out)]) == 0
+    data = json.loads((out / "work-precision.json").read_text())
+    recs = data["sphinxsys_rounds"]
+    assert [r["order"] for r in recs] == [["ours", "sphinxsys"], ["sphinxsys", "ours"]]  # alternating
+    for r in recs:
+        assert r["ours"]["exit"] == 0 and r["sphinxsys"]["exit"] == 0
+        assert r["ratio"] == pytest.approx(r["ours"]["wall_s"] / r["sphinxsys"]["wall_s"])
+        assert r["sphinxsys"]["solver_s"] == 0.25 and r["sphinxsys"]["steps"] == 100
+        assert r["sphinxsys"]["period_zero"] == pytest.approx(0.278, rel=0.02)  # read back
+        assert len(r["ours"]["tip_y"]) >= 2 and r["ours"]["t"][-1] == pytest.approx(0.01)
+    md = (out / "work-precision.md").read_text()
+    assert "Median ratio ours/SPHinXsys" in md and "saint_venant_kirchhoff" in md
+
+
+def test_work_precision_names_a_missing_sphinxsys(tmp_path, capsys):
+    assert run_cli(["bench", "work-precision", "--tiny", "--no-peers", "--plate-resolutions", "",
+                    "--sphinxsys", str(tmp_path / "nowhere"), "--out", str(tmp_path / "o")]) == 2
+    err = capsys.readouterr().err
+    assert "--sphinxsys" in err and "nowhere" in err and "allowed" in err

@@ -167,7 +167,8 @@ OPTIONS = (
                                help="clamp variants of our plate runs")),
     (("--plate-cfls",), dict(type=float_list, default=[0.3], metavar="X,X",
                              help="CFL numbers of our plate runs (default 0.3, the presets' value)")),
-    (("--rounds",), dict(type=int, default=2, help="alternating rounds ours/peers")),
+    (("--rounds",), dict(type=int, default=None,
+                        help="alternating rounds ours/peers (default 2; --tiny: 1)")),
     (("--peer-t-end",), dict(type=float, default=None,
                              help="simulated time of each alternating run (default the plate "
                                   "t_end; PySPH's whole 1 s takes ~19 min), compared per "
@@ -175,6 +176,11 @@ OPTIONS = (
     (("--no-peers",), dict(action="store_true", help="do not install or run peers")),
     (("--peers",), dict(type=name_list, default=["pysph", "lammps"], metavar="pysph,lammps",
                         help="which peers (default pysph,lammps)")),
+    (("--sphinxsys",), dict(default=None, metavar="PATH",
+                            help="a SPHinXsys test_2d_oscillating_beam executable (never built or "
+                                 "downloaded here): run it beside `solidsph run oscillating_plate "
+                                 "--set clamp=sphinxsys`, alternating --rounds rounds, whole "
+                                 "processes on one core, and print the time ratio")),
 )
 
 
@@ -187,18 +193,21 @@ def from_args(args):
         plate_resolutions=plate,
         plate_clamps=["pysph"] if tiny else (args.plate_clamps or ["pysph", "sphinxsys"]),
         plate_t_end=0.1 if tiny else args.plate_t_end, peers=not args.no_peers,
-        peer_t_end=0.01 if tiny else args.peer_t_end, rounds=1 if tiny else args.rounds,
-        threads=args.threads or 1, peer_names=args.peers, plate_cfls=args.plate_cfls)
+        peer_t_end=0.01 if tiny else args.peer_t_end, rounds=args.rounds or (1 if tiny else 2),
+        threads=args.threads or 1, peer_names=args.peers, plate_cfls=args.plate_cfls,
+        sphinxsys=args.sphinxsys, sphinxsys_sets=["t_end=0.01", "resolution=4"] if tiny else [])
 
 
 def run(cube_resolutions_2d=(8, 16, 32, 64), cube_resolutions_3d=(4, 8, 16),
         plate_resolutions=(4, 6, 10), plate_clamps=("pysph", "sphinxsys"), plate_t_end=1.0,
         peers=True, peer_t_end=None, rounds=2, threads=1, peer_names=("pysph", "lammps"),
-        workdir=None, plate_cfls=(0.3,)):
+        workdir=None, plate_cfls=(0.3,), sphinxsys=None, sphinxsys_sets=()):
     nthreads = set_threads(threads)
     data = {"threads": nthreads}
     figs = {}
     md = []
+    if sphinxsys:  # first: a bad path is an input error before an hour of other runs
+        md.append(_sphinxsys(data, sphinxsys, rounds, workdir, sphinxsys_sets))
     # ------------------------------------------------------------------ (a) cube
     cube = []
     for dim, res in ((2, cube_resolutions_2d), (3, cube_resolutions_3d)):
@@ -419,6 +428,40 @@ def _plate(data, figs, resolutions, clamps, t_end, peers, peer_t_end, rounds, pe
     fig.tight_layout()
     figs["work_precision_plate.png"] = fig
     return "\n\n".join(out)
+
+
+def _sphinxsys(data, exe, rounds, workdir, sets=()):
+    """The side-by-side rounds with a SPHinXsys build (`solver.benchmarks.sphinxsys`)."""
+    from solver import presets
+    from solver.benchmarks import sphinxsys as SX
+
+    workdir = Path(workdir or (ROOT / "bench-out" / "work-precision" / "peer-runs")) / "sphinxsys"
+    recs = SX.side_by_side(exe, rounds, workdir, log, sets=sets)
+    data["sphinxsys_rounds"] = recs
+    ours_model = presets.load("oscillating_plate").resolve({})["material.model"]
+    rows = []
+    for rec in recs:
+        o, s = rec["ours"], rec["sphinxsys"]
+        rows.append([str(rec["round"]), " then ".join(rec["order"]), o["wall_s"], s["wall_s"],
+                     s.get("solver_s"), rec["ratio"], o["period_zero"], s["period_zero"],
+                     o["amp_kept"], s["amp_kept"], f"{o['exit']} / {s['exit']}"])
+    ratios = [rec["ratio"] for rec in recs]
+    data["sphinxsys_ratio_median"] = float(np.median(ratios)) if ratios else None
+    pinned = "processor %s" % recs[0]["cpu"] if recs and recs[0]["cpu"] is not None else "unpinned"
+    return ("## (b) Oscillating plate: SPHinXsys run here, alternating with ours\n\n"
+            f"Whole processes timed from the outside, one thread each, {pinned}, the order "
+            "alternating by round. Ours: `solidsph run oscillating_plate --set clamp=sphinxsys` "
+            + (f"(with {', '.join(sets)}) " if sets else "(the preset's defaults) ")
+            + f"with material `{ours_model}`; SPHinXsys: `{exe}` with its defaults (Saint "
+            "Venant-Kirchhoff, `SaintVenantKirchhoffSolid`; its output files included in its "
+            "time). 'SPHinXsys loop s' is its own 'Total wall time for computation'. Ratio = "
+            "ours / SPHinXsys wall time of the same round.\n\n"
+            + md_table(["round", "order", "ours wall s", "SPHinXsys wall s", "SPHinXsys loop s",
+                        "ratio ours/SPHinXsys", "ours period s", "SPHinXsys period s",
+                        "ours amplitude kept", "SPHinXsys amplitude kept", "exit ours / SPHinXsys"],
+                       rows)
+            + (f"\n\nMedian ratio ours/SPHinXsys: {fmt(np.median(ratios))} over {len(ratios)} round(s)."
+               if ratios else ""))
 
 
 def _pct(x, ref):
