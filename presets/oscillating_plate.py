@@ -11,8 +11,18 @@ rounded to whole spacings at odd resolutions);
 `sphinxsys` holds a 0.06 m base region that belongs to the body (SPHinXsys
 `test_2d_oscillating_beam`). Particles are cell-centred, so the tip probe averages the last
 column (x = L - dx/2) rather than a particle at mid-thickness.
-Expected: period near 0.28 s for this large amplitude (thin-plate small-amplitude value
-0.254 s; peers 0.240-0.290 s depending on clamp); little amplitude loss.
+Material: Saint Venant-Kirchhoff by default, geometrically nonlinear like SPHinXsys's
+`test_2d_oscillating_beam` (the linear model is exactly linear in the p-F form: no geometric
+nonlinearity at any amplitude).
+Expected (measured, dx = H/10, sphinxsys clamp, 1 s, Saint Venant-Kirchhoff): period 0.269 s
+(+5.9 % on the thin-plate small-amplitude 0.254 s; SPHinXsys 0.278 s, whose clamp holds only a
+frame around its insert), first tip peak 0.1106 m (SPHinXsys 0.1130 m), amplitude kept 0.993
+over 3 periods (0.7 % lost; the linear model kept 0.996); the same to four digits at CFL 0.3,
+0.5, 0.6 and 0.7 (`solidsph bench work-precision --plate-cfls 0.3,0.5,0.6,0.7,0.8`).
+CFL: default 0.5, from the largest energy-stable CFL of this preset (the ballistic energy
+rising above its start within 0.03-0.1 s marks the unstable ones): between 0.6 and 0.7 at
+H/4, 0.7 and 0.8 at H/6 and H/20, 0.8 and 0.9 at H/10 (0.9 fails at step 52); 0.5 keeps a
+margin of at least 17 % over the whole resolution range and takes 0.6 of the steps of 0.3.
 Reference: ../shared/reference/benchmarks.md section 6; tip series of the peers in
 ../shared/reference/data/oscillating_plate_tip_*.csv.
 """
@@ -30,8 +40,8 @@ KL = 1.875
 
 PARAMETERS = standard_parameters(
     resolution=10, resolution_help="particles across the plate thickness H = 0.02 m (H / dx)",
-    t_end=1.0, frames=201, resolution_lo=4, resolution_hi=80, angular_projection=False,
-) + material_parameters(model="linear_elastic", density=1000.0, youngs_modulus=2e6,
+    t_end=1.0, frames=201, cfl=0.5, resolution_lo=4, resolution_hi=80, angular_projection=False,
+) + material_parameters(model="saint_venant_kirchhoff", density=1000.0, youngs_modulus=2e6,
                         poisson_ratio=0.3975) + [
     Param("clamp", "pysph", "choice", "", "held region: L/4 behind x = 0 (pysph) or 0.06 m (sphinxsys)",
           choices=("pysph", "sphinxsys")),
