@@ -129,3 +129,17 @@ def test_work_precision_names_a_missing_sphinxsys(tmp_path, capsys):
                     "--sphinxsys", str(tmp_path / "nowhere"), "--out", str(tmp_path / "o")]) == 2
     err = capsys.readouterr().err
     assert "--sphinxsys" in err and "nowhere" in err and "allowed" in err
+
+
+def test_profile_times_every_kernel_against_the_roofline(tmp_path, capsys):
+    out = tmp_path / "p"
+    assert run_cli(["bench", "profile", "--tiny", "--threads", "1", "--out", str(out)]) == 0
+    data = json.loads((out / "profile.json").read_text())
+    assert data["bandwidth_B_per_s"] > 1e8 and data["dp_peak_flop_per_s"] > 1e8
+    for case in data["cases"]:
+        rows = {r["kernel"]: r for r in case["rows"]}
+        # the pair passes run twice per RK2 step and dominate; shares add up to the step
+        assert rows["momentum_pass"]["calls_per_step"] == 2 == rows["gradient_pass"]["calls_per_step"]
+        assert sum(r["share"] for r in case["rows"]) == pytest.approx(1.0, abs=1e-9)
+        assert 0.0 < rows["momentum_pass"]["of_bound"] and rows["momentum_pass"]["flops"] > 0
+    assert "roofline" in (out / "profile.md").read_text()

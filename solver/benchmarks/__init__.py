@@ -30,6 +30,7 @@ BENCHMARKS = {
     "scaling": "scaling",
     "features": "features",
     "fracture": "fracture",
+    "profile": "profile",
 }
 
 NAMES = tuple(BENCHMARKS)

@@ -1,0 +1,287 @@
+"""``solidsph bench profile``: where a step's time goes, kernel by kernel, against a roofline.
+
+Each numba function a step calls (the pair passes, the particle pass, the ghost copies, the
+integrator's sweeps and scan) and each boundary hook is wrapped, for the timed steps only,
+by a timer (`time.perf_counter` around the call: a compiled call returns when its work is
+done, so the time is the kernel's own plus about a microsecond of dispatch). What is left of
+the step's wall time is Python between the calls ("other"). Cases: the oscillating plate at
+its defaults (dx = H/10, the preset's material) and the 3-D elastic block of
+``bench throughput`` (neo-Hookean, 32768 particles).
+
+The roofline of this machine is measured, not quoted: the memory bandwidth by a STREAM-like
+triad ``a = b + s c`` over arrays much larger than the last-level cache, the double-precision
+peak by independent fused multiply-adds on data held in L1 (both numba, ``fastmath`` for the
+peak only, at the thread count in force). A pair kernel needs ``flops_per_pair`` operations
+and streams ``bytes_per_pair`` of per-pair arrays (the neighbour index and the pair vectors;
+the neighbour's particle rows are gathered and counted apart, since with neighbours close in
+memory they come from cache); its bound is ``min(peak / flops, bandwidth / bytes)`` pairs per
+second, and the table reports the measured rate against it.
+"""
+
+from __future__ import annotations
+
+import time
+from contextlib import contextmanager
+
+import numpy as np
+from numba import njit, prange
+
+from solver.benchmarks.common import Report, fmt, log, md_table, set_threads
+
+HELP = "kernel-by-kernel profile of the plate step and the 3-D block, against a roofline"
+OPTIONS = (
+    (("--steps",), dict(type=int, default=None, help="timed steps per case (default: plate 400, block 6)")),
+    (("--particles",), dict(type=int, default=32768, help="particles of the 3-D block")),
+)
+
+#: numba functions a step calls, by the module whose global name the caller looks up
+WRAPPED = {
+    "solver.discretisation": ("particle_pass", "gradient_pass", "momentum_pass", "limiter_pass",
+                              "ghost_vectors", "ghost_tensors", "ghost_scalars",
+                              "angular_projection", "j_dissipation_pass", "assemble_rates"),
+    "solver.integrator": ("scan", "_axpy", "_rk2_final"),
+}
+PAIR_KERNELS = ("gradient_pass", "momentum_pass", "limiter_pass")
+
+# Operation counts per pair slot, read off the loop bodies of solver/rhs.py for the variant the
+# cases run (upwind, linear reconstruction, spatial normals n ∝ H̄ N; a sqrt or a division
+# counted as one operation). "stream": bytes of per-pair arrays (nbr 8, Xab 24, Xba 24, Cn 32);
+# "gather": the neighbour's rows read (v 24, P 72, G 72, Hn 72, X 24 in 3-D; the in-plane
+# parts in 2-D). Each pass runs twice per RK2 step.
+PAIR_COUNTS = {
+    (3, "gradient_pass"): dict(flops=21, stream=32, gather=24),
+    (3, "momentum_pass"): dict(flops=130, stream=88, gather=264),
+    (2, "gradient_pass"): dict(flops=10, stream=32, gather=16),
+    (2, "momentum_pass"): dict(flops=70, stream=88, gather=128),
+}
+
+
+# ----------------------------------------------------------------------------- roofline
+
+
+@njit(parallel=True, nogil=True, cache=True)
+def _triad(a, b, c, s):
+    for i in prange(a.shape[0]):
+        a[i] = b[i] + s * c[i]
+
+
+@njit(parallel=True, nogil=True, cache=True, fastmath=True)
+def _fma_peak(x, reps):
+    """``reps`` rounds of 8 chained multiply-adds on each element of a 1024-element block
+    (16 flops per element and round; the elements are independent, so the inner loop is
+    vectorised and the chains' latency hidden; one load and one store per 8 operations)."""
+    n = x.shape[0]
+    nb = n // 1024
+    for blk in prange(nb):
+        for r in range(reps):
+            for i in range(blk * 1024, (blk + 1) * 1024):
+                t = x[i]
+                t = t * 0.999999 + 1e-7
+                t = t * 0.999999 + 1e-7
+                t = t * 0.999999 + 1e-7
+                t = t * 0.999999 + 1e-7
+                t = t * 0.999999 + 1e-7
+                t = t * 0.999999 + 1e-7
+                t = t * 0.999999 + 1e-7
+                x[i] = t * 0.999999 + 1e-7
+    return 0.0
+
+
+def memory_bandwidth(n=None, reps=5):
+    """Triad bandwidth (bytes/s): 24 bytes per element (two reads, one write), the three arrays
+    together twice the last-level cache (at least 96 MiB) unless ``n`` elements are given."""
+    if n is None:
+        n = max(1 << 22, 2 * last_level_cache() // 24)
+    a, b, c = np.zeros(n), np.ones(n), np.ones(n)
+    _triad(a, b, c, 0.5)
+    best = np.inf
+    for _ in range(reps):
+        t0 = time.perf_counter()
+        _triad(a, b, c, 0.5)
+        best = min(best, time.perf_counter() - t0)
+    return 24.0 * n / best
+
+
+def dp_peak(reps=4000):
+    """Double-precision multiply-add rate (flop/s) on a vector held in L1 per thread."""
+    import numba
+
+    x = np.ones(1024 * max(1, numba.get_num_threads()))
+    _fma_peak(x, 2)
+    best = np.inf
+    for _ in range(3):
+        t0 = time.perf_counter()
+        _fma_peak(x, reps)
+        best = min(best, time.perf_counter() - t0)
+    return 16.0 * x.shape[0] * reps / best
+
+
+# ----------------------------------------------------------------------------- timing
+
+
+class Timers:
+    """Accumulated seconds and calls per name."""
+
+    def __init__(self):
+        self.s, self.calls = {}, {}
+
+    def wrap(self, name, fn):
+        def timed(*args, **kw):
+            t0 = time.perf_counter()
+            out = fn(*args, **kw)
+            self.s[name] = self.s.get(name, 0.0) + time.perf_counter() - t0
+            self.calls[name] = self.calls.get(name, 0) + 1
+            return out
+
+        return timed
+
+
+@contextmanager
+def timed_kernels(sim, timers):
+    """Wrap the step's numba functions and ``sim``'s boundary hooks in ``timers`` (undone after)."""
+    import importlib
+
+    undo = []
+    for modname, names in WRAPPED.items():
+        mod = importlib.import_module(modname)
+        for name in names:
+            if hasattr(mod, name):
+                fn = getattr(mod, name)
+                undo.append((mod, name, fn))
+                setattr(mod, name, timers.wrap(name, fn))
+    hooks = []
+    for b in sim.boundaries:
+        for hook in ("impose", "reactions", "loads", "advance"):
+            hooks.append((b, hook))
+            setattr(b, hook, timers.wrap(f"{type(b).__name__}.{hook} (Python hook)", getattr(b, hook)))
+    try:
+        yield timers
+    finally:
+        for mod, name, fn in undo:
+            setattr(mod, name, fn)
+        for b, hook in hooks:
+            delattr(b, hook)
+
+
+def profile_sim(sim, steps):
+    """Time ``steps`` CFL steps of ``sim`` kernel by kernel; returns (rows, step seconds)."""
+    dt = sim.stable_dt()
+    for _ in range(3):
+        sim.step(dt)  # compiled, caches warm
+    timers = Timers()
+    with timed_kernels(sim, timers):
+        t0 = time.perf_counter()
+        for _ in range(steps):
+            sim.step(dt)
+        total = time.perf_counter() - t0
+    per_step = total / steps
+    pairs = sim.ref.n_pairs
+    rows = []
+    for name, s in sorted(timers.s.items(), key=lambda kv: -kv[1]):
+        calls = timers.calls[name] / steps
+        row = dict(kernel=name, calls_per_step=calls, us_per_step=s / steps * 1e6,
+                   share=s / total)
+        counts = PAIR_COUNTS.get((sim.dim, name))
+        if counts:
+            rate = pairs * calls * steps / s  # pair slots per second
+            row.update(pairs_per_s=rate, flops=counts["flops"], stream=counts["stream"],
+                       gather=counts["gather"], gflops=rate * counts["flops"] * 1e-9,
+                       gbytes=rate * counts["stream"] * 1e-9)
+        rows.append(row)
+    other = total - sum(timers.s.values())
+    rows.append(dict(kernel="other (Python between the calls)", calls_per_step=None,
+                     us_per_step=other / steps * 1e6, share=other / total))
+    return rows, per_step
+
+
+def last_level_cache():
+    """Bytes of the largest cache level of processor 0 (sysfs; 32 MiB when unreadable)."""
+    from pathlib import Path
+
+    best = 0
+    for f in Path("/sys/devices/system/cpu/cpu0/cache").glob("index*/size"):
+        txt = f.read_text().strip()
+        mult = {"K": 1024, "M": 1024 ** 2}.get(txt[-1:], 1)
+        try:
+            best = max(best, int(txt.rstrip("KM")) * mult)
+        except ValueError:
+            continue
+    return best or 32 * 1024 ** 2
+
+
+def with_roofline(rows, peak, bandwidth, pairs, llc):
+    """Add each pair kernel's roofline bound (pairs/s) and the measured fraction of it.
+
+    The memory side of the roofline is the DRAM bandwidth only when the kernel's per-pair
+    arrays (``stream`` bytes x ``pairs``) exceed the last-level cache ``llc``; a smaller scene
+    (the plate: 2 MB) streams from cache and is bound by the operation count alone.
+    """
+    for r in rows:
+        if "flops" in r:
+            by_flops = peak / r["flops"]
+            by_memory = bandwidth / r["stream"]
+            r["working_set_MB"] = r["stream"] * pairs / 1e6
+            if r["stream"] * pairs <= llc:
+                by_memory = np.inf
+            r["bound_pairs_per_s"] = min(by_flops, by_memory)
+            r["limit"] = "flops" if by_flops <= by_memory else "DRAM"
+            r["of_bound"] = r["pairs_per_s"] / r["bound_pairs_per_s"]
+    return rows
+
+
+def _plate():
+    from solver import presets
+    from solver.simulation import Simulation
+
+    pr = presets.load("oscillating_plate")
+    P = pr.resolve({})
+    return Simulation(pr.build(P)), f"oscillating plate, preset defaults ({P['material.model']}, H/{P['resolution']})"
+
+
+def _table(rows):
+    out = []
+    for r in rows:
+        out.append([r["kernel"], r["calls_per_step"], r["us_per_step"], f"{100 * r['share']:.1f} %",
+                    r.get("flops"), r.get("stream"), r.get("gather"), r.get("pairs_per_s"),
+                    r.get("gflops"), r.get("gbytes"), r.get("working_set_MB"),
+                    r.get("bound_pairs_per_s"), r.get("limit"),
+                    f"{100 * r['of_bound']:.1f} %" if "of_bound" in r else None])
+    return md_table(["kernel", "calls/step", "us/step", "share", "flops/pair", "bytes/pair streamed",
+                     "bytes/pair gathered", "pairs/s", "GFLOP/s", "GB/s streamed", "pair arrays MB", "roofline pairs/s",
+                     "bound by", "of roofline"], out)
+
+
+def run(steps_plate=400, steps_block=6, particles=32768, threads=None):
+    from solver.benchmarks.throughput import _block
+
+    nthreads = set_threads(threads)
+    log("profile: roofline (triad bandwidth, FMA peak)")
+    bw = memory_bandwidth(n=1 << 22 if particles < 10000 else None)
+    peak = dp_peak()
+    llc = last_level_cache()
+    data = {"threads": nthreads, "bandwidth_B_per_s": bw, "dp_peak_flop_per_s": peak,
+            "last_level_cache_B": llc, "cases": []}
+    md = [f"Roofline of this machine at {nthreads} thread(s): memory bandwidth {bw * 1e-9:.1f} GB/s "
+          f"(triad), double-precision peak {peak * 1e-9:.1f} GFLOP/s (fused multiply-add, "
+          f"L1-resident); ridge point {peak / bw:.2f} flop/byte; last-level cache "
+          f"{llc / 1024 ** 2:.0f} MiB (pair arrays smaller than it are bound by flops alone)."]
+    for label, make, steps in (("plate", _plate, steps_plate),
+                               ("block", lambda: (_block(particles, "neo_hookean"),
+                                                  f"3-D block, neo-Hookean, {particles} particles"),
+                                steps_block)):
+        sim, title = make()
+        log(f"profile: {title}, {steps} steps")
+        rows, per_step = profile_sim(sim, steps)
+        with_roofline(rows, peak, bw, sim.ref.n_pairs, llc)
+        data["cases"].append(dict(case=label, title=title, particles=sim.n, pairs=sim.ref.n_pairs,
+                                  s_per_step=per_step, rows=rows))
+        md.append(f"## {title}\n\n{sim.n} particles, {sim.ref.n_pairs / sim.n:.1f} neighbours per "
+                  f"particle, {fmt(per_step * 1e3)} ms per RK2 step ({fmt(sim.n / per_step)} "
+                  f"particle-steps/s), {steps} timed steps.\n\n" + _table(rows))
+    return Report("profile", "\n\n".join(md) + "\n", data, {})
+
+
+def from_args(args):
+    tiny = args.tiny
+    return run(steps_plate=args.steps or (5 if tiny else 400), steps_block=args.steps or (2 if tiny else 6),
+               particles=4096 if tiny else args.particles, threads=args.threads)
