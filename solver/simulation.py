@@ -14,8 +14,10 @@ The simulation assembles its ingredients and is the system the time integrator m
 
 from __future__ import annotations
 
+import os
 import time as _time
 
+import numba
 import numpy as np
 from numba import njit, prange
 
@@ -33,6 +35,28 @@ from solver.rhs import (
 )
 from solver.scene import Scene, validate
 from solver.state import StateLayout
+
+
+#: below this many pair slots a step runs on one thread (see `step_threads`)
+SMALL_SCENE_PAIRS = 100_000
+
+
+def step_threads(n_pairs, env=None):
+    """The thread count a scene's steps run on: one for scenes too small to gain, else None
+    (numba's count in force is left alone).
+
+    A step is a few pair passes, each a parallel region whose start and end cost tens of
+    microseconds and whose work is ``O(pairs)``: below ``SMALL_SCENE_PAIRS`` pair slots the
+    second thread costs more than it gives. Measured (issue 16): the 2-D plate at dx = H/10
+    (1250 particles, 22 050 pairs) took 86 s of wall time on two threads against 65-73 s on
+    one; the 3-D block of 4096 particles (271 000 pairs) gained 1.6-2.0x on a quiet machine
+    (docs/benchmarks.md, scaling). An explicit ``NUMBA_NUM_THREADS`` in the environment is
+    the user's choice and is kept.
+    """
+    env = os.environ if env is None else env
+    if "NUMBA_NUM_THREADS" in env or numba.config.NUMBA_NUM_THREADS < 2:
+        return None
+    return 1 if n_pairs < SMALL_SCENE_PAIRS else None
 
 
 @njit(parallel=True, nogil=True, cache=True)
@@ -114,6 +138,8 @@ class Simulation:
         ref = self.ref
         N = ref.n
         self.n = N
+        # threads of the stepping (None: numba's count in force; set to None to control it)
+        self.threads = step_threads(ref.n_pairs)
         # fracture: notches and pre-cracks cut pairs before anything reads the pair vectors
         self.fracture = scene.fracture
         self.cracks = FR.setup(self) if self.fracture is not None else None
@@ -319,6 +345,21 @@ class Simulation:
     def step(self, dt=None):
         """Advance one step of size ``dt`` (default: the CFL step). Returns ``dt``."""
         t0 = _time.perf_counter()
+        # numba's thread count is per calling thread (the workbench steps in a worker):
+        # set for this step and given back, so the caller's count is untouched
+        prev = numba.get_num_threads() if self.threads is not None else None
+        if prev is not None and prev != self.threads:
+            numba.set_num_threads(self.threads)
+        try:
+            self._step(dt)
+        finally:
+            if prev is not None and prev != self.threads:
+                numba.set_num_threads(prev)
+        self.wall_time += _time.perf_counter() - t0
+        self.check()
+        return self.dt
+
+    def _step(self, dt):
         if dt is None:
             dt = self.stable_dt()
         if self._dt0 is None:
@@ -336,9 +377,6 @@ class Simulation:
         self.external_work += work
         if self.fracture is not None:
             FR.fracture_step(self)
-        self.wall_time += _time.perf_counter() - t0
-        self.check()
-        return dt
 
     def check(self):
         """Raise `NumericalFailure` on NaN/inf, ``J <= 0`` or a collapsing time step."""

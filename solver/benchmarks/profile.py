@@ -270,6 +270,9 @@ def run(steps_plate=400, steps_block=6, particles=32768, threads=None):
                                                   f"3-D block, neo-Hookean, {particles} particles"),
                                 steps_block)):
         sim, title = make()
+        if threads:
+            sim.threads = None  # the count asked for, not the small-scene rule
+        title += f", {sim.threads or nthreads} thread(s)"
         log(f"profile: {title}, {steps} steps")
         rows, per_step = profile_sim(sim, steps)
         with_roofline(rows, peak, bw, sim.ref.n_pairs, llc)

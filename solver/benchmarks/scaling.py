@@ -79,6 +79,7 @@ def run(max_particles=2.6e5, steps=5, tiny=False):
                    traced_bytes=cur, traced_peak_bytes=peak, traced_build_bytes=cur_build,
                    rss_delta_bytes=(rss1 - rss0) if rss0 and rss1 else None, per_step_s={})
         dt = sim.stable_dt()
+        sim.threads = None  # the thread counts below, not the small-scene rule (simulation.step_threads)
         for th in thread_counts:
             numba.set_num_threads(th)
             sim.step(dt)
