@@ -110,13 +110,18 @@ def stored_series():
     return out
 
 
-def run_ours_plate(resolution, clamp, t_end, frames_per_s=400, cfl=0.3):
-    """One plate run; returns wall, steps, particles and the tip series."""
+def run_ours_plate(resolution, clamp, t_end, frames_per_s=400, cfl=None):
+    """One plate run (``cfl`` None: the preset's default); returns wall, steps, particles and
+    the tip series."""
     from solver import presets
     from solver.simulation import Callback, Simulation
 
     pr = presets.load("oscillating_plate")
-    P = pr.resolve({"resolution": resolution, "clamp": clamp, "t_end": t_end, "cfl": cfl})
+    ov = {"resolution": resolution, "clamp": clamp, "t_end": t_end}
+    if cfl is not None:
+        ov["cfl"] = cfl
+    P = pr.resolve(ov)
+    cfl = P["cfl"]
     sim = Simulation(pr.build(P))
     probe = pr.module.tip_y
     ts, ys = [], []
@@ -165,8 +170,8 @@ OPTIONS = (
     (("--plate-t-end",), dict(type=float, default=1.0, help="our plate runs' end time (s)")),
     (("--plate-clamps",), dict(type=name_list, default=None, metavar="pysph,sphinxsys",
                                help="clamp variants of our plate runs")),
-    (("--plate-cfls",), dict(type=float_list, default=[0.3], metavar="X,X",
-                             help="CFL numbers of our plate runs (default 0.3, the presets' value)")),
+    (("--plate-cfls",), dict(type=float_list, default=None, metavar="X,X",
+                             help="CFL numbers of our plate runs (default: the preset's, 0.5)")),
     (("--rounds",), dict(type=int, default=None,
                         help="alternating rounds ours/peers (default 2; --tiny: 1)")),
     (("--peer-t-end",), dict(type=float, default=None,
@@ -201,7 +206,7 @@ def from_args(args):
 def run(cube_resolutions_2d=(8, 16, 32, 64), cube_resolutions_3d=(4, 8, 16),
         plate_resolutions=(4, 6, 10), plate_clamps=("pysph", "sphinxsys"), plate_t_end=1.0,
         peers=True, peer_t_end=None, rounds=2, threads=1, peer_names=("pysph", "lammps"),
-        workdir=None, plate_cfls=(0.3,), sphinxsys=None, sphinxsys_sets=()):
+        workdir=None, plate_cfls=None, sphinxsys=None, sphinxsys_sets=()):
     nthreads = set_threads(threads)
     data = {"threads": nthreads}
     figs = {}
@@ -255,9 +260,10 @@ def run(cube_resolutions_2d=(8, 16, 32, 64), cube_resolutions_3d=(4, 8, 16),
 
 
 def _plate(data, figs, resolutions, clamps, t_end, peers, peer_t_end, rounds, peer_names, workdir,
-           cfls=(0.3,)):
+           cfls=None):
     from solver.benchmarks import peers as PE
 
+    cfls = cfls or [None]  # None: the preset's default
     peer_t = peer_t_end or t_end
     _warm_plate()
     ours = []
@@ -270,7 +276,7 @@ def _plate(data, figs, resolutions, clamps, t_end, peers, peer_t_end, rounds, pe
                 r.update(plate_metrics(r["t"], r["tip_y"]))
                 if r["failure"]:
                     r.update(period_zero=None, period_peak=None, amp_kept=None, periods_between=None)
-                    notes.append(f"ours H/{n} {clamp} CFL {cfl}: numerical failure at t = "
+                    notes.append(f"ours H/{n} {clamp} CFL {r['cfl']}: numerical failure at t = "
                                  f"{r['t'][-1]:.3g} s: {r['failure'][:160]}")
                 ours.append(r)
     data["plate_ours"] = ours
@@ -323,10 +329,15 @@ def _plate(data, figs, resolutions, clamps, t_end, peers, peer_t_end, rounds, pe
         stored[name]["tip_y"] = list(y)
     data["plate_stored"] = stored
     stored_time = {"sphinxsys": (24.0, 1612), "lammps_machdyn": (470.0, 1386), "pysph": (1140.0, 1593)}
+    # the material each stored series was run with (its header and the peers' own inputs)
+    stored_material = {"sphinxsys": "Saint Venant-Kirchhoff (SaintVenantKirchhoffSolid)",
+                       "lammps_machdyn": "linear (STRENGTH_LINEAR, EOS_LINEAR)",
+                       "pysph": "linear (Hooke, rate form)"}
     # ---- tables
     out = []
     out.append("## (b) Oscillating plate: ours\n\n"
-               f"Plate L = 0.2 m, H = 0.02 m, Vf = 0.05, linear elastic, plane strain, t_end = {t_end} s, "
+               f"Plate L = 0.2 m, H = 0.02 m, Vf = 0.05, {_plate_model()} (the preset's default), "
+               f"plane strain, t_end = {t_end} s, "
                "one thread. Period from the zero crossings and from the peak times of `tip_y` "
                "(the last particle column's mean y displacement); amplitude kept = |last extremum| / "
                f"|first extremum|; period error against the thin-plate {THIN_PLATE_PERIOD} s "
@@ -344,18 +355,20 @@ def _plate(data, figs, resolutions, clamps, t_end, peers, peer_t_end, rounds, pe
     srows = []
     for name, m in stored.items():
         tt, npart = stored_time.get(name, (None, None))
-        srows.append([name, m["period_zero"], m["period_peak"], _pct(m["period_zero"], THIN_PLATE_PERIOD),
+        srows.append([name, stored_material.get(name, "-"), m["period_zero"], m["period_peak"],
+                      _pct(m["period_zero"], THIN_PLATE_PERIOD),
                       m["amp_kept"], m["periods_between"], tt, npart])
     for r in ours:
         if r["resolution"] == 10:
-            srows.append([f"solidsph (this run, clamp {r['clamp']}, CFL {r['cfl']})", r["period_zero"], r["period_peak"],
+            srows.append([f"solidsph (this run, clamp {r['clamp']}, CFL {r['cfl']})", _plate_model(),
+                          r["period_zero"], r["period_peak"],
                           _pct(r["period_zero"], THIN_PLATE_PERIOD), r["amp_kept"],
                           r["periods_between"], r["wall_s"], r["particles"]])
     out.append("## (b) Oscillating plate: against the peers' stored series\n\n"
                "The same measures applied to `shared/reference/data/oscillating_plate_tip_*.csv` "
                "(dx = H/10, 1 s; the time to solution of the stored runs is the figure quoted in "
                "benchmarks.md, one core each on this machine).\n\n"
-               + md_table(["series", "period (zeros) s", "period (peaks) s", "vs thin plate",
+               + md_table(["series", "material", "period (zeros) s", "period (peaks) s", "vs thin plate",
                            "amplitude kept", "over periods", "time to solution s", "particles"], srows))
     if rounds_out:
         prow = []
@@ -375,7 +388,8 @@ def _plate(data, figs, resolutions, clamps, t_end, peers, peer_t_end, rounds, pe
                  if peer_t < t_end else "")
         out.append("## (b) Oscillating plate: peers run here, alternating with ours\n\n"
                    "One thread each, back to back in each round: ours (dx = H/10, PySPH's clamp, "
-                   "1250 particles, CFL 0.3) then each peer (PySPH: 1386 plate + 207 wall "
+                   f"1250 particles, {_plate_model()}, the preset's CFL) then each peer (linear "
+                   "materials: PySPH's Hooke rate form, LAMMPS's STRENGTH_LINEAR) (PySPH: 1386 plate + 207 wall "
                    "particles, dt 1e-5; LAMMPS: 1386 particles, dt 1e-5). 'process' is the wall "
                    "time around the whole peer process (start-up included; PySPH's code "
                    "generation was done in a warm-up run before round 1); 'loop' is the peer's own "
@@ -411,7 +425,7 @@ def _plate(data, figs, resolutions, clamps, t_end, peers, peer_t_end, rounds, pe
     ax[0, 0].legend(fontsize=6)
     ax[0, 0].grid(alpha=0.3)
     for clamp in clamps:
-        for cfl in cfls:
+        for cfl in sorted({r["cfl"] for r in ours}):
             rr = [r for r in ours if r["clamp"] == clamp and r["cfl"] == cfl and r["period_zero"]]
             if rr:
                 ax[0, 1].semilogx([r["wall_s"] for r in rr],
@@ -430,15 +444,21 @@ def _plate(data, figs, resolutions, clamps, t_end, peers, peer_t_end, rounds, pe
     return "\n\n".join(out)
 
 
+def _plate_model():
+    """The plate preset's default material model (stated beside every peer comparison)."""
+    from solver import presets
+
+    return presets.load("oscillating_plate").resolve({})["material.model"]
+
+
 def _sphinxsys(data, exe, rounds, workdir, sets=()):
     """The side-by-side rounds with a SPHinXsys build (`solver.benchmarks.sphinxsys`)."""
-    from solver import presets
     from solver.benchmarks import sphinxsys as SX
 
     workdir = Path(workdir or (ROOT / "bench-out" / "work-precision" / "peer-runs")) / "sphinxsys"
     recs = SX.side_by_side(exe, rounds, workdir, log, sets=sets)
     data["sphinxsys_rounds"] = recs
-    ours_model = presets.load("oscillating_plate").resolve({})["material.model"]
+    ours_model = _plate_model()
     rows = []
     for rec in recs:
         o, s = rec["ours"], rec["sphinxsys"]
