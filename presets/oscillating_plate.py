@@ -14,7 +14,7 @@ column (x = L - dx/2) rather than a particle at mid-thickness.
 Material: Saint Venant-Kirchhoff by default, geometrically nonlinear like SPHinXsys's
 `test_2d_oscillating_beam` (the linear model is exactly linear in the p-F form: no geometric
 nonlinearity at any amplitude).
-Expected (measured, dx = H/10, sphinxsys clamp, 1 s, Saint Venant-Kirchhoff): period 0.269 s
+Expected: measured at dx = H/10, sphinxsys clamp, 1 s, Saint Venant-Kirchhoff: period 0.269 s
 (+5.9 % on the thin-plate small-amplitude 0.254 s; SPHinXsys 0.278 s, whose clamp holds only a
 frame around its insert), first tip peak 0.1106 m (SPHinXsys 0.1130 m), amplitude kept 0.993
 over 3 periods (0.7 % lost; the linear model kept 0.996); the same to four digits at CFL 0.3,

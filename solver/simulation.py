@@ -36,7 +36,6 @@ from solver.rhs import (
 from solver.scene import Scene, validate
 from solver.state import StateLayout
 
-
 #: below this many pair slots a step runs on one thread (see `step_threads`)
 SMALL_SCENE_PAIRS = 100_000
 

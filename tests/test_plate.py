@@ -1,8 +1,6 @@
 """The oscillating plate's defaults: a geometrically nonlinear material (like SPHinXsys's
 Saint Venant-Kirchhoff) and a CFL number that is energy-stable over its resolution range."""
 
-import numpy as np
-
 from solver import observers as O
 from solver import presets
 from solver.simulation import Callback, Simulation

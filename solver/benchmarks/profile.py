@@ -73,7 +73,7 @@ def _fma_peak(x, reps):
     n = x.shape[0]
     nb = n // 1024
     for blk in prange(nb):
-        for r in range(reps):
+        for _r in range(reps):
             for i in range(blk * 1024, (blk + 1) * 1024):
                 t = x[i]
                 t = t * 0.999999 + 1e-7
@@ -114,6 +114,26 @@ def dp_peak(reps=4000):
         _fma_peak(x, reps)
         best = min(best, time.perf_counter() - t0)
     return 16.0 * x.shape[0] * reps / best
+
+
+def block(particles, model):
+    """The 3-D elastic unit block of ``bench throughput`` (no boundaries, projection off)."""
+    from solver.materials import make_material
+    from solver.reference import box_particles
+    from solver.scene import Scene
+    from solver.simulation import Simulation
+
+    n = max(4, round(particles ** (1 / 3)))
+    dx = 1.0 / n
+    X, vol = box_particles([0, 0, 0], [1, 1, 1], dx, 3)
+    rng = np.random.default_rng(0)
+    k = np.pi
+    mat = make_material(model, 1100.0, 17e6, 0.45)
+
+    def v0(X):
+        return 0.5 * np.sin(k * X[:, [1, 2, 0]]) + 0.01 * rng.standard_normal(X.shape)
+
+    return Simulation(Scene(X, vol, dx, 3, mat, [], initial_velocity=v0, angular_projection=False))
 
 
 # ----------------------------------------------------------------------------- timing
@@ -252,8 +272,6 @@ def _table(rows):
 
 
 def run(steps_plate=400, steps_block=6, particles=32768, threads=None):
-    from solver.benchmarks.throughput import _block
-
     nthreads = set_threads(threads)
     log("profile: roofline (triad bandwidth, FMA peak)")
     bw = memory_bandwidth(n=1 << 22 if particles < 10000 else None)
@@ -266,7 +284,7 @@ def run(steps_plate=400, steps_block=6, particles=32768, threads=None):
           f"L1-resident); ridge point {peak / bw:.2f} flop/byte; last-level cache "
           f"{llc / 1024 ** 2:.0f} MiB (pair arrays smaller than it are bound by flops alone)."]
     for label, make, steps in (("plate", _plate, steps_plate),
-                               ("block", lambda: (_block(particles, "neo_hookean"),
+                               ("block", lambda: (block(particles, "neo_hookean"),
                                                   f"3-D block, neo-Hookean, {particles} particles"),
                                 steps_block)):
         sim, title = make()

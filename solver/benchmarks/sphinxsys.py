@@ -17,7 +17,8 @@ set-up, output and, for ours, loading the compiled kernels from numba's cache, a
 included). The order alternates (ours first in odd rounds) so that a drift of the machine's
 speed does not favour one side; the ratio is taken round by round. The tip series (ours: the
 ``tip_y`` probe of the result set; SPHinXsys: its ``BeamObserver_Position.dat``) give the
-period and amplitude of each side (`solver.benchmarks.work_precision.plate_metrics`).
+period and amplitude of each side (`solver.benchmarks.work_precision.plate_metrics`, applied
+by the caller).
 """
 
 from __future__ import annotations
@@ -131,9 +132,8 @@ def run_ours_process(workdir, sets=(), cpu=None):
 
 
 def side_by_side(exe, rounds, workdir, log, sets=(), cpu=0):
-    """``rounds`` alternating rounds of ours and SPHinXsys; returns the list of round records."""
-    from solver.benchmarks.work_precision import plate_metrics
-
+    """``rounds`` alternating rounds of ours and SPHinXsys; returns the list of round records
+    (each side's tip series in ``t``, ``tip_y``: the caller measures period and amplitude)."""
     exe = Path(exe)
     if not (exe.is_file() and os.access(exe, os.X_OK)):
         from solver.session import InputError
@@ -152,7 +152,6 @@ def side_by_side(exe, rounds, workdir, log, sets=(), cpu=0):
                 r = run_ours_process(Path(workdir) / f"ours-round{rnd}", sets, cpu)
             else:
                 r = run_sphinxsys(exe, Path(workdir) / f"sphinxsys-round{rnd}", cpu)
-            r.update(plate_metrics(r["t"], r["tip_y"]))
             rec[side] = r
         rec["order"] = list(order)
         rec["ratio"] = rec["ours"]["wall_s"] / rec["sphinxsys"]["wall_s"]

@@ -22,7 +22,7 @@ import sys
 import tempfile
 import time
 
-import numpy as np
+from solver.benchmarks.profile import block as _block
 
 ROOT = os.path.dirname(os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
 HELP = "right-hand-side throughput of a 3-D block (prints a table; no --out files)"
@@ -31,25 +31,6 @@ OPTIONS = (
     (("--particles",), dict(type=int, default=32768, help="particles of the 3-D block")),
     (("--steps",), dict(type=int, default=10, help="timed RK2 steps")),
 )
-
-
-def _block(particles, model):
-    from solver.materials import make_material
-    from solver.reference import box_particles
-    from solver.scene import Scene
-    from solver.simulation import Simulation
-
-    n = max(4, round(particles ** (1 / 3)))
-    dx = 1.0 / n
-    X, vol = box_particles([0, 0, 0], [1, 1, 1], dx, 3)
-    rng = np.random.default_rng(0)
-    k = np.pi
-    mat = make_material(model, 1100.0, 17e6, 0.45)
-
-    def v0(X):
-        return 0.5 * np.sin(k * X[:, [1, 2, 0]]) + 0.01 * rng.standard_normal(X.shape)
-
-    return Simulation(Scene(X, vol, dx, 3, mat, [], initial_velocity=v0, angular_projection=False))
 
 
 def _time_steps(sim, steps):

@@ -457,6 +457,9 @@ def _sphinxsys(data, exe, rounds, workdir, sets=()):
 
     workdir = Path(workdir or (ROOT / "bench-out" / "work-precision" / "peer-runs")) / "sphinxsys"
     recs = SX.side_by_side(exe, rounds, workdir, log, sets=sets)
+    for rec in recs:
+        for side in ("ours", "sphinxsys"):
+            rec[side].update(plate_metrics(rec[side]["t"], rec[side]["tip_y"]))
     data["sphinxsys_rounds"] = recs
     ours_model = _plate_model()
     rows = []
