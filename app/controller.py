@@ -172,13 +172,18 @@ class LatestSlot:
 class History:
     """Global series sampled as the run goes (for plots): append-only columns.
 
-    Columns: ``time``, ``step``, ``dt``, ``kinetic_energy``, ``strain_energy``,
-    ``ballistic_energy``, ``external_work`` and ``probe_<name>`` for the preset's probes.
+    Columns: ``time``, ``step``, ``dt``, ``kinetic_energy`` ``K``, ``strain_energy``
+    ``W_e``, ``ballistic_energy`` ``B = K + W_e``, ``external_work`` ``W_ext``,
+    ``plastic_work`` ``W_p``, ``fracture_dissipation`` ``D_frac``, ``edit_work`` ``W_edit``
+    (the jumps of ``K + W_e`` at live material edits), ``numerical_dissipation``
+    ``W_ext + W_edit − K − W_e − W_p − D_frac`` (what the scheme dissipated, J; J m-1 in
+    2-D), ``c_p`` (m s-1) and ``probe_<name>`` for the preset's probes.
     `generation` changes when the run is rebuilt (consumers then start over).
     """
 
     BASE = ("time", "step", "dt", "kinetic_energy", "strain_energy", "ballistic_energy",
-            "external_work", "plastic_work")
+            "external_work", "plastic_work", "fracture_dissipation", "edit_work",
+            "numerical_dissipation", "c_p")
 
     def __init__(self, probes=(), generation=0):
         self._lock = threading.Lock()
@@ -260,6 +265,7 @@ class RunController:
         self._closed = False
         self._recorded: list[dict] = []
         self._edits: list[dict] = []
+        self._edit_work = 0.0  # J: the jumps of K + W_e at live material edits
         self._pending: dict[str, Any] = {}
         self._generation = 0
         self._sim = None
@@ -336,11 +342,13 @@ class RunController:
         return self._submit("step", n=int(n))
 
     def reset(self) -> cf.Future:
-        """Rebuild the scene from ``t = 0`` with the current values and the pending edits."""
+        """Rebuild the scene from ``t = 0`` with the current values and the pending edits
+        (*Apply & reset*: a run that was going on goes on from ``t = 0``)."""
         return self.rebuild()
 
     def rebuild(self, overrides=None) -> cf.Future:
-        """Rebuild with the pending edits and ``overrides`` (validated here first).
+        """Rebuild with the pending edits and ``overrides`` (validated here first); a run
+        that was going on goes on in the new scene.
 
         Raises `EditRefused` at once for an invalid value; a scene that cannot be built
         fails the future with `EditRefused` (the previous run is kept then).
@@ -351,7 +359,7 @@ class RunController:
         for name, value in (overrides or {}).items():
             merged[name] = self.validate(name, value)
         P = self._resolve_all(self._preset, merged)
-        return self._submit("rebuild", preset=self._preset, P=P)
+        return self._submit("rebuild", preset=self._preset, P=P, resume=True)
 
     def load_preset(self, preset: str, overrides=None) -> cf.Future:
         """Replace the run by a new preset (name or path) and rebuild."""
@@ -425,7 +433,9 @@ class RunController:
         last scheduled one. The file's ``status`` is ``complete`` when the run reached
         ``t_end``, ``partial`` for a paused or unfinished run and ``failed: ...`` after a
         numerical failure; ``workbench_run`` says where the run stood and
-        ``workbench_edits`` lists the live edits with their times. Runs in the caller's
+        ``parameters`` holds the values the run started from (its build) and ``edit_log``
+        (JSON) every live edit since: ``step``, ``time`` (s), ``name``, ``old``, ``new``
+        and what it changed (``c_p``, the next ``Δt``, the jump of ``K + W_e``). Runs in the caller's
         thread; only the snapshot of the current state is taken by the worker, between
         two steps.
 
@@ -453,7 +463,7 @@ class RunController:
             from solver.export.netcdf import ResultWriter
 
             path = (out_dir / f"{base}.nc").resolve()
-            w = ResultWriter(path, preset=info["preset"], parameters=info["P"],
+            w = ResultWriter(path, preset=info["preset"], parameters=info["P0"],
                              static=info["static"], dim=info["dim"],
                              solver_version=solver.__version__,
                              title=f"solidsph {info['preset']}: {info['description']}")
@@ -461,7 +471,7 @@ class RunController:
                 for fr in frames:
                     w.append(fr)
                 w.set_attribute("workbench_run", info["run_note"])
-                w.set_attribute("workbench_edits", json.dumps(info["edits"]))
+                w.set_attribute("edit_log", json.dumps(info["edits"]))
             except BaseException as e:
                 w.fail(f"export failed: {type(e).__name__}: {e}")
                 raise
@@ -586,7 +596,7 @@ class RunController:
                     self._fail(e)
 
     # ---------------------------------------------------------------- commands
-    def _do_rebuild(self, preset, P, preset_arg=None):
+    def _do_rebuild(self, preset, P, preset_arg=None, resume=False):
         from solver import session
         from solver.session import frame_times
 
@@ -619,10 +629,12 @@ class RunController:
             if preset_arg is not None:
                 self._preset_arg = preset_arg
             self.P = P
+            self._P0 = P  # the values the run starts from (a live edit replaces self.P)
             self._overrides = overrides
             self._pending.clear()
             self._recorded = []
             self._edits = []
+            self._edit_work = 0.0
             self._generation += 1
             self._sim = sim
         self._last_error = ""
@@ -649,8 +661,10 @@ class RunController:
         self._record()
         self._sample_history()
         self._state, self._message = "idle", ""
+        if resume and prev_state in ("running", "compiling"):
+            self._do_run()
         self._publish()
-        return {"generation": self._generation, "particles": sim.n}
+        return {"generation": self._generation, "particles": sim.n, "state": self._state}
 
     def _do_run(self):
         if self._state == "failed":
@@ -720,6 +734,8 @@ class RunController:
         of, nf = getattr(sim.scene, "fracture", None), getattr(new, "fracture", None)
         if (of is None) != (nf is None):
             refuse("it switches fracture on or off")
+        if type(new.material) is not type(sim.material):
+            refuse("it changes the constitutive model")
         # check every replacement before applying any (an edit lands whole or not at all)
         swaps = []
         try:
@@ -730,7 +746,12 @@ class RunController:
         except ReplaceRefused as e:
             refuse(str(e))
         changed = []
+        old_value = self.P.get(name)
+        e_before = self._mechanical_energy()
+        dt_before = float(sim.stable_dt())
         try:
+            if sim.replace_material(new.material):
+                changed.append("material")
             if of is not None:
                 if sim.replace_fracture(nf):
                     changed.append(getattr(nf, "name", "fracture"))
@@ -739,13 +760,25 @@ class RunController:
                 changed.append(getattr(nb, "name", type(nb).__name__))
         except (ReplaceRefused, ValueError) as e:
             refuse(str(e))
+        # a new E, ν or ρ0 gives the same state another energy K + W: that jump is the
+        # edit's work, kept apart so that the energy balance and the certificate still hold
+        jump = self._mechanical_energy() - e_before if "material" in changed else 0.0
+        self._edit_work += jump
+        entry = {"name": name, "old": old_value, "new": value, "value": value, "time": float(sim.t),
+                 "step": int(sim.step_count), "changed": changed, "energy_jump": jump,
+                 "dt_before": dt_before, "dt_next": float(sim.stable_dt()), "c_p": float(sim.cp), "c_s": float(sim.cs)}
         with self._lock:
             self.P = P
             self._overrides = self._non_default(self._preset, P)
-            self._edits.append({"name": name, "value": value, "time": float(sim.t),
-                                "step": int(sim.step_count), "boundaries": changed})
-        self._publish_status_only()
-        return {"step": int(sim.step_count), "time": float(sim.t), "boundaries": changed}
+            self._edits.append(entry)
+        self._sample_history(force=True)
+        self._publish()
+        return dict(entry)
+
+    def _mechanical_energy(self):
+        from solver import observers as O
+
+        return O.kinetic_energy(self._sim) + O.strain_energy(self._sim)
 
     def _do_publish(self):
         self._publish()
@@ -770,7 +803,7 @@ class RunController:
         note = (f"state {self._state} at t = {sim.t:.6g} s (t_end {self._t_end:.6g} s), "
                 f"step {sim.step_count}; {len(frames)} frames")
         info = {"preset": self._preset.name, "description": self._preset.description,
-                "P": dict(self.P), "static": self._static, "dim": sim.dim,
+                "P0": dict(self._P0), "static": self._static, "dim": sim.dim,
                 "state": self._state, "message": self._message or s.get("message", ""),
                 "edits": list(self._edits), "run_note": note}
         return {"frames": frames, "info": info}
@@ -837,10 +870,15 @@ class RunController:
         if not force or len(hist) == 0 or hist.column("step")[-1] != sim.step_count:
             K = O.kinetic_energy(sim)
             W = O.strain_energy(sim)
+            Wext = O.external_work(sim)
+            Wp = float(getattr(sim, "plastic_work", 0.0))
+            Df = float(getattr(sim, "fracture_dissipation", 0.0))
             row = {"time": sim.t, "step": sim.step_count, "dt": sim.dt, "kinetic_energy": K,
-                   "strain_energy": W, "ballistic_energy": K + W,
-                   "external_work": O.external_work(sim),
-                   "plastic_work": float(getattr(sim, "plastic_work", 0.0))}
+                   "strain_energy": W, "ballistic_energy": K + W, "external_work": Wext,
+                   "plastic_work": Wp, "fracture_dissipation": Df,
+                   "edit_work": self._edit_work,
+                   "numerical_dissipation": Wext + self._edit_work - K - W - Wp - Df,
+                   "c_p": float(sim.cp)}
             for name, fn in self._probes.items():
                 try:
                     row[f"probe_{name}"] = float(fn(sim))
@@ -898,25 +936,26 @@ class RunController:
     BALLISTIC_TOLERANCE = 1e-3
 
     def _ballistic(self):
-        """The stability certificate: ``B + W_p − W_ext`` must not grow (method.md §4;
-        ``W_p`` the plastic work, zero for elastic materials)."""
+        """The stability certificate: ``B + W_p + D_frac − W_ext − W_edit`` must not grow
+        (method.md §4; ``W_p`` the plastic work, ``D_frac`` the fracture dissipation, zero
+        where they do not apply; ``W_edit`` the jumps of ``B`` at live material edits)."""
         h = self.history
         if len(h) < 2:
             return {"ok": True, "growth": 0.0, "text": "ballistic energy: not enough samples yet"}
         B = h.column("ballistic_energy")
-        W = h.column("external_work")
-        E = B + h.column("plastic_work") - W
+        W = h.column("external_work") + h.column("edit_work")
+        E = B + h.column("plastic_work") + h.column("fracture_dissipation") - W
         scale = max(float(np.max(np.abs(B))), float(np.max(np.abs(W))), 1e-300)
         growth = float(np.max(E - np.minimum.accumulate(E)))
         rel = growth / scale
         ok = rel <= self.BALLISTIC_TOLERANCE
         if rel == 0.0:
-            text = "ballistic energy non-increasing (B + W_p − W_ext)"
+            text = "ballistic energy non-increasing (B + W_p + D_frac − W_ext − W_edit)"
         elif ok:
             text = (f"ballistic energy non-increasing within {self.BALLISTIC_TOLERANCE:g} "
-                    f"(largest rise {rel:.1e} of its scale; B + W_p − W_ext)")
+                    f"(largest rise {rel:.1e} of its scale; B + W_p + D_frac − W_ext − W_edit)")
         else:
-            text = f"ballistic energy grows: a rise of {rel:.2e} of its scale (B + W_p − W_ext)"
+            text = f"ballistic energy grows: a rise of {rel:.2e} of its scale (B + W_p + D_frac − W_ext − W_edit)"
         return {"ok": ok, "growth": growth, "relative": rel, "text": text}
 
     def _update_status(self, now=None):

@@ -272,6 +272,45 @@ class Simulation:
         """A live edit of the fracture strength or energy (`solver.fracture.crack.replace_record`)."""
         return FR.replace_record(self, new)
 
+    def replace_material(self, new):
+        """A live edit between two steps: the material record replaced by ``new`` of the
+        same model (any of its parameters may change: ``E``, ``ν``, ``ρ0``, the model's own).
+
+        What depends on the material is brought up to date: the wave speeds at ``F = I``
+        ``c_p = sqrt((κ + 4μ/3)/ρ0)``, ``c_s = sqrt(μ/ρ0)`` (hence the next CFL step
+        ``Δt = cfl h / max_a(c_p / λ_min,a)``, `stable_dt`), the upwind stabilisation's
+        ``ρ0, c_p, c_s`` (method.md §3), the particle masses ``ρ0 Ω_a`` and the crack
+        modulus ``E'``. The deformation (``x``, ``F``, ``H``, ``J``) and the internal
+        variables are kept, and so are the *velocities*: a new density scales the momentum
+        ``p = ρ0 v`` by ``ρ0_new / ρ0_old`` (the motion goes on, its inertia changes). The
+        energy ``K + W`` jumps by what the new constants give the same state (the caller
+        accounts for it).
+
+        A model change (another record type: other carried fields and kernels) is a
+        ``ValueError``; it needs a rebuild. Returns the record fields changed (``[]``
+        when ``new`` equals the record in use).
+        """
+        old = self.material
+        if not M.is_material(new):
+            raise ValueError(f"not a material record: {new!r}")
+        if type(new) is not type(old):
+            raise ValueError(f"it changes the constitutive model ({M.model_of(old).name} -> "
+                             f"{M.model_of(new).name})")
+        changed = [f for f in old._fields if getattr(old, f) != getattr(new, f)]
+        if not changed:
+            return []
+        if new.rho != old.rho:
+            self.p[:] *= new.rho / old.rho
+            self.mass = new.rho * self.ref.volume
+        self.material = self.scene.material = new
+        disc = self.disc
+        disc.cp, disc.cs = M.wave_speeds(new)
+        disc.stab = disc.stab._replace(rho=float(new.rho), cp=disc.cp, cs=disc.cs)
+        self.cp, self.cs = disc.cp, disc.cs
+        if self.cracks is not None:
+            self.cracks.E_prime = FR.plane_strain_modulus(new)
+        return changed
+
     def wall_reaction(self, i=0):
         """Reaction force (N, or N m-1 in 2-D) of wall ``i`` on the body at the last stage."""
         walls = [w for b in self.boundaries for w in getattr(b, "walls", ())]

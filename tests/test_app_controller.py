@@ -158,14 +158,14 @@ def test_reset_and_rebuild(twist):
     s = twist.status()
     assert s["step"] == 0 and s["t"] == 0.0 and s["state"] == "idle" and s["generation"] == gen + 1
     # a parameter that needs a rebuild is pending until then
-    r = twist.set_param("material.youngs_modulus", "2e7")
-    assert r["live"] is False and twist.pending == {"material.youngs_modulus": 2e7}
-    assert twist.P["material.youngs_modulus"] == 17e6
-    assert twist.status()["pending"] == {"material.youngs_modulus": 2e7}
+    r = twist.set_param("h_factor", "1.4")
+    assert r["live"] is False and twist.pending == {"h_factor": 1.4}
+    assert twist.P["h_factor"] == 1.3
+    assert twist.status()["pending"] == {"h_factor": 1.4}
     twist.step().result(10)
     twist.rebuild({"resolution": LO + 1}).result(60)
     s = twist.status()
-    assert twist.P["material.youngs_modulus"] == 2e7 and twist.P["resolution"] == LO + 1
+    assert twist.P["h_factor"] == 1.4 and twist.P["resolution"] == LO + 1
     assert s["particles"] == _column_particles(LO + 1) and s["pending"] == {} and s["step"] == 0
     assert twist.frames.latest().x.shape == (_column_particles(LO + 1), 3)
     # another preset
@@ -187,7 +187,7 @@ def test_live_edit_applied_between_two_steps(bend):
     r = bend.set_param("traction", "45000")
     assert r["live"] is True
     applied = r["future"].result(10)
-    assert applied["step"] == 3 and applied["boundaries"] == ["top"]  # no step taken meanwhile
+    assert applied["step"] == 3 and applied["changed"] == ["top"]  # no step taken meanwhile
     assert tuple(top().value) == (45e3, 0, 0) and bend.P["traction"] == 45e3
     assert top() is not old and tuple(old.value) == (30e3, 0, 0)  # replaced, not patched
     assert top() in sim.scene.boundaries and old not in sim.scene.boundaries
@@ -223,9 +223,88 @@ def test_live_edit_applied_between_two_steps(bend):
 
     out = bend.export(vtk=False)
     with xr.open_dataset(out["netcdf"]) as ds:
-        edits = json.loads(ds.attrs["workbench_edits"])
+        edits = json.loads(ds.attrs["edit_log"])
         assert [e["name"] for e in edits] == ["traction", "ramp_time"]
-        assert json.loads(ds.attrs["parameters"])["traction"] == 45e3
+        assert edits[0]["new"] == 45e3 and edits[0]["old"] != 45e3
+        # `parameters` keeps the values the run started from, the log every later one
+        assert json.loads(ds.attrs["parameters"])["traction"] == edits[0]["old"]
+
+
+def test_live_material_edit_while_running(twist_long):
+    """A stiffer E while running: c_p and the next CFL step follow at once (c_p ∝ sqrt E,
+    Δt ∝ 1/c_p at the same state), the run never goes back to t = 0, the edit is logged with
+    its old and new values, and softening again restores the speeds."""
+    c = twist_long
+    gen = c.generation
+    c.run().result(10)
+    c.wait_for(lambda s: s["step"] >= 3, 60)
+    cp0 = c._sim.cp
+    r = c.set_param("material.youngs_modulus", "68e6")  # 4 E: twice the wave speeds
+    assert r["live"] is True
+    a = r["future"].result(30)
+    assert a["c_p"] == pytest.approx(2 * cp0, rel=1e-12)
+    assert a["dt_next"] == pytest.approx(0.5 * a["dt_before"], rel=1e-12)
+    assert a["changed"] == ["material"] and a["energy_jump"] > 0  # the same F stores more
+    assert (a["old"], a["new"]) == (17e6, 68e6) and a["step"] >= 3
+    s = c.wait_for(lambda s: s["step"] >= a["step"] + 3, 60)
+    assert s["state"] == "running" and s["t"] > a["time"] > 0 and c.generation == gen
+    assert c._sim.material.rho == 1100.0 and c.P["material.youngs_modulus"] == 68e6
+    hist = c.history.since(0)
+    assert max(hist["c_p"]) == pytest.approx(2 * cp0, rel=1e-12)
+    assert min(hist["time"][1:]) > 0 and hist["time"] == sorted(hist["time"])
+    # soften again: the speeds come back, both edits logged in order
+    b = c.set_param("material.youngs_modulus", "17e6")["future"].result(30)
+    assert b["c_p"] == pytest.approx(cp0, rel=1e-12) and b["step"] >= a["step"]
+    log = c.status()["edits"]
+    assert [(e["old"], e["new"]) for e in log] == [(17e6, 68e6), (68e6, 17e6)]
+    # the edits' energy jumps are accounted: the certificate still holds
+    c.pause().result(10)
+    assert c.status()["ballistic"]["ok"], c.status()["ballistic"]["text"]
+    assert c.history.column("edit_work")[-1] == pytest.approx(a["energy_jump"] + b["energy_jump"])
+
+
+def test_live_density_keeps_the_velocities(twist_long):
+    c = twist_long
+    c.step(3).result(30)
+    sim = c._sim
+    v0, m0, cs0 = sim.v.copy(), sim.mass.copy(), sim.cs
+    a = c.set_param("material.density", "4400")["future"].result(30)  # 4 ρ0: half the speeds
+    assert np.array_equal(sim.v, v0) and np.allclose(sim.mass, 4 * m0, rtol=1e-15)
+    assert a["c_s"] == pytest.approx(0.5 * cs0, rel=1e-12)
+    assert sim.disc.stab.rho == 4400.0 and sim.disc.stab.cs == a["c_s"]
+
+
+def _model_params(model):
+    from solver.materials.registry import model as M
+
+    return [p.name for p in M(model).params + M(model).opt_in]
+
+
+@pytest.mark.parametrize("preset,model", [
+    ("twisting_column", "linear_elastic"), ("twisting_column", "neo_hookean"),
+    ("twisting_column", "mooney_rivlin"), ("twisting_column", "saint_venant_kirchhoff"),
+    ("twisting_column", "yeoh"), ("taylor_bar", "hencky_von_mises")])
+def test_every_material_parameter_is_live(preset, model, tmp_path):
+    """Each constant of each model (E, ν, ρ0 and the model's own) lands in the running
+    record between two steps, without a rebuild; the model itself needs one."""
+    over = {"resolution": 2 if preset == "taylor_bar" else LO, "material.model": model}
+    with RunController(preset, over, export_dir=tmp_path).ready(120) as c:
+        c.step(2).result(60)
+        sim, gen = c._sim, c.generation
+        names = ["youngs_modulus", "poisson_ratio", "density"] + _model_params(model)
+        for short in names:
+            name = f"material.{short}"
+            spec = c.preset.params[name]
+            assert spec.live, name
+            old_rec, v = sim.material, c.P[name]
+            new = v * 1.1 if v else (0.1 * c.P["material.youngs_modulus"] if spec.unit == "Pa"
+                                     else 0.1)
+            a = c.set_param(name, repr(new))["future"].result(30)
+            assert a["changed"] == ["material"] and sim.material != old_rec, name
+            assert c.generation == gen and sim.step_count == 2
+        r = c.set_param("material.model", "linear_elastic" if model != "linear_elastic"
+                        else "neo_hookean")
+        assert r["live"] is False and c.pending
 
 
 def _cli_message(capsys, preset, item):
@@ -347,7 +426,7 @@ def test_live_edit_that_needs_a_rebuild_is_refused(tmp_path):
     try:
         assert c.status()["preset"] == "cube_load"
         c.step(2).result(30)
-        assert c.set_param("load", "2000")["future"].result(10)["boundaries"] == ["top"]
+        assert c.set_param("load", "2000")["future"].result(10)["changed"] == ["top"]
         r = c.set_param("face", "0.75")  # valid value, but it moves the loaded face
         with pytest.raises(EditRefused) as e:
             r["future"].result(10)
@@ -421,7 +500,7 @@ def test_fracture_threshold_edited_while_running_and_cracks_streamed(tmp_path):
         r = c.set_param("fracture.sigma_max", "2e7")
         assert r["live"] is True
         applied = r["future"].result(10)
-        assert applied["boundaries"] == ["fracture"] and applied["step"] == 2
+        assert applied["changed"] == ["fracture"] and applied["step"] == 2
         assert sim.fracture.sigma_max == 2e7 and sim.crack_threshold > thr0
         with pytest.raises(EditRefused, match="fracture.sigma_max"):
             c.set_param("fracture.sigma_max", "-1")

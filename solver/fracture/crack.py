@@ -84,6 +84,15 @@ def _bad(name, value, allowed):
     raise SceneError(f"parameter '{name}': value {value!r} is not allowed; allowed: {allowed}")
 
 
+def plane_strain_modulus(mat) -> float:
+    """``E' = E / (1 − ν²) = 2μ / (1 − ν)`` (Pa) of a material record from its small-strain
+    moduli (plane strain; a 3-D crack front is locally so)."""
+    mu = M.shear_modulus(mat)
+    K = M.bulk_modulus(mat)
+    nu = (3 * K - 2 * mu) / (2 * (3 * K + mu))
+    return 2 * mu / (1 - nu)
+
+
 def setup(sim) -> CrackState:
     """The crack state of ``sim`` (its `Fracture` record validated), notches and pre-cracks
     cut, the prescribed crack's particles and arrival times."""
@@ -103,17 +112,13 @@ def setup(sim) -> CrackState:
         bad("fracture.face_extent", fr.face_extent, "0.5 <= value <= 1.0")
     if fr.precracks and sim.dim != 2:
         bad("fracture.precracks", "in 3-D", "segments in 2-D scenes only")
-    mu = M.shear_modulus(mat)
-    K = M.bulk_modulus(mat)
-    nu = (3 * K - 2 * mu) / (2 * (3 * K + mu))
     allowed = np.ones(N, bool) if fr.region is None else np.asarray(fr.region(ref.X), bool)
     cs = CrackState(
         crack=np.zeros(N, np.int8), crack_normal=np.zeros((N, 3)), crack_time=np.full(N, np.nan),
         cut=np.zeros(ref.n_pairs, np.int8), mate=mate_slots(ref.indptr, ref.nbr, N),
         owner=slot_owners(ref.indptr), energies=np.zeros(3),
         debt=np.zeros(N if fr.cohesive else 1), allowed=allowed, visited=np.zeros(N, bool),
-        # E' = E / (1 − ν²) = 2μ / (1 − ν) (plane strain; a 3-D crack front is locally so)
-        E_prime=2 * mu / (1 - nu))
+        E_prime=plane_strain_modulus(mat))
     sim.cracks = cs
     affected = np.zeros(N, bool)
     for seg in fr.precracks:

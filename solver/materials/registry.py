@@ -294,8 +294,10 @@ def parameter_list(prefix: str = "material", *, model: str, density: float, youn
     if unknown:
         raise TypeError(f"material parameters: unknown name(s) {', '.join(unknown)}")
 
+    # every constant of every model is live: a running simulation takes a new record of
+    # the same model between two steps (`Simulation.replace_material`); the model is not
     def named(p, value=None):
-        return dataclasses.replace(p, name=f"{prefix}.{p.name}",
+        return dataclasses.replace(p, name=f"{prefix}.{p.name}", live=True, rebuild=False,
                                    default=p.default if value is None else value)
 
     out = []
