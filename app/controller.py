@@ -315,12 +315,14 @@ class RunController:
     def param_specs(self) -> list[dict[str, Any]]:
         """The preset's parameters (`solver.params.Param.as_dict`) with their ``value``
         in the current run and a ``pending`` value where an edit waits for a rebuild."""
+        with self._lock:  # one preset's list with that preset's values (a switch is atomic)
+            preset, P, pend = self._preset, self.P, dict(self._pending)
         out = []
-        pend = self.pending
-        for d in self._preset.params.as_list():
-            d["value"] = self.P.get(d["name"], d["default"])
+        for d in preset.params.as_list():
+            d["value"] = P.get(d["name"], d["default"])
             d["pending"] = pend.get(d["name"])
             d["is_pending"] = d["name"] in pend
+            d["preset"] = preset.name
             out.append(d)
         return out
 
@@ -376,8 +378,9 @@ class RunController:
         P = self._cli_resolve(self._preset, self._preset_arg, [f"{name}={text}"])
         return P[name]
 
-    def set_param(self, name: str, value: Any) -> dict[str, Any]:
-        """Edit one parameter.
+    def set_param(self, name: str, value: Any, preset: str | None = None) -> dict[str, Any]:
+        """Edit one parameter (of ``preset``, when given: an edit made in the form of a
+        preset that has been replaced meanwhile is refused, never applied to the new one).
 
         Returns ``{"name", "value", "live": bool, "future"}``: a live parameter is
         applied between two steps (``future`` resolves to ``{"step", "time"}`` of the
@@ -385,6 +388,9 @@ class RunController:
         (``future`` is ``None``). Raises `EditRefused` (the CLI's message) for an
         invalid value; nothing changes then.
         """
+        if preset is not None and preset != self._preset.name:
+            raise EditRefused(f"parameter '{name}': the form was that of preset '{preset}', the "
+                              f"run is now '{self._preset.name}'; edit the new form", name, value)
         v = self.validate(name, value)
         spec = self._preset.params[name]
         if spec.live:
@@ -982,10 +988,15 @@ class RunController:
             "description": self._preset.description,
             "generation": self._generation,
             "t": float(sim.t) if sim is not None else 0.0,
-            "t_end": float(self.P["t_end"]),
+            "t_end": float(self._t_end),
             "step": int(sim.step_count) if sim is not None else 0,
             "dt": float(sim.dt) if sim is not None else 0.0,
             "steps_per_s": sps,
+            "c_p": float(sim.cp) if sim is not None else 0.0,
+            "c_s": float(sim.cs) if sim is not None else 0.0,
+            # wall-clock seconds to t_end at the present rate and step (None: not running)
+            "remaining_s": ((self._t_end - sim.t) / (sim.dt * sps)
+                            if sim is not None and sps > 0 and sim.dt > 0 else None),
             "particles": int(sim.n) if sim is not None else 0,
             "dim": int(sim.dim) if sim is not None else 0,
             "frames_recorded": nrec,

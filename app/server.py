@@ -53,6 +53,10 @@ CSS = """
 .wb-cbar .bar { height: 14px; border-radius: 3px; border: 1px solid #bbb; }
 .wb-cbar .ticks { display: flex; width: 100%; gap: 8px; white-space: nowrap; font-size: 12px; justify-content: space-between; font-variant-numeric: tabular-nums; }
 .wb-cbar { width: 100%; }
+.wb-field-note { font-size: 12px; margin: 0 0 2px 0; }
+.wb-field-note .wb-msg-error { font-size: 12px; }
+.wb-refused input, .wb-refused select { border: 2px solid #c0392b !important;
+  background: #fdecea !important; }
 .wb-pending { background: #fff4e5; border: 1px solid #f0b96b; border-radius: 6px; padding: 4px 8px;
   font-size: 13px; }
 .wb-export a { font-weight: 600; }
@@ -81,6 +85,15 @@ def _num(x: float, unit: str = "") -> str:
     else:
         s = f"{x:.3e}"
     return f"{s} {unit}".strip()
+
+
+def _remaining(s) -> str:
+    """The wall-clock estimate to ``t_end`` at the present rate (running only)."""
+    r = s.get("remaining_s")
+    if r is None or s["state"] != "running" or not math.isfinite(r):
+        return ""
+    text = f"{r:.0f} s" if r < 120 else (f"{r / 60:.0f} min" if r < 7200 else f"{r / 3600:.1f} h")
+    return f'<span title="wall-clock time to t_end at the present rate">≈ <b class="wb-eta">{text}</b> left</span>'
 
 
 def _tick(x: float) -> str:
@@ -146,6 +159,10 @@ class _Page:
         self._hist_gen = None
         self._synced: dict[str, str] = {}
         self._widgets: dict[str, Any] = {}
+        self._notes: dict[str, Any] = {}  # name -> the message pane beside the field
+        self._expiry: dict[str, float] = {}  # message key ("" = the sidebar's) -> when it goes
+        self._refusals: list[tuple[str, str]] = []  # (name, message) from the worker thread
+        self._form_preset = None  # the preset whose parameters the form shows
         self._export_result: dict[str, Any] | None = None
         self._export_busy = False
         self._last_error_seen = ""
@@ -163,12 +180,11 @@ class _Page:
         cur = self.c.status()["preset"]
         if cur not in names:
             names.append(cur)
+        # one step: choosing a preset loads it (its default values, from t = 0)
         self.preset_select = pn.widgets.Select(label="Preset", options=names, value=cur,
-                                               sizing_mode="stretch_width")
-        self.load_button = pn.widgets.Button(label="Load preset", color="default",
-                                             sizing_mode="stretch_width",
-                                             css_classes=["wb-load"])
-        self.load_button.on_click(self._on_load)
+                                               sizing_mode="stretch_width",
+                                               css_classes=["wb-preset"])
+        self.preset_select.param.watch(self._on_load, "value")
         self.preset_info = pn.pane.Markdown("", styles={"font-size": "13px", "color": "#555"},
                                             sizing_mode="stretch_width", margin=(0, 10))
         self.preset_doc = pn.pane.Markdown("", styles={"font-size": "12px"},
@@ -285,17 +301,26 @@ class _Page:
             w = pn.widgets.TextInput(value=text, placeholder=d["allowed"], **common)
             w.param.watch(lambda e, n=d["name"]: self._on_edit(n, e.new), "value")
         self._synced[d["name"]] = text
+        w._wb_classes = list(common["css_classes"])
         return w
 
     def _build_param_widgets(self):
         pn = self.pn
         self._widgets.clear()
         self._synced.clear()
+        self._notes.clear()
         groups: dict[str, list] = {g: [] for g, _ in GROUPS}
-        for d in self.c.param_specs():
+        specs = self.c.param_specs()
+        self._form_preset = specs[0]["preset"] if specs else self.c.preset.name
+        for d in specs:
             w = self._param_widget(d)
+            note = pn.pane.HTML("", sizing_mode="stretch_width", margin=(0, 12), stylesheets=[CSS],
+                                css_classes=["wb-field-note",
+                                             "wb-note-" + d["name"].replace(".", "-")])
             self._widgets[d["name"]] = w
-            groups[_group_of(d["name"])].append(w)
+            self._notes[d["name"]] = note
+            groups[_group_of(d["name"])].append(pn.Column(w, note, sizing_mode="stretch_width",
+                                                          margin=0))
         cards = []
         for g, _ in GROUPS:
             if groups[g]:
@@ -303,8 +328,7 @@ class _Page:
                                      sizing_mode="stretch_width", margin=(4, 4),
                                      header_background="#eef3f8"))
         self.params_column.objects = cards
-        s = self.c.status()
-        self._preset = s["preset"]
+        self._preset = self._form_preset
         self.preset_info.object = html.escape(self.c.preset.description)
         doc = self.c.preset.doc.split("\n", 1)
         body = doc[1].strip() if len(doc) > 1 else ""
@@ -375,7 +399,7 @@ class _Page:
             self.colorbar,
             width=240, margin=(0, 5))
         sidebar = [
-            self.preset_select, self.load_button, self.preset_info, self.about,
+            self.preset_select, self.preset_info, self.about,
             pn.Row(self.run_button, self.pause_button, sizing_mode="stretch_width"),
             pn.Row(self.step_button, self.reset_button, sizing_mode="stretch_width"),
             self.edit_message,
@@ -401,9 +425,47 @@ class _Page:
         return tpl
 
     # ================================================================== callbacks
-    def _say(self, text: str, error: bool = False):
+    #: seconds a message stays (an error longer: it has to be read)
+    MESSAGE_S = {False: 8.0, True: 20.0}
+
+    def _say(self, text: str, error: bool = False, field: str | None = None):
+        """A message in the sidebar, or beside the field ``field``; it goes after
+        `MESSAGE_S` seconds (or when the next one comes)."""
         cls = "wb-msg-error" if error else "wb-msg-info"
-        self.edit_message.object = f'<div class="{cls}">{html.escape(text)}</div>' if text else ""
+        pane = self._notes.get(field) if field is not None else self.edit_message
+        if pane is None:
+            pane, field = self.edit_message, None
+        pane.object = f'<div class="{cls}">{html.escape(text)}</div>' if text else ""
+        self._expiry[field or ""] = time.monotonic() + self.MESSAGE_S[error]
+
+    def _expire_messages(self):
+        now = time.monotonic()
+        for key, when in list(self._expiry.items()):
+            if now < when:
+                continue
+            del self._expiry[key]
+            pane = self._notes.get(key) if key else self.edit_message
+            if pane is not None:
+                pane.object = ""
+            w = self._widgets.get(key)
+            if w is not None:
+                self._mark(key, False)
+
+    def _mark(self, name: str, refused: bool):
+        """Show the field ``name`` as refused (red) or not."""
+        w = self._widgets.get(name)
+        if w is None:
+            return
+        classes = list(w._wb_classes) + (["wb-refused"] if refused else [])
+        if list(w.css_classes) != classes:
+            w.css_classes = classes
+
+    def _refuse(self, name: str, message: str):
+        """A refused edit: the field is marked, the message stands beside it and the field
+        goes back to the value in use (or the one pending for a rebuild)."""
+        self._sync_widgets(force=True, only=name)
+        self._mark(name, True)
+        self._say(message, error=True, field=name)
 
     def _command(self, fn):
         try:
@@ -415,35 +477,52 @@ class _Page:
         text = value if isinstance(value, str) else _fmt(value)
         if self._synced.get(name) == text:
             return  # a refresh from the controller, not the user
+        if self._form_preset != self.c.preset.name:
+            return  # a form left over from the preset before a switch: rebuilt at the refresh
         try:
-            r = self.c.set_param(name, value)
+            r = self.c.set_param(name, value, preset=self._form_preset)
         except EditRefused as e:
-            self._say(e.cli_line, error=True)
+            self._refuse(name, e.cli_line)
             return
+        self._mark(name, False)
         self._synced[name] = _fmt(r["value"]) if not isinstance(value, str) or \
             self._widgets[name].__class__.__name__ != "TextInput" else text
         if r["live"]:
             fut = r["future"]
 
-            def done(f, name=name, v=r["value"]):
+            def done(f, name=name, v=r["value"]):  # in the worker thread: report at the refresh
                 try:
                     res = f.result()
-                    self._pending_say = (f"{name} = {_fmt(v)} applied at step {res['step']} "
-                                         f"(t = {_num(res['time'], 's')})", False)
+                    extra = (f"; c_p {_num(res['c_p'], 'm/s')}" if "material" in res["changed"]
+                             else "")
+                    self._pending_say = (f"{_fmt(v)} applied at step {res['step']} "
+                                         f"(t = {_num(res['time'], 's')}){extra}", False, name)
                 except EditRefused as e:
-                    self._pending_say = (e.cli_line, True)
+                    self._refusals.append((name, e.cli_line))
 
             fut.add_done_callback(done)
-            self._say(f"{name} = {_fmt(r['value'])}: applying between two steps…")
+            self._say("applying between two steps…", field=name)
         else:
-            self._say(f"{name} = {_fmt(r['value'])} is pending: it applies on Apply & reset.")
+            self._say(f"{_fmt(r['value'])} is pending: it applies on Apply & reset.", field=name)
 
     def _on_reset(self, event=None):
         try:
-            self.c.reset()
-            self._say("rebuilding…")
+            fut = self.c.reset()
         except EditRefused as e:
             self._say(e.cli_line, error=True)
+            return
+        self._say("rebuilding…")
+
+        def done(f):  # the "rebuilding…" line never outlives the rebuild
+            try:
+                r = f.result()
+                self._pending_say = (f"rebuilt: {r['particles']} particles from t = 0"
+                                     + ("; running" if r["state"] == "running" else ""), False, None)
+            except Exception as e:  # noqa: BLE001
+                self._pending_say = (e.cli_line if isinstance(e, EditRefused) else
+                                     f"rebuild failed: {type(e).__name__}: {e}", True, None)
+
+        fut.add_done_callback(done)
 
     def _on_discard(self, event=None):
         self.c.discard_pending()
@@ -452,6 +531,8 @@ class _Page:
 
     def _on_load(self, event=None):
         name = self.preset_select.value
+        if name == self.c.preset.name:
+            return  # the refresh showing the run's preset (another tab chose it)
         try:
             self.c.load_preset(name)
             self._say(f"loading preset {name}…")
@@ -504,13 +585,13 @@ class _Page:
         threading.Thread(target=work, name="solidsph-export", daemon=True).start()
 
     # ================================================================== refresh
-    _pending_say: tuple[str, bool] | None = None
+    _pending_say: tuple[str, bool, str | None] | None = None
 
     def _refresh(self):
         s = self.c.status()
-        if s["preset"] != self._preset:
+        if self.c.preset.name != self._form_preset:
             self._build_param_widgets()
-            self.preset_select.value = s["preset"]
+            self.preset_select.value = self._form_preset
         if s["generation"] != self._gen:
             self._gen = s["generation"]
             self._sync_widgets(force=True)
@@ -523,9 +604,12 @@ class _Page:
         self._update_colorbar()
         self._update_pending(s)
         if self._pending_say is not None:
-            text, err = self._pending_say
+            text, err, field = self._pending_say
             self._pending_say = None
-            self._say(text, error=err)
+            self._say(text, error=err, field=field)
+        while self._refusals:
+            self._refuse(*self._refusals.pop(0))
+        self._expire_messages()
         if s["last_error"] and s["last_error"] != self._last_error_seen:
             self._last_error_seen = s["last_error"]
             self._say(s["last_error"], error=True)
@@ -533,12 +617,15 @@ class _Page:
             self._show_export(self._export_result)
             self._export_result = None
 
-    def _sync_widgets(self, force=False):
+    def _sync_widgets(self, force=False, only=None):
         """Show the controller's values (other tabs' edits too) where the user has not
-        typed something else."""
-        for d in self.c.param_specs():
+        typed something else (``only``: that field alone)."""
+        specs = self.c.param_specs()
+        if specs and specs[0]["preset"] != self._form_preset:
+            return  # the preset has changed: the form is rebuilt at the next refresh
+        for d in specs:
             w = self._widgets.get(d["name"])
-            if w is None:
+            if w is None or (only is not None and d["name"] != only):
                 continue
             v = d["pending"] if d["is_pending"] else d["value"]
             text = _fmt(v) if d["kind"] not in ("choice",) else str(v)
@@ -569,8 +656,11 @@ class _Page:
             f'<span>t = <b class="wb-time">{_num(s["t"], "s")}</b> / {_num(s["t_end"], "s")} '
             f'<span class="wb-progress"><div style="width:{100 * frac:.1f}%"></div></span></span>'
             f'<span>step <b class="wb-step">{s["step"]}</b></span>'
-            f'<span>Δt = <b>{_num(s["dt"], "s")}</b></span>'
+            f'<span>Δt = <b class="wb-dt">{_num(s["dt"], "s")}</b></span>'
+            f'<span title="P-wave speed at F = I (shear: {_num(s["c_s"], "m/s")})">c<sub>p</sub> = '
+            f'<b class="wb-cp" data-value="{s["c_p"]!r}">{_num(s["c_p"], "m/s")}</b></span>'
             f'<span><b class="wb-rate">{s["steps_per_s"]:.0f}</b> steps/s</span>'
+            f'{_remaining(s)}'
             f'<span><b class="wb-particles">{s["particles"]}</b> particles</span>'
             f'<span>frames {s["frames_recorded"]}/{s["frames_planned"]}</span>'
             f'{bal_html}{msg}</div>')

@@ -1,8 +1,9 @@
 """The workbench in a real browser: playwright drives Debian's chromium, headless.
 
 Opens the page, checks that the 3-D canvas renders (a screenshot that is not blank),
-clicks Run and sees the step counter advance, changes a material value (pending until a
-rebuild) and an invalid one (refused with the CLI's message), pauses, opens a second tab
+clicks Run and sees the step counter advance, stiffens the material while it runs (the wave
+speed shown follows, t never returns to 0), edits a value that needs a rebuild (pending) and
+an invalid one (refused beside its field, which reverts), pauses, opens a second tab
 on the same run, exports, downloads the netCDF file and opens it with xarray, and applies
 the pending edit with a rebuild.
 
@@ -135,21 +136,53 @@ def test_workbench_in_chromium(workbench, tmp_path, capsys):
             _wait(lambda: int(_text(page, ".wb-step")) > s1, 30, "more steps")
             assert _text(page, ".wb-state") in ("running", "compiling kernels")
 
-            # ---- a material value: valid -> pending until Apply & reset
+            # ---- a live E edit while running: the wave speed shown doubles (4 E), the run
+            # goes on and t never returns to 0
+            def cp_shown():
+                return float(page.locator(".wb-cp").first.get_attribute("data-value"))
+
+            def t_shown():
+                return float(_text(page, ".wb-time").split()[0])
+
+            cp0, t0 = cp_shown(), t_shown()
+            assert cp0 == pytest.approx(workbench.controller._sim.cp, rel=1e-12) and t0 > 0
             box = page.locator(".wb-param-material-youngs_modulus input").first
-            box.fill("2e7")
+            box.fill("6.8e7")
             box.press("Enter")
-            _wait(lambda: "material.youngs_modulus = 2e+07" in _text(page, ".wb-pending"), 10,
+            times = [t0]
+
+            def doubled():
+                times.append(t_shown())
+                return cp_shown() == pytest.approx(2 * cp0, rel=1e-9)
+
+            _wait(doubled, 30, "the wave speed to follow the stiffer E")
+            step_at = int(_text(page, ".wb-step"))
+            _wait(lambda: times.append(t_shown()) or int(_text(page, ".wb-step")) > step_at, 30,
+                  "the run to go on after the edit")
+            assert min(times) > 0 and times == sorted(times), times  # never back to t = 0
+            assert workbench.controller.pending == {}
+            log = workbench.controller.status()["edits"]
+            assert [(e["name"], e["old"], e["new"]) for e in log] == [
+                ("material.youngs_modulus", 17e6, 68e6)]
+            # ---- a value that needs a rebuild: pending until Apply & reset
+            box = page.locator(".wb-param-h_factor input").first
+            box.fill("1.4")
+            box.press("Enter")
+            _wait(lambda: "h_factor = 1.4" in _text(page, ".wb-pending"), 10,
                   "the pending edit to show")
-            assert workbench.controller.pending == {"material.youngs_modulus": 2e7}
-            # ... and an invalid one: refused with the CLI's message
+            assert workbench.controller.pending == {"h_factor": 1.4}
+            # ... and an invalid one: refused with the CLI's message beside its field, the
+            # field marked and back to the value in use
             capsys.readouterr()
             assert run_cli(["check", "twisting_column", "--set", "material.poisson_ratio=0.7"]) == 2
             cli_line = capsys.readouterr().err.strip().splitlines()[-1]
             box = page.locator(".wb-param-material-poisson_ratio input").first
             box.fill("0.7")
             box.press("Enter")
-            _wait(lambda: _text(page, ".wb-msg-error") == cli_line, 10, "the refusal message")
+            _wait(lambda: _text(page, ".wb-note-material-poisson_ratio .wb-msg-error") == cli_line,
+                  10, "the refusal message beside the field")
+            _wait(lambda: box.input_value() == "0.45", 10, "the field to revert to the value in use")
+            assert page.locator(".wb-param-material-poisson_ratio.wb-refused").count() == 1
             assert workbench.controller.P["material.poisson_ratio"] == 0.45
 
             # ---- Pause: the counter stops
@@ -165,7 +198,7 @@ def test_workbench_in_chromium(workbench, tmp_path, capsys):
             page2.locator(".wb-state").first.wait_for(timeout=30000)
             _wait(lambda: _text(page2, ".wb-state") == "paused" and
                   int(_text(page2, ".wb-step")) == n, 30, "the second tab to show the run")
-            assert "material.youngs_modulus = 2e+07" in _text(page2, ".wb-pending")
+            assert "h_factor = 1.4" in _text(page2, ".wb-pending")
             page2.close()
 
             # ---- Export: a file on the server and a download
@@ -177,12 +210,38 @@ def test_workbench_in_chromium(workbench, tmp_path, capsys):
             got = tmp_path / "downloaded.nc"
             dl.value.save_as(got)
 
-            # ---- Apply & reset: the pending modulus is used from t = 0
+            # ---- Apply & reset: the pending value is used from t = 0 (the live E stays)
             page.get_by_text("Apply & reset").first.click()
             _wait(lambda: _text(page, ".wb-state") == "idle" and _text(page, ".wb-step") == "0",
                   30, "the rebuild")
-            assert workbench.controller.P["material.youngs_modulus"] == 2e7
+            assert workbench.controller.P["h_factor"] == 1.4
+            assert workbench.controller.P["material.youngs_modulus"] == 68e6
             page.screenshot(path=str(tmp_path / "page.png"))
+
+            # ---- a preset switch under load (one step: choosing loads) never races the form:
+            # the old form's values are never sent to the new preset
+            def switch(to, marker):
+                page.get_by_text("▶ Run").first.click()
+                _wait(lambda: _text(page, ".wb-state") in ("running", "compiling kernels"), 30,
+                      "the run before the switch")
+                page.locator(".wb-preset select").first.select_option(to)
+                seen = []
+
+                def switched():
+                    seen.append(page.locator("body").inner_text())
+                    return workbench.controller.status()["preset"] == to and \
+                        page.locator(marker).count() > 0
+
+                _wait(switched, 60, f"the form of {to}")
+                for _ in range(10):  # a few more refreshes of the new form
+                    seen.append(page.locator("body").inner_text())
+                    time.sleep(0.1)
+                bad = [t for t in seen if "not one of the choices" in t or "the form was" in t]
+                assert not bad, bad[-1][:2000]
+                assert workbench.controller.status()["last_error"] == ""
+
+            switch("bending_column", ".wb-param-loading")
+            switch("twisting_column", ".wb-param-twist_rate")
         finally:
             browser.close()
 
