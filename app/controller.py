@@ -129,6 +129,7 @@ class LiveFrame:
     x: np.ndarray  # (N, 3) float32 current positions
     fields: dict[str, np.ndarray] = field(default_factory=dict)  # name -> (N,) float32
     crack: np.ndarray | None = None  # (N,) bool where the scene has fracture
+    replay: int | None = None  # the timeline index when this is a replayed frame
 
 
 class LatestSlot:
@@ -253,11 +254,21 @@ class RunController:
     def __init__(self, preset: str = "twisting_column", overrides=None, *,
                  frame_rate: float = 25.0, export_dir: str | os.PathLike = "results/workbench",
                  live_fields=("von_mises",), history_points: int = 400,
-                 history_wall: float = 1.0):
+                 history_wall: float = 1.0, timeline_points: int = 200,
+                 timeline_bytes: int = 256 * 2**20):
         self.frame_rate = float(frame_rate)
         self.export_dir = Path(export_dir)
         self.history_points = int(history_points)
         self.history_wall = float(history_wall)
+        self.timeline_points = int(timeline_points)
+        self.timeline_bytes = int(timeline_bytes)
+        self._timeline: list[LiveFrame] = []
+        self._replay: int | None = None  # the timeline frame shown (None: the live state)
+        self._replay_playing = False
+        self._replay_clock = (0.0, 0.0)  # (wall clock, simulated time) when playback started
+        self._loop = False
+        self._speed: float | None = None  # simulated s per wall-clock s (None: full speed)
+        self._pace = (0.0, 0.0)  # (wall clock, simulated time) when pacing started
         self.frames = LatestSlot()
         self._live_fields = frozenset(live_fields)
         self._q: queue.Queue = queue.Queue()
@@ -332,8 +343,55 @@ class RunController:
         return self
 
     def run(self) -> cf.Future:
-        """Start or resume marching towards ``t_end``."""
+        """Start or resume marching towards ``t_end`` (from the live state: a replay ends)."""
         return self._submit("run")
+
+    # ---------------------------------------------------------------- the timeline
+    def replay(self, index: int) -> cf.Future:
+        """Show timeline frame ``index`` (negative: from the end) instead of the live state;
+        a running run is paused first. Result: ``{"index", "time", "step", "frames"}``.
+
+        The timeline holds up to ``timeline_points`` frames evenly spaced over ``t_end``
+        (fewer where ``timeline_bytes`` would be exceeded: float32 positions and every
+        colour field), each published exactly as it was when recorded."""
+        return self._submit("replay", index=int(index))
+
+    def replay_step(self, delta: int = 1) -> cf.Future:
+        """Frame by frame: the timeline frame ``delta`` after (before) the one shown."""
+        return self._submit("replay_step", delta=int(delta))
+
+    def play_replay(self, on: bool = True) -> cf.Future:
+        """Play the timeline from the frame shown (from the start when at its end), at the
+        playback speed (`set_speed`; default: the whole timeline in 10 s), or stop it."""
+        return self._submit("play_replay", on=bool(on))
+
+    def live(self) -> cf.Future:
+        """Leave the replay: show the live state again."""
+        return self._submit("show_live")
+
+    def set_loop(self, on: bool) -> cf.Future:
+        """Loop: the replay starts again at its end, and a finished run replays in a loop."""
+        return self._submit("set_loop", on=bool(on))
+
+    def set_speed(self, factor: float | None) -> cf.Future:
+        """Playback speed as simulated seconds per wall-clock second (1: real time, 1e-5:
+        a 10 µs event over a second); ``None``: as fast as the machine goes. It paces the
+        run (never faster than this) and the replay."""
+        if factor is not None:
+            f = float(factor)
+            if not (math.isfinite(f) and f > 0):
+                raise EditRefused(f"parameter 'speed': value {factor!r} is not allowed; allowed: "
+                                  "a number > 0 (simulated seconds per second) or none",
+                                  "speed", factor)
+            factor = f
+        return self._submit("set_speed", factor=factor)
+
+    def continue_to(self, t_end) -> cf.Future:
+        """Raise ``t_end`` (validated as ``--set t_end=...``; above the current time) and
+        go on from where the run stands, without a reset: a finished run is paused, ready
+        to run on; the output schedule goes on at the same spacing."""
+        v = self.validate("t_end", t_end)
+        return self._submit("continue_to", t_end=v)
 
     def pause(self) -> cf.Future:
         """Stop after the step in progress."""
@@ -576,8 +634,9 @@ class RunController:
     def _worker(self):
         while True:
             running = self._state == "running"
+            wait = self._idle_wait() if not running else self._pace_wait()
             try:
-                cmd = self._q.get_nowait() if running else self._q.get(timeout=0.1)
+                cmd = self._q.get_nowait() if wait == 0.0 else self._q.get(timeout=wait)
             except queue.Empty:
                 cmd = None
             if cmd is not None:
@@ -596,10 +655,143 @@ class RunController:
                 self._update_status()
                 continue
             if self._state == "running":
+                if self._pace_wait() > 0.0:
+                    continue  # ahead of the playback speed
                 try:
                     self._advance()
                 except Exception as e:  # noqa: BLE001
                     self._fail(e)
+            elif self._replay_playing:
+                self._replay_tick()
+
+    def _idle_wait(self):
+        """How long the idle worker waits for a command (a playing replay ticks)."""
+        return 1.0 / self.frame_rate if self._replay_playing else 0.1
+
+    def _pace_wait(self):
+        """Seconds the run is ahead of the playback speed (0: step now)."""
+        if self._speed is None or self._sim is None:
+            return 0.0
+        w0, t0 = self._pace
+        ahead = (self._sim.t - t0) / self._speed - (time.perf_counter() - w0)
+        return min(max(ahead, 0.0), 1.0 / self.frame_rate)
+
+    def _replay_speed(self):
+        if self._speed is not None:
+            return self._speed
+        tl = self._timeline
+        return max(tl[-1].time - tl[0].time, 1e-300) / 10.0  # the whole timeline in 10 s
+
+    def _replay_tick(self):
+        tl = self._timeline
+        w0, t0 = self._replay_clock
+        t_show = t0 + self._replay_speed() * (time.perf_counter() - w0)
+        if t_show > tl[-1].time * (1 + 1e-12):
+            if self._loop and len(tl) > 1:
+                self._replay_clock = (time.perf_counter(), tl[0].time)
+                self._show(0)
+            else:
+                self._replay_playing = False
+                self._show(len(tl) - 1)
+            return
+        k = int(np.searchsorted([f.time for f in tl], t_show, side="right")) - 1
+        if k != self._replay:
+            self._show(max(k, 0))
+        else:
+            self._update_status()
+
+    def _show(self, k):
+        """Publish timeline frame ``k`` as it was recorded (the same arrays)."""
+        import dataclasses
+
+        self._replay = k
+        fr = self._timeline[k]
+        self.frames.put(dataclasses.replace(fr, replay=k))
+        self._update_status()
+        return {"index": k, "time": fr.time, "step": fr.step, "frames": len(self._timeline)}
+
+    def _stop_for_replay(self):
+        if not self._timeline:
+            raise EditRefused("nothing to replay yet: no frame has been recorded")
+        if self._state in ("running", "compiling"):
+            self._state = "paused"
+
+    def _do_replay(self, index):
+        self._stop_for_replay()
+        n = len(self._timeline)
+        k = index + n if index < 0 else index
+        if not 0 <= k < n:
+            raise EditRefused(f"parameter 'frame': value {index} is not allowed; allowed: "
+                              f"0 to {n - 1} (or -1 to -{n} from the end)", "frame", index)
+        self._replay_playing = False
+        return self._show(k)
+
+    def _do_replay_step(self, delta):
+        self._stop_for_replay()
+        cur = len(self._timeline) - 1 if self._replay is None else self._replay
+        self._replay_playing = False
+        return self._show(min(max(cur + delta, 0), len(self._timeline) - 1))
+
+    def _do_play_replay(self, on):
+        if not on:
+            self._replay_playing = False
+            self._update_status()
+            return self._replay
+        self._stop_for_replay()
+        tl = self._timeline
+        k = 0 if self._replay is None or self._replay >= len(tl) - 1 else self._replay
+        self._replay_clock = (time.perf_counter(), tl[k].time)
+        self._replay_playing = True
+        return self._show(k)
+
+    def _do_show_live(self):
+        self._replay, self._replay_playing = None, False
+        self._publish()
+        return self._state
+
+    def _do_set_loop(self, on):
+        self._loop = on
+        if on and self._state == "finished" and len(self._timeline) > 1:
+            self._do_play_replay(True)
+        return on
+
+    def _do_set_speed(self, factor):
+        self._speed = factor
+        if self._sim is not None:
+            self._pace = (time.perf_counter(), self._sim.t)
+        if self._replay_playing and self._replay is not None:
+            self._replay_clock = (time.perf_counter(), self._timeline[self._replay].time)
+        return factor
+
+    def _do_continue_to(self, t_end):
+        sim = self._sim
+        if sim is None or t_end <= sim.t + self._tol:
+            t = 0.0 if sim is None else sim.t
+            raise EditRefused(f"parameter 't_end': value {_fmt_set_value(t_end)} is not allowed; "
+                              f"allowed: a time after the current t = {t:.6g} s", "t_end", t_end)
+        old = self._t_end
+        times = list(self._record_times)
+        gap = (times[-1] - times[0]) / max(len(times) - 1, 1) if len(times) > 1 else t_end
+        while times[-1] + gap < t_end * (1 - 1e-12):
+            times.append(times[-1] + gap)
+        if times[-1] < t_end:
+            times.append(t_end)
+        self._record_times = [t for t in times if t <= t_end * (1 + 1e-12)]
+        self._t_end = float(t_end)
+        self._tol = 1e-9 * max(abs(self._t_end), 1e-30)
+        self._hist_dt = self._t_end / max(self.history_points, 1)
+        P = type(self.P)(self.P)
+        P["t_end"] = self._t_end
+        P["frames"] = len(self._record_times)
+        with self._lock:
+            self.P = P
+            self._edits.append({"name": "t_end", "old": old, "new": self._t_end,
+                                "value": self._t_end, "time": float(sim.t),
+                                "step": int(sim.step_count), "changed": ["t_end"]})
+        if self._state == "finished":
+            self._state, self._message = "paused", f"t_end raised to {t_end:g} s: Run goes on"
+        self._update_status()
+        return {"t_end": self._t_end, "state": self._state}
 
     # ---------------------------------------------------------------- commands
     def _do_rebuild(self, preset, P, preset_arg=None, resume=False):
@@ -646,7 +838,7 @@ class RunController:
         self._last_error = ""
         self._t_end = float(P["t_end"])
         self._tol = 1e-9 * max(abs(self._t_end), 1e-30)
-        self._record_times = frame_times(P)  # the output times of `solidsph run`
+        self._record_times = [float(t) for t in frame_times(P)]  # `solidsph run`'s output times
         self._next_record = 0
         self._hist_dt = self._t_end / max(self.history_points, 1)
         self._next_hist = 0.0
@@ -664,8 +856,16 @@ class RunController:
                                     tuple(fields), tuple(self._probes))
         self.history = History(self._probes, self._generation)
         self._static = {"X": sim.X, "volume": sim.volume, "mass": sim.mass, "body": sim.body}
+        self._timeline = []
+        self._replay, self._replay_playing = None, False
+        # timeline frames: float32 positions and every colour field, within the budget
+        per_frame = sim.n * 4 * (3 + len(fields) + 1)
+        self._tl_cap = max(2, min(self.timeline_points, self.timeline_bytes // per_frame))
+        self._tl_dt = self._t_end / max(self._tl_cap - 1, 1)
+        self._next_tl = 0.0
         self._record()
         self._sample_history()
+        self._sample_timeline()
         self._state, self._message = "idle", ""
         if resume and prev_state in ("running", "compiling"):
             self._do_run()
@@ -678,8 +878,11 @@ class RunController:
         if self._state == "finished":
             self._message = "t_end reached: Reset, or raise t_end and Reset"
             return "finished"
+        if self._replay is not None:  # the run goes on from the live state, not the replay
+            self._replay, self._replay_playing = None, False
         if self._state in ("idle", "paused"):
             self._state, self._message = "running", ""
+            self._pace = (time.perf_counter(), self._sim.t)
             self._rate_window.clear()
             self._rate_window.append((time.perf_counter(), self._sim.step_count))
         return self._state
@@ -695,6 +898,7 @@ class RunController:
             raise EditRefused(f"the run has failed ({self._message}); Reset to start again")
         if self._state == "running":
             self._state = "paused"
+        self._replay, self._replay_playing = None, False  # a step is taken from the live state
         for _ in range(max(1, n)):
             if self._state == "finished":
                 break
@@ -843,10 +1047,14 @@ class RunController:
         now = time.perf_counter()
         if sim.t >= self._next_hist - tol or now - self._last_hist_wall >= self.history_wall:
             self._sample_history()
+        if sim.t >= self._next_tl - tol or sim.t >= t_end - tol:
+            self._sample_timeline()
         if sim.t >= t_end - tol:
             self._state, self._message = "finished", f"t_end = {t_end:g} s reached"
             self._sample_history(force=True)
             self._publish()
+            if self._loop and len(self._timeline) > 1:
+                self._do_play_replay(True)
         elif now - self._last_pub >= 1.0 / self.frame_rate:
             self._publish()
 
@@ -867,6 +1075,20 @@ class RunController:
         with self._lock:
             self._recorded.append(fr)
         self._next_record += 1
+
+    def _sample_timeline(self):
+        """A timeline frame now (every colour field); past the cap every second one goes
+        and the spacing doubles (the timeline keeps covering the whole run)."""
+        sim = self._sim
+        tl = self._timeline
+        if tl and tl[-1].step == sim.step_count:
+            return
+        tl.append(self._live_frame(self.scene_info.fields))
+        while self._next_tl <= sim.t + self._tol:
+            self._next_tl += self._tl_dt
+        if len(tl) > self._tl_cap:
+            self._timeline = tl[:-1:2] + [tl[-1]] if (len(tl) - 1) % 2 else tl[::2]
+            self._tl_dt *= 2.0
 
     def _sample_history(self, force=False):
         from solver import observers as O
@@ -895,11 +1117,11 @@ class RunController:
         while self._next_hist <= sim.t + self._tol:
             self._next_hist += self._hist_dt
 
-    def _live_frame(self) -> LiveFrame:
+    def _live_frame(self, want=None) -> LiveFrame:
         from solver import observers as O
 
         sim = self._sim
-        want = self._live_fields
+        want = self._live_fields if want is None else want
         fields: dict[str, np.ndarray] = {}
         if "von_mises" in want or "pressure" in want:
             from app.fields import stress_fields
@@ -929,6 +1151,9 @@ class RunController:
             return
         now = time.perf_counter()
         self._last_pub = now
+        if self._replay is not None:  # a replay shows its frame until it is left
+            self._show(self._replay)
+            return
         if self._state != "failed":
             self.frames.put(self._live_frame())
         self._update_status(now)
@@ -1003,6 +1228,14 @@ class RunController:
             "frames_planned": int(self.P["frames"]),
             "pending": pending,
             "edits": edits,
+            "timeline_frames": len(self._timeline),
+            "timeline_time": (self._timeline[-1].time if self._timeline else 0.0),
+            "replay": (None if self._replay is None or self._replay >= len(self._timeline) else
+                       {"index": self._replay, "time": self._timeline[self._replay].time,
+                        "step": self._timeline[self._replay].step,
+                        "playing": self._replay_playing}),
+            "loop": self._loop,
+            "speed": self._speed,
             "last_error": self._last_error,
             "ballistic": self._ballistic() if sim is not None else
             {"ok": True, "growth": 0.0, "text": ""},

@@ -307,6 +307,74 @@ def test_every_material_parameter_is_live(preset, model, tmp_path):
         assert r["live"] is False and c.pending
 
 
+def test_timeline_replays_recorded_frames(twist):
+    """After the end: frame k replays exactly as recorded, frame by frame, played, looped;
+    then "continue to" a later t_end goes on from where the run stood."""
+    c = twist
+    c.run().result(10)
+    c.wait_for(lambda s: s["state"] == "finished", 120)
+    n = c.status()["timeline_frames"]
+    assert n >= 10 and c.status()["timeline_time"] == pytest.approx(0.05)
+    k = n // 2
+    rec = c._timeline[k]
+    r = c.replay(k).result(10)
+    fr = c.frames.latest()
+    assert r["index"] == k and fr.replay == k and (fr.time, fr.step) == (rec.time, rec.step)
+    assert np.array_equal(fr.x, rec.x) and fr.fields.keys() == rec.fields.keys()
+    assert all(np.array_equal(fr.fields[f], rec.fields[f]) for f in rec.fields)
+    assert set(rec.fields) == set(c.scene_info.fields)  # every colour field is kept
+    s = c.status()
+    assert s["state"] == "finished" and s["replay"]["index"] == k and s["t"] == pytest.approx(0.05)
+    assert c.replay_step(1).result(10)["index"] == k + 1
+    assert c.replay_step(-2).result(10)["index"] == k - 1
+    assert c.replay(-1).result(10)["index"] == n - 1
+    with pytest.raises(EditRefused, match="'frame'"):
+        c.replay(n).result(10)
+    # played to its end (fast), then looped: the index comes back round to the start
+    c.set_speed(1.0).result(10)  # 0.05 s simulated: 50 ms of wall-clock time
+    c.replay(0).result(10)
+    c.play_replay().result(10)
+    c.wait_for(lambda s: not s["replay"]["playing"] and s["replay"]["index"] == n - 1, 60)
+    c.set_loop(True).result(10)  # a finished run with loop on replays in a loop
+    c.set_speed(0.05).result(10)  # one pass a second
+    seen = []
+    c.wait_for(lambda s: seen.append(s["replay"]["index"]) or
+               any(b < a for a, b in zip(seen, seen[1:], strict=False) if a > n // 2), 60)
+    c.play_replay(False).result(10)
+    c.set_loop(False).result(10)
+    c.set_speed(None).result(10)
+    # continue to a later end time: no reset, the output schedule goes on
+    with pytest.raises(EditRefused, match="'t_end'"):
+        c.continue_to(0.01).result(10)
+    step = c.status()["step"]
+    assert c.continue_to(0.08).result(10)["state"] == "paused"
+    c.live().result(10)
+    c.run().result(10)
+    s = c.wait_for(lambda s: s["state"] == "finished", 120)
+    assert s["t"] == pytest.approx(0.08) and s["step"] > step and s["t_end"] == 0.08
+    assert s["frames_recorded"] == s["frames_planned"] > 6
+    times = [f["time"] for f in c._recorded]
+    assert np.allclose(np.diff(times), 0.01) and times[-1] == pytest.approx(0.08)
+    assert s["edits"][-1]["name"] == "t_end" and s["edits"][-1]["old"] == 0.05
+    assert c.status()["timeline_time"] == pytest.approx(0.08)
+
+
+def test_playback_speed_paces_the_run(twist_long):
+    """At a speed factor the simulated time never runs ahead of factor x wall-clock time
+    (an upper bound only: a slow machine is simply behind)."""
+    c = twist_long
+    c.step(1).result(30)  # compiled
+    c.set_speed(0.01).result(10)
+    t0 = c.status()["t"]
+    w0 = time.perf_counter()
+    c.run().result(10)
+    for _ in range(10):
+        time.sleep(0.05)
+        s = c.status()
+        assert s["t"] - t0 <= 0.01 * (time.perf_counter() - w0) + 2 * s["dt"] + 1e-12
+    c.pause().result(10)
+
+
 def _cli_message(capsys, preset, item):
     capsys.readouterr()
     assert run_cli(["check", preset, "--set", item]) == 2
