@@ -242,6 +242,11 @@ class RunController:
     history_points : int
         Target number of history samples over ``t_end`` (plus one every
         ``history_wall`` seconds of wall-clock time at the least).
+    timeline_points, timeline_bytes, timeline_wall
+        The replay timeline: up to ``timeline_points`` frames evenly spaced over
+        ``t_end`` (and one every ``timeline_wall`` seconds of wall-clock time at the least),
+        fewer where ``timeline_bytes`` would be exceeded; past that every second frame is
+        dropped (the timeline keeps spanning the whole run).
 
     Raises
     ------
@@ -255,12 +260,14 @@ class RunController:
                  frame_rate: float = 25.0, export_dir: str | os.PathLike = "results/workbench",
                  live_fields=("von_mises",), history_points: int = 400,
                  history_wall: float = 1.0, timeline_points: int = 200,
-                 timeline_bytes: int = 256 * 2**20):
+                 timeline_bytes: int = 256 * 2**20, timeline_wall: float = 0.25):
         self.frame_rate = float(frame_rate)
         self.export_dir = Path(export_dir)
         self.history_points = int(history_points)
         self.history_wall = float(history_wall)
         self.timeline_points = int(timeline_points)
+        self.timeline_wall = float(timeline_wall)
+        self._last_tl_wall = -math.inf
         self.timeline_bytes = int(timeline_bytes)
         self._timeline: list[LiveFrame] = []
         self._replay: int | None = None  # the timeline frame shown (None: the live state)
@@ -751,7 +758,8 @@ class RunController:
 
     def _do_set_loop(self, on):
         self._loop = on
-        if on and self._state == "finished" and len(self._timeline) > 1:
+        if on and self._state == "finished" and len(self._timeline) > 1 and \
+                not self._replay_playing:
             self._do_play_replay(True)
         return on
 
@@ -927,6 +935,9 @@ class RunController:
         from solver.boundary import ReplaceRefused
 
         sim = self._sim
+        if self.P.get(name) == value:  # nothing to apply (e.g. the same value sent twice)
+            return {"step": int(sim.step_count), "time": float(sim.t), "changed": [],
+                    "name": name, "old": value, "new": value}
         P = type(self.P)(self.P)
         P[name] = value
         new = self._preset.build(P)
@@ -1047,7 +1058,8 @@ class RunController:
         now = time.perf_counter()
         if sim.t >= self._next_hist - tol or now - self._last_hist_wall >= self.history_wall:
             self._sample_history()
-        if sim.t >= self._next_tl - tol or sim.t >= t_end - tol:
+        if sim.t >= self._next_tl - tol or sim.t >= t_end - tol or \
+                now - self._last_tl_wall >= self.timeline_wall:
             self._sample_timeline()
         if sim.t >= t_end - tol:
             self._state, self._message = "finished", f"t_end = {t_end:g} s reached"
@@ -1084,6 +1096,7 @@ class RunController:
         if tl and tl[-1].step == sim.step_count:
             return
         tl.append(self._live_frame(self.scene_info.fields))
+        self._last_tl_wall = time.perf_counter()
         while self._next_tl <= sim.t + self._tol:
             self._next_tl += self._tl_dt
         if len(tl) > self._tl_cap:

@@ -87,6 +87,14 @@ def _num(x: float, unit: str = "") -> str:
     return f"{s} {unit}".strip()
 
 
+def _parse_float(name: str, text: str) -> float:
+    try:
+        return float(text)
+    except ValueError:
+        raise EditRefused(f"parameter '{name}': value {text!r} is not allowed; allowed: a number",
+                          name, text) from None
+
+
 def _remaining(s) -> str:
     """The wall-clock estimate to ``t_end`` at the present rate (running only)."""
     r = s.get("remaining_s")
@@ -122,6 +130,7 @@ class Workbench:
         self.host = host
         self.port = port
         self.server = None
+        self.demo = False  # presets chosen on the page start from their demo values
 
     # ------------------------------------------------------------------ serving
     def page(self):
@@ -242,6 +251,7 @@ class _Page:
         self.vmax_input.param.watch(self._on_view, "value")
         self.size_slider.param.watch(self._on_view, "value_throttled")
         self.config_toggle.param.watch(self._on_view, "value")
+        self._build_timeline()
         self.colorbar = pn.pane.HTML("", sizing_mode="stretch_width", stylesheets=[CSS], css_classes=["wb-colorbar"])
         self.status = pn.pane.HTML("", sizing_mode="stretch_width", stylesheets=[CSS], css_classes=["wb-status-pane"])
         self.view_frame = pn.pane.HTML(self._iframe_html(), sizing_mode="stretch_width", height=560,
@@ -258,6 +268,107 @@ class _Page:
                                        f"<code>{html.escape(str(self.c.export_dir.resolve()))}</code>."
                                        "</span>", sizing_mode="stretch_width",
                                        css_classes=["wb-export"], stylesheets=[CSS])
+
+    def _build_timeline(self):
+        """The timeline under the view: replay slider, frame by frame, play, live, loop,
+        playback speed and *continue to*."""
+        pn = self.pn
+        self.tl_slider = pn.widgets.IntSlider(label="Timeline frame", start=0, end=1, value=0,
+                                              sizing_mode="stretch_width",
+                                              css_classes=["wb-timeline-slider"])
+        self.tl_slider.param.watch(self._on_scrub, "value_throttled")
+        b = dict(width=46, margin=(2, 2), color="light")
+        self.tl_first = pn.widgets.Button(label="⏮", description="first frame", **b)
+        self.tl_prev = pn.widgets.Button(label="◀|", description="one frame back", **b)
+        self.tl_play = pn.widgets.Button(label="⏵ replay", description="play the recorded frames",
+                                         width=90, margin=(2, 2), color="light")
+        self.tl_next = pn.widgets.Button(label="|▶", description="one frame on", **b)
+        self.tl_last = pn.widgets.Button(label="⏭", description="last frame", **b)
+        self.tl_live = pn.widgets.Button(label="● live", description="back to the live state",
+                                         width=70, margin=(2, 2), color="light")
+        self.tl_first.on_click(lambda e: self._command(lambda: self.c.replay(0)))
+        self.tl_last.on_click(lambda e: self._command(lambda: self.c.replay(-1)))
+        self.tl_prev.on_click(lambda e: self._command(lambda: self.c.replay_step(-1)))
+        self.tl_next.on_click(lambda e: self._command(lambda: self.c.replay_step(1)))
+        self.tl_live.on_click(lambda e: self._command(self.c.live))
+        self.tl_play.on_click(self._on_play_replay)
+        self.tl_loop = pn.widgets.Checkbox(label="loop", value=False, width=60, margin=(8, 6))
+        self.tl_loop.param.watch(lambda e: self._command(lambda: self.c.set_loop(e.new)), "value")
+        self.tl_speed = pn.widgets.TextInput(
+            label="speed (× real time)", value="", placeholder="full speed", width=150,
+            description="simulated seconds per second: 1 = real time, 1e-5 shows 10 µs in "
+                        "a second; empty: as fast as the machine goes (paces the run and the "
+                        "replay)", css_classes=["wb-speed"])
+        self.tl_speed.param.watch(self._on_speed, "value")
+        self.tl_continue = pn.widgets.TextInput(label="continue to t_end [s]", value="", width=150,
+                                                placeholder="a later time",
+                                                css_classes=["wb-continue"])
+        self.tl_continue_button = pn.widgets.Button(label="continue", width=90, margin=(22, 2, 2, 2),
+                                                    color="primary")
+        self.tl_continue_button.on_click(self._on_continue)
+        self.tl_label = pn.pane.HTML("", css_classes=["wb-timeline-label"], stylesheets=[CSS],
+                                     margin=(8, 6))
+        self.timeline = pn.Column(
+            pn.Row(self.tl_first, self.tl_prev, self.tl_play, self.tl_next, self.tl_last,
+                   self.tl_live, self.tl_loop, self.tl_label, sizing_mode="stretch_width"),
+            self.tl_slider,
+            pn.Row(self.tl_speed, self.tl_continue, self.tl_continue_button),
+            sizing_mode="stretch_width", margin=(0, 5))
+
+    def _on_scrub(self, event):
+        if event.new is not None:
+            self._command(lambda: self.c.replay(int(event.new)))
+
+    def _on_play_replay(self, event=None):
+        r = self.c.status().get("replay")
+        self._command(lambda: self.c.play_replay(not (r and r["playing"])))
+
+    def _on_speed(self, event):
+        text = (event.new or "").strip()
+        try:
+            self.c.set_speed(None if text in ("", "none") else _parse_float("speed", text))
+            self._say(f"playback speed {text} × real time" if text else "full speed")
+        except EditRefused as e:
+            self._say(e.cli_line, error=True)
+
+    def _on_continue(self, event=None):
+        text = (self.tl_continue.value or "").strip()
+        fut = None
+        try:
+            fut = self.c.continue_to(text)
+        except EditRefused as e:
+            self._say(e.cli_line, error=True)
+            return
+
+        def done(f):
+            try:
+                r = f.result()
+                self._pending_say = (f"t_end = {_fmt(r['t_end'])} s: Run goes on from here", False,
+                                     None)
+            except EditRefused as e:
+                self._pending_say = (e.cli_line, True, None)
+
+        fut.add_done_callback(done)
+
+    def _update_timeline(self, s):
+        n = s["timeline_frames"]
+        r = s.get("replay")
+        end = max(n - 1, 1)
+        if self.tl_slider.end != end:
+            self.tl_slider.end = end
+        k = r["index"] if r else n - 1
+        if self.tl_slider.value != k:
+            self.tl_slider.value = max(min(k, end), 0)
+        self.tl_play.label = "❚❚ replay" if r and r["playing"] else "⏵ replay"
+        if self.tl_loop.value != s["loop"]:
+            self.tl_loop.value = s["loop"]
+        if r:
+            text = (f'<b class="wb-replay" data-index="{r["index"]}" data-time="{r["time"]!r}">'
+                    f'replay frame {r["index"]} / {n - 1}</b>, t = {_num(r["time"], "s")}, '
+                    f'step {r["step"]}')
+        else:
+            text = f'<span class="wb-live">live</span> ({n} frames to replay)'
+        self.tl_label.object = text
 
     def _iframe_html(self) -> str:
         host = self.wb.host
@@ -411,7 +522,8 @@ class _Page:
         ]
         main = [
             self.status,
-            pn.Row(self.view_frame, view_controls, sizing_mode="stretch_width"),
+            pn.Row(pn.Column(self.view_frame, self.timeline, sizing_mode="stretch_width"),
+                   view_controls, sizing_mode="stretch_width"),
             self.plots,
             pn.Card(pn.Row(self.export_nc, self.export_vtk), self.export_out,
                     title="Export", sizing_mode="stretch_width", header_background="#eef3f8"),
@@ -533,8 +645,10 @@ class _Page:
         name = self.preset_select.value
         if name == self.c.preset.name:
             return  # the refresh showing the run's preset (another tab chose it)
+        from app.demo import demo_overrides
+
         try:
-            self.c.load_preset(name)
+            self.c.load_preset(name, demo_overrides(name) if self.wb.demo else None)
             self._say(f"loading preset {name}…")
         except EditRefused as e:
             self._say(e.cli_line, error=True)
@@ -600,6 +714,7 @@ class _Page:
         else:
             self._sync_widgets()
         self._update_status(s)
+        self._update_timeline(s)
         self._update_history()
         self._update_colorbar()
         self._update_pending(s)
@@ -762,8 +877,11 @@ def _origins(host: str, port: int) -> list[str]:
 
 def start(preset: str = "twisting_column", host: str = "127.0.0.1", port: int = 8080, *,
           overrides=None, export_dir="results/workbench", viser_port: int | None = None,
-          block: bool = False, verbose: bool = False) -> Workbench:
+          block: bool = False, verbose: bool = False, demo: bool = True) -> Workbench:
     """Start controller, viewer and page server; returns the `Workbench`.
+
+    With ``demo`` every preset (this one and those chosen on the page) starts from its
+    workbench demo values (`app.demo.DEMO`), under ``overrides``.
 
     With ``block=False`` the page server runs in a background thread (tests); stop it
     with `Workbench.stop`. Raises `EditRefused` for a bad preset or override.
@@ -772,9 +890,13 @@ def start(preset: str = "twisting_column", host: str = "127.0.0.1", port: int = 
 
     export_dir = Path(export_dir)
     export_dir.mkdir(parents=True, exist_ok=True)
-    controller = RunController(preset, overrides, export_dir=export_dir)
+    from app.demo import demo_overrides
+
+    controller = RunController(preset, demo_overrides(preset, overrides) if demo else overrides,
+                               export_dir=export_dir)
     viewer = Viewer(controller, host=host, port=viser_port or port + 1)
     wb = Workbench(controller, viewer, host, port)
+    wb.demo = demo
     pn.extension(notifications=False, sizing_mode=None)
     kw = dict(port=port, address=host, websocket_origin=_origins(host, port), show=False,
               title="solidsph workbench", verbose=verbose,

@@ -192,6 +192,29 @@ def test_workbench_in_chromium(workbench, tmp_path, capsys):
             time.sleep(0.6)
             assert int(_text(page, ".wb-step")) == n
 
+            # ---- the timeline while paused: frame 2 replays exactly as recorded, in the
+            # 3-D view too
+            page.get_by_text("⏮").first.click()
+            _wait(lambda: page.locator(".wb-replay").count() and
+                  page.locator(".wb-replay").first.get_attribute("data-index") == "0", 20,
+                  "the first timeline frame")
+            for _ in range(2):
+                page.get_by_text("|▶").first.click()
+                time.sleep(0.3)
+            _wait(lambda: page.locator(".wb-replay").first.get_attribute("data-index") == "2", 20,
+                  "timeline frame 2")
+            rec = workbench.controller._timeline[2]
+            shown = float(page.locator(".wb-replay").first.get_attribute("data-time"))
+            assert shown == rec.time
+            viewer = workbench.viewer
+            _wait(lambda: viewer._frame is not None and viewer._frame.replay == 2 and
+                  viewer.colorbar().get("time") == rec.time, 20, "the view to draw frame 2")
+            assert np.array_equal(viewer._frame.x, rec.x)
+            assert all(np.array_equal(viewer._frame.fields[f], rec.fields[f]) for f in rec.fields)
+            page.get_by_text("● live").first.click()
+            _wait(lambda: page.locator(".wb-live").count() > 0, 20, "the live state again")
+            assert int(_text(page, ".wb-step")) == n  # replaying took no step
+
             # ---- a second tab sees the same run (and the pending edit)
             page2 = ctx.new_page()
             page2.goto(workbench.url)
