@@ -177,14 +177,18 @@ class History:
     ``W_e``, ``ballistic_energy`` ``B = K + W_e``, ``external_work`` ``W_ext``,
     ``plastic_work`` ``W_p``, ``fracture_dissipation`` ``D_frac``, ``edit_work`` ``W_edit``
     (the jumps of ``K + W_e`` at live material edits), ``numerical_dissipation``
-    ``W_ext + W_edit − K − W_e − W_p − D_frac`` (what the scheme dissipated, J; J m-1 in
-    2-D), ``c_p`` (m s-1) and ``probe_<name>`` for the preset's probes.
+    ``E_0 + W_ext + W_edit − K − W_e − W_p − D_frac`` with ``E_0 = K + W_e`` at ``t = 0``
+    (what the scheme dissipated, J; J m-1 in 2-D), ``c_p`` (m s-1); with fracture ``crack_length`` (m; m² in 3-D),
+    ``crack_tip_distance`` (m), ``tip_speed`` (its rate between two samples, m s-1) and the
+    Rayleigh speed ``c_R`` (m s-1; NaN without fracture); ``probe_<name>`` for the preset's
+    probes, angles (unit rad or degree) unwrapped (no jump of a whole turn between samples).
     `generation` changes when the run is rebuilt (consumers then start over).
     """
 
     BASE = ("time", "step", "dt", "kinetic_energy", "strain_energy", "ballistic_energy",
             "external_work", "plastic_work", "fracture_dissipation", "edit_work",
-            "numerical_dissipation", "c_p")
+            "numerical_dissipation", "c_p", "crack_length", "crack_tip_distance", "tip_speed",
+            "c_R")
 
     def __init__(self, probes=(), generation=0):
         self._lock = threading.Lock()
@@ -284,10 +288,12 @@ class RunController:
         self._recorded: list[dict] = []
         self._edits: list[dict] = []
         self._edit_work = 0.0  # J: the jumps of K + W_e at live material edits
+        self._E0 = 0.0  # J: K + W_e at t = 0
         self._pending: dict[str, Any] = {}
         self._generation = 0
         self._sim = None
         self.scene_info: SceneInfo | None = None
+        self.probe_units: dict[str, str] = {}
         self.history = History()
         self._state = "building"
         self._message = ""
@@ -537,7 +543,8 @@ class RunController:
             w = ResultWriter(path, preset=info["preset"], parameters=info["P0"],
                              static=info["static"], dim=info["dim"],
                              solver_version=solver.__version__,
-                             title=f"solidsph {info['preset']}: {info['description']}")
+                             title=f"solidsph {info['preset']}: {info['description']}",
+                             probe_units=info["probe_units"])
             try:
                 for fr in frames:
                     w.append(fr)
@@ -854,6 +861,11 @@ class RunController:
         self._last_pub = -math.inf
         self._rate_window.clear()
         self._probes = dict(sim.scene.probes)
+        from solver.presets import probe_units
+
+        self.probe_units = probe_units(self._probes)  # name -> unit (UDUNITS)
+        self._last_angle: dict[str, float] = {}
+        self._last_tip = collections.deque([(0.0, 0.0)], maxlen=self.TIP_WINDOW)
         fields = list(BASE_FIELDS)
         extra = (["plastic_strain"] if getattr(sim, "plastic", False) else []) + \
             (["crack"] if getattr(sim, "crack", None) is not None else [])
@@ -1025,6 +1037,7 @@ class RunController:
                 f"step {sim.step_count}; {len(frames)} frames")
         info = {"preset": self._preset.name, "description": self._preset.description,
                 "P0": dict(self._P0), "static": self._static, "dim": sim.dim,
+                "probe_units": dict(self.probe_units),
                 "state": self._state, "message": self._message or s.get("message", ""),
                 "edits": list(self._edits), "run_note": note}
         return {"frames": frames, "info": info}
@@ -1112,23 +1125,54 @@ class RunController:
             K = O.kinetic_energy(sim)
             W = O.strain_energy(sim)
             Wext = O.external_work(sim)
+            if len(hist) == 0:
+                self._E0 = K + W  # the energy the run starts with
             Wp = float(getattr(sim, "plastic_work", 0.0))
             Df = float(getattr(sim, "fracture_dissipation", 0.0))
             row = {"time": sim.t, "step": sim.step_count, "dt": sim.dt, "kinetic_energy": K,
                    "strain_energy": W, "ballistic_energy": K + W, "external_work": Wext,
                    "plastic_work": Wp, "fracture_dissipation": Df,
                    "edit_work": self._edit_work,
-                   "numerical_dissipation": Wext + self._edit_work - K - W - Wp - Df,
+                   "numerical_dissipation": self._E0 + Wext + self._edit_work - K - W - Wp - Df,
                    "c_p": float(sim.cp)}
+            if getattr(sim, "fracture", None) is not None:
+                from solver.fracture.analytic import rayleigh_speed
+
+                d = O.crack_tip(sim)[1]
+                # the tip moves by whole spacings: its speed as a secant over the last
+                # `TIP_WINDOW` samples (not a spike per particle cracked)
+                t_prev, d_prev = self._last_tip[0]
+                row.update(crack_length=O.crack_length(sim), crack_tip_distance=d,
+                           tip_speed=(d - d_prev) / (sim.t - t_prev) if sim.t > t_prev else 0.0,
+                           c_R=rayleigh_speed(sim.cp, sim.cs))
+                self._last_tip.append((sim.t, d))
             for name, fn in self._probes.items():
                 try:
-                    row[f"probe_{name}"] = float(fn(sim))
+                    row[f"probe_{name}"] = self._unwrapped(name, float(fn(sim)))
                 except Exception:  # noqa: BLE001 - a probe must not stop the run
                     row[f"probe_{name}"] = math.nan
             hist.append(row)
         self._last_hist_wall = time.perf_counter()
         while self._next_hist <= sim.t + self._tol:
             self._next_hist += self._hist_dt
+
+    #: samples over which the crack-tip speed is taken (a secant)
+    TIP_WINDOW = 8
+
+    #: the period of an angle probe, by unit
+    TURN = {"rad": 2 * math.pi, "degree": 360.0}
+
+    def _unwrapped(self, name, v):
+        """An angle probe without jumps of a whole turn (the ±π of ``atan2``) between two
+        samples: the turns are counted, the plot shows the angle turned through."""
+        turn = self.TURN.get(self.probe_units.get(name))
+        if turn is None or not math.isfinite(v):
+            return v
+        prev = self._last_angle.get(name)
+        if prev is not None:
+            v += turn * round((prev - v) / turn)
+        self._last_angle[name] = v
+        return v
 
     def _live_frame(self, want=None) -> LiveFrame:
         from solver import observers as O

@@ -15,11 +15,11 @@ from __future__ import annotations
 
 #: preset -> overrides of its default run in the workbench
 DEMO: dict[str, dict] = {
-    "bending_column": {"resolution": 8},  # 4: 11 s
+    "bending_column": {"resolution": 6},  # 4: 11 s
     "coining": {"resolution": 110},  # 40: 3 s; 80: 12 s
     "low_dispersion_cube": {"resolution": 22},  # 8: 3 s; 14: 4 s
     "notched_plate_hole": {"resolution": 45},  # 65: 127 s; 50: 108 s
-    "oscillating_plate": {"resolution": 4, "t_end": 0.15},  # 10, 1 s: 1400 s; half a period
+    "oscillating_plate": {"resolution": 4, "t_end": 0.12},  # 10, 1 s: 1400 s; 0.4 period
     "patch_test": {"resolution": 12, "t_end": 0.2},  # 6, 1 ms: 4 steps (an equilibrium)
     "prescribed_speed_crack": {"resolution": 200},  # 100: 4 s
     "spinning_cube": {"resolution": 10},  # 8: 19 s

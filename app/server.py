@@ -23,6 +23,8 @@ import time
 from pathlib import Path
 from typing import Any
 
+import numpy as np
+
 from app.controller import FIELD_INFO, EditRefused, RunController
 from app.viewer import CAMERAS, COLORMAPS, Viewer
 
@@ -278,12 +280,12 @@ class _Page:
                                               css_classes=["wb-timeline-slider"])
         self.tl_slider.param.watch(self._on_scrub, "value_throttled")
         b = dict(width=46, margin=(2, 2), color="light")
-        self.tl_first = pn.widgets.Button(label="⏮", description="first frame", **b)
+        self.tl_first = pn.widgets.Button(label="|◀◀", description="first frame", **b)
         self.tl_prev = pn.widgets.Button(label="◀|", description="one frame back", **b)
-        self.tl_play = pn.widgets.Button(label="⏵ replay", description="play the recorded frames",
+        self.tl_play = pn.widgets.Button(label="▶ replay", description="play the recorded frames",
                                          width=90, margin=(2, 2), color="light")
         self.tl_next = pn.widgets.Button(label="|▶", description="one frame on", **b)
-        self.tl_last = pn.widgets.Button(label="⏭", description="last frame", **b)
+        self.tl_last = pn.widgets.Button(label="▶▶|", description="last frame", **b)
         self.tl_live = pn.widgets.Button(label="● live", description="back to the live state",
                                          width=70, margin=(2, 2), color="light")
         self.tl_first.on_click(lambda e: self._command(lambda: self.c.replay(0)))
@@ -359,7 +361,7 @@ class _Page:
         k = r["index"] if r else n - 1
         if self.tl_slider.value != k:
             self.tl_slider.value = max(min(k, end), 0)
-        self.tl_play.label = "❚❚ replay" if r and r["playing"] else "⏵ replay"
+        self.tl_play.label = "❚❚ replay" if r and r["playing"] else "▶ replay"
         if self.tl_loop.value != s["loop"]:
             self.tl_loop.value = s["loop"]
         if r:
@@ -447,52 +449,96 @@ class _Page:
 
     def _build_plots(self):
         pn = self.pn
+
+        self.plots = pn.GridBox(ncols=3, sizing_mode="stretch_width")
+        self._plot_key = None
+        self._make_plots()
+
+    def _make_plots(self):
+        """The figures of the scene now built: energies, Δt, one per probe family (its own
+        axis and unit), crack length and tip speed against c_R where the scene has fracture.
+        Made anew for every scene (no legend entries of an earlier preset stay)."""
         from bokeh.models import ColumnDataSource
-        from bokeh.palettes import Category10_10
+        from bokeh.palettes import Category10_10 as C
+
+        info = self.c.scene_info
+        s = self.c.status()
+        self._plot_units = units = plot_units(s["t_end"], info, self.c.probe_units)
+        self.source = ColumnDataSource(self._empty_history())
+        tu = units["time"][0]
+        fig = self._figure
+        e_unit = "J" if (info is None or info.dim == 3) else "J/m"
+        fe = fig(f"Energies [{e_unit}]", e_unit, tu)
+        lines = [("kinetic_energy", "kinetic K"), ("strain_energy", "strain W_e"),
+                 ("external_work", "external work W_ext")]
+        fields = info.fields if info is not None else ()
+        if "plastic_strain" in fields:
+            lines.append(("plastic_work", "plastic work W_p"))
+        if "crack" in fields:
+            lines.append(("fracture_dissipation", "fracture D_frac"))
+        lines.append(("numerical_dissipation", "numerical = E₀ + W_ext − K − W_e"
+                      + (" − W_p" if "plastic_strain" in fields else "")
+                      + (" − D_frac" if "crack" in fields else "")))
+        for i, (col, label) in enumerate(lines):
+            fe.line("t_plot", col, source=self.source, legend_label=label, line_width=2,
+                    color=C[i], line_dash="dashed" if col in ("external_work",
+                                                              "numerical_dissipation") else "solid")
+        _legend_below(fe)
+        fe.legend[0].ncols = 3
+        fe.height = 280
+        figs = [fe]
+        du = units["dt"]
+        fd = fig(f"Time step Δt [{du[0]}]", du[0], tu)
+        fd.line("t_plot", "dt_plot", source=self.source, line_width=2, color=C[4])
+        figs.append(fd)
+        for label, unit, _scale, names in units["families"].values():
+            fp = fig(f"{label} [{unit}]" if unit else label, unit, tu)
+            for i, p in enumerate(names):
+                fp.line("t_plot", f"plot_probe_{p}", source=self.source, legend_label=p,
+                        line_width=2, color=C[(i + 6) % 10])
+            _legend_below(fp)
+            figs.append(fp)
+        if "crack" in fields:
+            lu = units["crack_length"]
+            fl = fig(f"Crack length [{lu[0]}]", lu[0], tu)
+            fl.line("t_plot", "plot_crack_length", source=self.source, line_width=2, color=C[3],
+                    legend_label="crack length")
+            _legend_below(fl)
+            fv = fig("Crack-tip speed [m/s]", "m/s", tu)
+            fv.line("t_plot", "tip_speed", source=self.source, line_width=2, color=C[3],
+                    legend_label="tip speed")
+            fv.line("t_plot", "c_R", source=self.source, line_width=2, color="black",
+                    line_dash="dashed", legend_label="Rayleigh speed c_R")
+            _legend_below(fv)
+            figs += [fl, fv]
+        self.plots.objects = [self.pn.pane.Bokeh(f, sizing_mode="stretch_width") for f in figs]
+
+    def _figure(self, title, unit, time_unit):
+        from bokeh.models import PrintfTickFormatter
         from bokeh.plotting import figure
 
-        self.source = ColumnDataSource(self._empty_history())
-        common = dict(height=240, sizing_mode="stretch_width", x_axis_label="t [s]",
-                      tools="pan,wheel_zoom,box_zoom,reset,save", toolbar_location="above")
-        fe = figure(title="Energies [J]", **common)
-        for i, (col, label) in enumerate((("kinetic_energy", "kinetic"), ("strain_energy", "strain"),
-                                          ("ballistic_energy", "ballistic K+Π"),
-                                          ("external_work", "external work"))):
-            fe.line("time", col, source=self.source, legend_label=label, line_width=2,
-                    color=Category10_10[i], line_dash="dashed" if col == "external_work" else "solid")
-        _legend_below(fe)
-        fd = figure(title="Time step Δt [s]", **common)
-        fd.line("time", "dt", source=self.source, line_width=2, color=Category10_10[4])
-        fp = figure(title="Probes", **common)
-        self._probe_fig = fp
-        self._probe_lines = []
-        self._setup_probe_lines()
-        self.plots = pn.Row(pn.pane.Bokeh(fe, sizing_mode="stretch_width"),
-                            pn.pane.Bokeh(fd, sizing_mode="stretch_width"),
-                            pn.pane.Bokeh(fp, sizing_mode="stretch_width"),
-                            sizing_mode="stretch_width")
+        f = figure(title=title, height=240, sizing_mode="stretch_width",
+                   x_axis_label=f"t [{time_unit}]", y_axis_label=unit or None,
+                   tools="pan,wheel_zoom,box_zoom,reset,save", toolbar_location="above")
+        # short tick labels (no "6.000e−58.000e−5"): times are in µs / ms / s already
+        f.xaxis.formatter = PrintfTickFormatter(format="%.4g")
+        f.yaxis.formatter = PrintfTickFormatter(format="%.3g")
+        return f
 
-    def _setup_probe_lines(self):
-        from bokeh.palettes import Category10_10
-
-        fp = self._probe_fig
-        for r in self._probe_lines:
-            if r in fp.renderers:
-                fp.renderers.remove(r)
-        self._probe_lines = []
-        info = self.c.scene_info
-        probes = info.probes if info is not None else ()
-        for i, p in enumerate(probes):
-            r = fp.line("time", f"probe_{p}", source=self.source, legend_label=p, line_width=2,
-                        color=Category10_10[(i + 6) % 10])
-            self._probe_lines.append(r)
-        fp.title.text = "Probes" if probes else "Probes (this preset defines none)"
-        if probes and fp.legend and fp.legend[0] not in fp.below:
-            _legend_below(fp)
-
-    def _empty_history(self):
-        h = self.c.history
-        return {c: [] for c in h.columns}
+    def _to_plot(self, cols: dict) -> dict:
+        """History columns plus those in display units (``t_plot``, ``dt_plot``,
+        ``plot_probe_*``, ``plot_crack_length``)."""
+        u = self._plot_units
+        out = dict(cols)
+        ts, ds = u["time"][1], u["dt"][1]
+        out["t_plot"] = [t * ts for t in cols["time"]]
+        out["dt_plot"] = [d * ds for d in cols["dt"]]
+        for _label, _unit, scale, names in u["families"].values():
+            for p in names:
+                out[f"plot_probe_{p}"] = [v * scale for v in cols.get(f"probe_{p}", [])]
+        cl = u["crack_length"][1]
+        out["plot_crack_length"] = [v * cl for v in cols.get("crack_length", [])]
+        return out
 
     def _build_layout(self):
         pn = self.pn
@@ -780,18 +826,21 @@ class _Page:
             f'<span>frames {s["frames_recorded"]}/{s["frames_planned"]}</span>'
             f'{bal_html}{msg}</div>')
 
+    def _empty_history(self):
+        return self._to_plot({c: [] for c in self.c.history.columns})
+
     def _update_history(self):
         h = self.c.history
-        if h.generation != self._hist_gen:
-            self._hist_gen = h.generation
+        key = (h.generation, self.c.status()["t_end"])
+        if key != self._hist_gen:  # a new scene, or t_end moved (the time unit may change)
+            self._hist_gen = key
             self._hist_index = 0
-            self.source.data = self._empty_history()
-            self._setup_probe_lines()
-        new = h.since(self._hist_index)
+            self._make_plots()
+        new = self._to_plot(h.since(self._hist_index))
         n = len(new["time"])
         if n:
             if set(new) != set(self.source.data):
-                self.source.data = h.since(0)
+                self.source.data = self._to_plot(h.since(0))
             else:
                 self.source.stream(new)
             self._hist_index += n
@@ -841,6 +890,40 @@ class _Page:
                 pass
             rows.append(f"<li>{label}: {link}<code class='wb-path-{key}'>{html.escape(str(p))}</code></li>")
         self.export_out.object = (f"<div>{r['frames']} frames exported:<ul>{''.join(rows)}</ul></div>")
+
+
+#: probe families: unit -> (title, display unit, factor from the SI value)
+FAMILIES = {"m": ("Lengths", "m", 1.0), "rad": ("Angles", "rad", 1.0),
+            "degree": ("Angles", "°", 1.0), "N": ("Forces", "N", 1.0),
+            "N m-1": ("Forces per thickness", "N/m", 1.0), "Pa": ("Stresses", "MPa", 1e-6),
+            "J": ("Energies", "J", 1.0), "s": ("Times", "s", 1.0),
+            "m s-1": ("Speeds", "m/s", 1.0), "1": ("Dimensionless", "", 1.0)}
+
+
+def time_unit(t_end: float) -> tuple[str, float]:
+    """The display unit of times over a run to ``t_end`` (s): µs, ms or s, and its factor."""
+    if t_end < 2e-3:
+        return "µs", 1e6
+    if t_end < 2.0:
+        return "ms", 1e3
+    return "s", 1.0
+
+
+def plot_units(t_end: float, info, probe_units: dict) -> dict:
+    """Display units of the plots: ``time``, ``dt``, ``crack_length`` as (unit, factor);
+    ``families``: unit -> (title, display unit, factor, probe names), one panel each.
+    Lengths of a body under 0.5 m show in mm; Pa in MPa."""
+    small = info is not None and float(np.max(info.hi - info.lo)) < 0.5
+    fams: dict[str, list] = {}
+    for name, unit in probe_units.items():
+        title, disp, f = FAMILIES.get(unit, (unit, unit, 1.0))
+        if unit == "m" and small:
+            disp, f = "mm", 1e3
+        fams.setdefault(unit, [title, disp, f, []])[3].append(name)
+    du = time_unit(t_end / 1e3)  # a step is far shorter than the run
+    return {"time": time_unit(t_end), "dt": du,
+            "crack_length": ("mm", 1e3) if small else ("m", 1.0),
+            "families": {k: tuple(v) for k, v in fams.items()}}
 
 
 _DESIGN = None

@@ -60,12 +60,15 @@ def build(P):
 
 
 def top_rotation(sim):
-    """Mean rotation angle (rad) of the top layer about the column axis."""
+    """Mean rotation angle (rad) of the top layer about the column axis, in (−π, π].
+
+    The circular mean ``arg Σ exp(i Δθ_a)``: an arithmetic mean of the wrapped angles fell
+    to about 0 whenever the layer straddled ±π (half its particles at +π, half at −π)."""
     top = sim.X[:, 2] > HEIGHT - sim.ref.dx
     X, x = sim.X[top], sim.x[top]
     a0 = np.arctan2(X[:, 1], X[:, 0])
     a1 = np.arctan2(x[:, 1], x[:, 0])
-    return float(np.mean(np.angle(np.exp(1j * (a1 - a0)))))
+    return float(np.angle(np.mean(np.exp(1j * (a1 - a0)))))
 
 
 PROBES = {"top_rotation": top_rotation}

@@ -12,6 +12,7 @@ TOML files, ``--set`` or the browser are only ever validated data, never evaluat
 from __future__ import annotations
 
 import importlib.util
+import re
 import sys
 from dataclasses import dataclass
 from pathlib import Path
@@ -66,6 +67,35 @@ def material_parameters(prefix="material", *, model, density, youngs_modulus, po
     """
     return M.parameter_list(prefix, model=model, density=density, youngs_modulus=youngs_modulus,
                             poisson_ratio=poisson_ratio, **model_defaults)
+
+
+#: units a probe's docstring may name in its first parenthesis, as written there -> UDUNITS
+_DOC_UNITS = {"m": "m", "n": "N", "n per m": "N m-1", "rad": "rad", "deg": "degree",
+              "pa": "Pa", "j": "J", "s": "s", "m s-1": "m s-1", "m/s": "m s-1"}
+
+
+def probe_unit(fn) -> str:
+    """The unit of a probe (UDUNITS; ``"1"`` for a dimensionless one or a flag).
+
+    A probe function may carry ``fn.unit``; otherwise the unit is read from the first
+    parenthesis of its docstring, the presets' convention ("Mean rotation angle (rad) of
+    ...", "x (m, from mid-span) ...", "force ... (N per m)"): its leading words up to a comma
+    are looked up in `_DOC_UNITS`; anything else (or no docstring) counts as ``"1"``.
+    """
+    unit = getattr(fn, "unit", None)
+    if isinstance(unit, str):
+        return unit
+    for group in re.findall(r"\(([^()]*)\)", (getattr(fn, "__doc__", None) or "")):
+        head = group.split(",")[0].strip().lower()
+        for key in sorted(_DOC_UNITS, key=len, reverse=True):  # "n per m" before "n"
+            if head == key or head.startswith(key + " "):
+                return _DOC_UNITS[key]
+    return "1"
+
+
+def probe_units(probes) -> dict[str, str]:
+    """``name -> unit`` of a preset's probes (`probe_unit`)."""
+    return {name: probe_unit(fn) for name, fn in dict(probes or {}).items()}
 
 
 def material_from(P, prefix="material"):

@@ -194,7 +194,7 @@ def test_workbench_in_chromium(workbench, tmp_path, capsys):
 
             # ---- the timeline while paused: frame 2 replays exactly as recorded, in the
             # 3-D view too
-            page.get_by_text("⏮").first.click()
+            page.get_by_text("|◀◀").first.click()
             _wait(lambda: page.locator(".wb-replay").count() and
                   page.locator(".wb-replay").first.get_attribute("data-index") == "0", 20,
                   "the first timeline frame")

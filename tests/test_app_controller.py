@@ -375,6 +375,58 @@ def test_playback_speed_paces_the_run(twist_long):
     c.pause().result(10)
 
 
+def test_probe_units_unwrapped_angles_and_the_energy_balance(twist, tmp_path):
+    """Probe units reach the history's consumers and the result set; an angle is unwrapped
+    (no jump of a whole turn); the numerical dissipation starts at 0 and never goes
+    negative beyond round-off (the upwind scheme only dissipates)."""
+    from solver.presets import probe_unit
+
+    c = twist
+    assert c.probe_units == {"top_rotation": "rad"}
+    c.run().result(10)
+    c.wait_for(lambda s: s["state"] == "finished", 120)
+    h = c.history.since(0)
+    D = np.array(h["numerical_dissipation"])
+    E0 = h["kinetic_energy"][0] + h["strain_energy"][0]
+    assert D[0] == 0.0 and D.min() > -1e-9 * E0 and D[-1] > 0
+    assert np.isnan(h["c_R"]).all()  # no fracture here
+    import xarray as xr
+
+    with xr.open_dataset(c.export(vtk=False)["netcdf"]) as ds:
+        assert ds["probe_top_rotation"].attrs["units"] == "rad"
+    # unwrapping: +3 rad then the wrapped -3 rad is 2 pi - 3, not a turn back
+    c._last_angle.clear()
+    assert c._unwrapped("top_rotation", 3.0) == 3.0
+    assert c._unwrapped("top_rotation", -3.0) == pytest.approx(2 * np.pi - 3.0)
+    assert c._unwrapped("top_rotation", 3.1) == pytest.approx(3.1)
+
+    def probe(doc):
+        def f(sim):
+            return 0.0
+        f.__doc__ = doc
+        return probe_unit(f)
+
+    assert probe("Mean x displacement (m) of the top layer.") == "m"
+    assert probe("x (m, from mid-span) of the first cracked particle") == "m"
+    assert probe("Force of the die on the half billet (N per m).") == "N m-1"
+    assert probe("Angle (deg) of the crack") == "degree"
+    assert probe("Largest equivalent plastic strain.") == "1"
+    assert probe("1 once a cracked particle lies within two spacings (of the edge)") == "1"
+
+
+def test_crack_length_and_tip_speed_in_the_history(tmp_path):
+    with RunController("kalthoff_winkler", {"resolution": 30, "t_end": 4e-5, "frames": 3},
+                       export_dir=tmp_path).ready(120) as c:
+        c.run().result(10)
+        c.wait_for(lambda s: s["state"] == "finished", 300)
+        h = c.history.since(0)
+        assert h["crack_length"][-1] > 0 and max(h["tip_speed"]) > 0
+        from solver.fracture.analytic import rayleigh_speed
+
+        assert h["c_R"][-1] == pytest.approx(rayleigh_speed(c._sim.cp, c._sim.cs))
+        assert 0.5 * c._sim.cs < h["c_R"][-1] < c._sim.cs
+
+
 def _cli_message(capsys, preset, item):
     capsys.readouterr()
     assert run_cli(["check", preset, "--set", item]) == 2

@@ -173,8 +173,9 @@ class ResultWriter:
     def __init__(self, path: str | os.PathLike, *, preset: str, parameters: Mapping[str, Any],
                  static: Mapping[str, Any], dim: int, fields: Iterable[str] | None = None,
                  overwrite: bool = False, title: str | None = None, complevel: int = 1,
-                 solver_version: str = "0.1.0"):
+                 solver_version: str = "0.1.0", probe_units: Mapping[str, str] | None = None):
         self.path = os.fspath(path)
+        self.probe_units = dict(probe_units or {})  # probe name -> unit ("1" if absent)
         if os.path.exists(self.path) and not overwrite:
             raise FileExistsError(
                 f"output file '{self.path}' already exists; use --overwrite to replace it")
@@ -279,6 +280,8 @@ class ResultWriter:
 
     def _create_field(self, name: str) -> netCDF4.Variable:
         cls, dtype, u3, u2, long_name, per_thick = field_spec(name)
+        if name.startswith(PROBE_PREFIX):
+            u3 = u2 = self.probe_units.get(name[len(PROBE_PREFIX):], u3)
         dims = _DIMS[cls]
         if cls == "scalar" or cls in ("component", "axis"):
             # Tiny per-frame records: uncompressed, many frames per chunk.
