@@ -16,6 +16,7 @@ preset's probes; export buttons (download links and the files' paths on the serv
 from __future__ import annotations
 
 import html
+import logging
 import math
 import sys
 import threading
@@ -973,6 +974,7 @@ def start(preset: str = "twisting_column", host: str = "127.0.0.1", port: int = 
 
     export_dir = Path(export_dir)
     export_dir.mkdir(parents=True, exist_ok=True)
+    _quiet_tab_closes()
     from app.demo import demo_overrides
 
     controller = RunController(preset, demo_overrides(preset, overrides) if demo else overrides,
@@ -990,6 +992,35 @@ def start(preset: str = "twisting_column", host: str = "127.0.0.1", port: int = 
         wb.server = pn.serve({"/": wb.page}, threaded=True, **kw)
         _wait_port(host, port)
     return wb
+
+
+#: what a browser tab that closes leaves in the logs: tornado's write to a closed
+#: WebSocket (an unretrieved task exception) and bokeh's notes about the lost connection
+_CLOSED_NOISE = ("WebSocketClosedError", "StreamClosedError", "connection was closed",
+                 "Failed sending message", "WebSocket connection closed", "ServerConnection")
+
+
+class _QuietTabCloses(logging.Filter):
+    """Drops the log records of a tab that closed (nothing went wrong: the page is gone)."""
+
+    def filter(self, record: logging.LogRecord) -> bool:
+        exc = record.exc_info[1] if record.exc_info else None
+        if exc is not None and type(exc).__name__ in _CLOSED_NOISE:
+            return False
+        try:
+            msg = record.getMessage()
+        except Exception:  # noqa: BLE001
+            return True
+        return not any(k in msg for k in _CLOSED_NOISE)
+
+
+def _quiet_tab_closes():
+    f = _QuietTabCloses()
+    for name in ("asyncio", "tornado.application", "tornado.general", "bokeh",
+                 "bokeh.server.views.ws", "bokeh.server.protocol_handler", "bokeh.server.session"):
+        lg = logging.getLogger(name)
+        if not any(isinstance(x, _QuietTabCloses) for x in lg.filters):
+            lg.addFilter(f)
 
 
 def _wait_port(host, port, timeout=20.0):

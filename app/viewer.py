@@ -10,6 +10,8 @@ are shared by all tabs and can be changed from any thread.
 
 from __future__ import annotations
 
+import contextlib
+import io
 import threading
 import time
 from typing import Any
@@ -102,7 +104,10 @@ class Viewer:
         self.controller = controller
         self.rate = float(rate)
         self.always_send = always_send
-        self.server = viser.ViserServer(host=host, port=port, verbose=verbose)
+        # viser prints a banner of its own port (a bare 3-D view) whatever `verbose` says:
+        # the workbench prints its page's address instead, last and alone
+        with contextlib.redirect_stdout(io.StringIO()):
+            self.server = viser.ViserServer(host=host, port=port, verbose=verbose)
         self.port = self.server.get_port()
         self.host = host
         try:
@@ -361,6 +366,7 @@ class Viewer:
         self._stop.set()
         self._thread.join(5)
         try:
-            self.server.stop()
+            with contextlib.redirect_stdout(io.StringIO()):  # "(viser) Server stopped"
+                self.server.stop()
         except Exception:  # noqa: BLE001
             pass

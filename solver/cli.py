@@ -279,7 +279,17 @@ def main(argv=None):
     ``python -m solver``, the console script and a preset's ``main(["run", __file__])``
     all give the same exit status. Use `run_cli` to get the status as a return value.
     """
-    sys.exit(run_cli(argv))
+    try:
+        status = run_cli(argv)
+        sys.stdout.flush()
+    except BrokenPipeError:
+        # the reader has gone (`solidsph presets | head`): no traceback; stdout goes to
+        # devnull so that the interpreter's own flush at exit cannot raise again
+        import os
+
+        os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stdout.fileno())
+        status = 141  # 128 + SIGPIPE, as a tool killed by the broken pipe would end
+    sys.exit(status)
 
 
 if __name__ == "__main__":

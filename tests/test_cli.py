@@ -480,3 +480,18 @@ def test_numerical_failure_exits_3_and_keeps_the_frames_so_far(tmp_path):
         assert np.all(ds["time"].values <= t_fail)
         assert np.all(np.isfinite(ds["x"].values[0]))
         assert ds.attrs["preset"] == "violent_box"
+
+
+def test_presets_into_a_closed_pipe_ends_without_a_traceback():
+    """`solidsph presets | head`: the reader has gone; no BrokenPipeError traceback."""
+    import os
+    import subprocess
+    import sys
+
+    env = dict(os.environ, PYTHONPATH=os.pathsep.join(sys.path))
+    p = subprocess.Popen([sys.executable, "-m", "solver", "presets"], stdout=subprocess.PIPE,
+                         stderr=subprocess.PIPE, env=env)
+    p.stdout.close()  # before the first line is written
+    err = p.stderr.read().decode()
+    assert p.wait(60) == 141, err
+    assert "Traceback" not in err and "BrokenPipe" not in err, err
