@@ -172,6 +172,8 @@ class _Page:
         self._synced: dict[str, str] = {}
         self._widgets: dict[str, Any] = {}
         self._notes: dict[str, Any] = {}  # name -> the message pane beside the field
+        self._rows: dict[str, Any] = {}  # name -> the field with its message pane
+        self._exp: dict[str, int] = {}  # name -> decimal exponent of its display unit
         self._expiry: dict[str, float] = {}  # message key ("" = the sidebar's) -> when it goes
         self._refusals: list[tuple[str, str]] = []  # (name, message) from the worker thread
         self._form_preset = None  # the preset whose parameters the form shows
@@ -390,15 +392,21 @@ class _Page:
                 'allow="fullscreen"></iframe>')
 
     def _param_widget(self, d: dict):
+        from app.labels import PRETTY, display_unit, label
+
         pn = self.pn
-        unit = f" [{d['unit']}]" if d["unit"] else ""
+        disp, exp = (display_unit(d["unit"], d["default"]) if d["kind"] == "float"
+                     else (PRETTY.get(d["unit"], d["unit"]), 0))
+        self._exp[d["name"]] = exp
+        unit = f" [{disp}]" if disp else ""
         live = " ⚡" if d["live"] else ""
-        label = f"{d['name']}{unit}{live}"
+        text_label = f"{label(d['name'])}{unit}{live}"
         when = ("live: applies at once, between two steps" if d["live"]
                 else "applies on Apply & reset")
-        tip = f"{d['help']}. Allowed: {d['allowed']}. ({when})"
+        si = f", stored in {d['unit']}" if d["unit"] and exp else ""
+        tip = f"{d['name']}{si}: {d['help']}. Allowed: {d['allowed']}. ({when})"
         value = d["pending"] if d["is_pending"] else d["value"]
-        common = dict(label=label, description=tip, sizing_mode="stretch_width", margin=(2, 10),
+        common = dict(label=text_label, description=tip, sizing_mode="stretch_width", margin=(2, 10),
                       css_classes=["wb-param", "wb-param-" + d["name"].replace(".", "-")])
         if d["kind"] == "bool":
             w = pn.widgets.Checkbox(value=bool(value), **{k: v for k, v in common.items()
@@ -411,7 +419,7 @@ class _Page:
             w.param.watch(lambda e, n=d["name"]: self._on_edit(n, e.new), "value")
             text = str(value)
         else:
-            text = _fmt(value)
+            text = self._text_of(d, value)
             w = pn.widgets.TextInput(value=text, placeholder=d["allowed"], **common)
             w.param.watch(lambda e, n=d["name"]: self._on_edit(n, e.new), "value")
         self._synced[d["name"]] = text
@@ -433,8 +441,9 @@ class _Page:
                                              "wb-note-" + d["name"].replace(".", "-")])
             self._widgets[d["name"]] = w
             self._notes[d["name"]] = note
-            groups[_group_of(d["name"])].append(pn.Column(w, note, sizing_mode="stretch_width",
-                                                          margin=0))
+            self._rows[d["name"]] = row = pn.Column(w, note, sizing_mode="stretch_width", margin=0)
+            groups[_group_of(d["name"])].append(row)
+        self._update_applies(specs)
         cards = []
         for g, _ in GROUPS:
             if groups[g]:
@@ -485,7 +494,7 @@ class _Page:
                     color=C[i], line_dash="dashed" if col in ("external_work",
                                                               "numerical_dissipation") else "solid")
         _legend_below(fe)
-        fe.legend[0].ncols = 3
+        fe.legend[0].ncols = 2
         fe.height = 280
         figs = [fe]
         du = units["dt"]
@@ -638,8 +647,11 @@ class _Page:
             return  # a refresh from the controller, not the user
         if self._form_preset != self.c.preset.name:
             return  # a form left over from the preset before a switch: rebuilt at the refresh
+        from app.labels import from_display
+
+        si = from_display(value, self._exp.get(name, 0)) if isinstance(value, str) else value
         try:
-            r = self.c.set_param(name, value, preset=self._form_preset)
+            r = self.c.set_param(name, si, preset=self._form_preset)
         except EditRefused as e:
             self._refuse(name, e.cli_line)
             return
@@ -654,7 +666,7 @@ class _Page:
                     res = f.result()
                     extra = (f"; c_p {_num(res['c_p'], 'm/s')}" if "material" in res["changed"]
                              else "")
-                    self._pending_say = (f"{_fmt(v)} applied at step {res['step']} "
+                    self._pending_say = (f"applied at step {res['step']} "
                                          f"(t = {_num(res['time'], 's')}){extra}", False, name)
                 except EditRefused as e:
                     self._refusals.append((name, e.cli_line))
@@ -662,7 +674,7 @@ class _Page:
             fut.add_done_callback(done)
             self._say("applying between two steps…", field=name)
         else:
-            self._say(f"{_fmt(r['value'])} is pending: it applies on Apply & reset.", field=name)
+            self._say("pending: it applies on Apply & reset.", field=name)
 
     def _on_reset(self, event=None):
         try:
@@ -779,18 +791,49 @@ class _Page:
             self._show_export(self._export_result)
             self._export_result = None
 
+    def _text_of(self, d, v) -> str:
+        """A value as its field shows it (floats in the field's display unit)."""
+        from app.labels import to_display
+
+        if d["kind"] == "choice":
+            return str(v)
+        if d["kind"] == "float":
+            return to_display(v, self._exp.get(d["name"], 0))
+        return _fmt(v)
+
+    def _update_applies(self, specs):
+        """Show only the parameters that apply: a model's own constants for that model (the
+        one in use, or the one pending for a rebuild)."""
+        from solver.materials.registry import models
+
+        own = {p.name: m.name for m in models() for p in m.params + m.opt_in}
+        chosen = {}
+        for d in specs:
+            if d["name"].endswith(".model") or d["name"] == "model":
+                chosen[d["name"][:-len("model")]] = d["pending"] if d["is_pending"] else d["value"]
+        for d in specs:
+            prefix, _, short = d["name"].rpartition(".")
+            model = chosen.get(prefix + "." if prefix else "")
+            row = self._rows.get(d["name"])
+            if row is None or model is None or short not in own:
+                continue
+            want = own[short] == model
+            if row.visible != want:
+                row.visible = want
+
     def _sync_widgets(self, force=False, only=None):
         """Show the controller's values (other tabs' edits too) where the user has not
         typed something else (``only``: that field alone)."""
         specs = self.c.param_specs()
         if specs and specs[0]["preset"] != self._form_preset:
             return  # the preset has changed: the form is rebuilt at the next refresh
+        self._update_applies(specs)
         for d in specs:
             w = self._widgets.get(d["name"])
             if w is None or (only is not None and d["name"] != only):
                 continue
             v = d["pending"] if d["is_pending"] else d["value"]
-            text = _fmt(v) if d["kind"] not in ("choice",) else str(v)
+            text = self._text_of(d, v)
             cur = w.value if isinstance(w.value, str) else _fmt(w.value)
             if cur == text:
                 self._synced[d["name"]] = text

@@ -146,8 +146,11 @@ def test_workbench_in_chromium(workbench, tmp_path, capsys):
 
             cp0, t0 = cp_shown(), t_shown()
             assert cp0 == pytest.approx(workbench.controller._sim.cp, rel=1e-12) and t0 > 0
+            # E shows in MPa (stored in Pa): 17 MPa -> 68 MPa
+            assert "MPa" in _text(page, ".wb-param-material-youngs_modulus label")
             box = page.locator(".wb-param-material-youngs_modulus input").first
-            box.fill("6.8e7")
+            assert box.input_value() == "17"
+            box.fill("68")
             box.press("Enter")
             times = [t0]
 
@@ -183,6 +186,9 @@ def test_workbench_in_chromium(workbench, tmp_path, capsys):
                   10, "the refusal message beside the field")
             _wait(lambda: box.input_value() == "0.45", 10, "the field to revert to the value in use")
             assert page.locator(".wb-param-material-poisson_ratio.wb-refused").count() == 1
+            # only the parameters that apply: neo-Hookean shows no Mooney-Rivlin split
+            assert page.locator(".wb-param-material-mooney_beta_fraction").count() == 0 or \
+                not page.locator(".wb-param-material-mooney_beta_fraction").first.is_visible()
             assert workbench.controller.P["material.poisson_ratio"] == 0.45
 
             # ---- Pause: the counter stops
