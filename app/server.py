@@ -234,9 +234,10 @@ class _Page:
             width=190)
         self.cmap_select = pn.widgets.Select(label="Colour map", options=list(COLORMAPS),
                                              value=st["cmap"], width=120)
-        self.range_toggle = pn.widgets.RadioButtonGroup(label="Range", options=["auto", "fixed"],
+        self.range_toggle = pn.widgets.RadioButtonGroup(label="Range",
+                                                        options=["auto", "whole run", "fixed"],
                                                         value=st["range"], color="light",
-                                                        width=120)
+                                                        width=220)
         self.vmin_input = pn.widgets.FloatInput(label="min", value=0.0, width=110, disabled=True)
         self.vmax_input = pn.widgets.FloatInput(label="max", value=1.0, width=110, disabled=True)
         self.size_slider = pn.widgets.FloatSlider(label="Point size (× spacing)", start=0.2,
@@ -257,7 +258,16 @@ class _Page:
         self.size_slider.param.watch(self._on_view, "value_throttled")
         self.config_toggle.param.watch(self._on_view, "value")
         self._build_timeline()
-        self.colorbar = pn.pane.HTML("", sizing_mode="stretch_width", stylesheets=[CSS], css_classes=["wb-colorbar"])
+        # the colour bar lies over the 3-D view (screen recordings keep it)
+        self.colorbar = pn.pane.HTML("", width=300, stylesheets=[CSS], css_classes=["wb-colorbar"],
+                                     styles={"position": "absolute", "left": "16px",
+                                             "bottom": "18px", "z-index": "5",
+                                             "background": "rgba(255,255,255,0.88)",
+                                             "padding": "4px 8px", "border-radius": "6px"})
+        self.shot_button = pn.widgets.Button(label="Screenshot (PNG)", color="light", width=150,
+                                             description="save the 3-D view with its colour bar "
+                                                         "as a PNG (download link under Export)")
+        self.shot_button.on_click(self._on_screenshot)
         self.status = pn.pane.HTML("", sizing_mode="stretch_width", stylesheets=[CSS], css_classes=["wb-status-pane"])
         self.view_frame = pn.pane.HTML(self._iframe_html(), sizing_mode="stretch_width", height=560,
                                        margin=(0, 5))
@@ -563,7 +573,7 @@ class _Page:
             pn.pane.Markdown("Camera", margin=(0, 10), styles={"font-size": "13px"}),
             pn.Row(*self.camera_buttons, margin=(0, 5)),
             pn.layout.Divider(),
-            self.colorbar,
+            self.shot_button,
             width=240, margin=(0, 5))
         sidebar = [
             self.preset_select, self.preset_info, self.about,
@@ -578,7 +588,9 @@ class _Page:
         ]
         main = [
             self.status,
-            pn.Row(pn.Column(self.view_frame, self.timeline, sizing_mode="stretch_width"),
+            pn.Row(pn.Column(pn.Column(self.view_frame, self.colorbar, sizing_mode="stretch_width",
+                                       styles={"position": "relative"}, margin=0),
+                             self.timeline, sizing_mode="stretch_width"),
                    view_controls, sizing_mode="stretch_width"),
             self.plots,
             pn.Card(pn.Row(self.export_nc, self.export_vtk), self.export_out,
@@ -738,6 +750,28 @@ class _Page:
                 self.v.set(configuration=event.new)
         except (ValueError, KeyError) as e:
             self._say(str(e), error=True)
+
+    def _on_screenshot(self, event=None):
+        if self._export_busy:
+            return
+        self._export_busy = True
+        self.export_out.object = "<span>rendering the view…</span>"
+
+        def work():
+            from app.controller import _stamp
+
+            try:
+                d = self.c.export_dir
+                d.mkdir(parents=True, exist_ok=True)
+                path = (d / f"{self.c.preset.name}-{_stamp()}-view.png").resolve()
+                self.v.screenshot(path)
+                self._export_result = {"ok": True, "png": str(path), "frames": 1}
+            except Exception as e:  # noqa: BLE001
+                self._export_result = {"ok": False, "error": f"screenshot failed: {type(e).__name__}: {e}"}
+            finally:
+                self._export_busy = False
+
+        threading.Thread(target=work, name="solidsph-screenshot", daemon=True).start()
 
     def _on_export(self, netcdf: bool, vtk: bool):
         if self._export_busy:
@@ -919,7 +953,8 @@ class _Page:
             return
         root = self.c.export_dir.resolve()
         rows = []
-        for key, label in (("netcdf", "netCDF result set"), ("vtk_zip", "ParaView series (.zip)"),
+        for key, label in (("png", "view (PNG)"), ("netcdf", "netCDF result set"),
+                           ("vtk_zip", "ParaView series (.zip)"),
                            ("pvd", "ParaView collection (.pvd) on the server")):
             if key not in r:
                 continue
@@ -933,7 +968,8 @@ class _Page:
             except ValueError:
                 pass
             rows.append(f"<li>{label}: {link}<code class='wb-path-{key}'>{html.escape(str(p))}</code></li>")
-        self.export_out.object = (f"<div>{r['frames']} frames exported:<ul>{''.join(rows)}</ul></div>")
+        what = "saved" if "png" in r else f"{r['frames']} frames exported"
+        self.export_out.object = f"<div>{what}:<ul>{''.join(rows)}</ul></div>"
 
 
 #: probe families: unit -> (title, display unit, factor from the SI value)

@@ -34,6 +34,9 @@ CAMERAS = {
     "side": ((1.0, 0.0, 0.0), (0, 0, 1)),
     "top": ((0.0, -1e-3, 1.0), (0, 1, 0)),
 }
+#: colour ranges: each frame's own, the widest over the run so far, fixed (from the range
+#: on screen when chosen: a frozen range)
+RANGES = ("auto", "whole run", "fixed")
 CRACK_RGB = np.array([255, 0, 200], np.uint8)  # cracked particles: magenta, drawn larger
 
 _LUTS: dict[str, np.ndarray] = {}
@@ -62,8 +65,12 @@ def auto_range(field: str, values: np.ndarray) -> tuple[float, float]:
     elif field == "J":
         m = max(abs(lo - 1.0), abs(hi - 1.0))
         lo, hi = 1.0 - m, 1.0 + m
-    if not hi > lo:
-        pad = max(abs(hi), 1.0) * 1e-6
+    if not hi > lo:  # a uniform field (a body at rest): one unit above it, not ±1e-6
+        pad = max(abs(hi) * 1e-3, 1.0) if field in ("von_mises", "speed", "displacement",
+                                                      "plastic_strain", "crack") else None
+        if pad is not None and lo >= 0.0:
+            return lo, lo + pad
+        pad = max(abs(hi) * 1e-3, 1e-3 if field == "J" else 1.0)
         lo, hi = lo - pad, hi + pad
     return lo, hi
 
@@ -127,6 +134,8 @@ class Viewer:
         self._stop = threading.Event()
         self._cloud = None
         self._cracks = None
+        self._grid = None
+        self._run_range: dict = {}  # (generation, field) -> the whole-run colour range
         self._generation = -1
         self._frame = None
         self.frames_sent = 0
@@ -164,7 +173,8 @@ class Viewer:
         return list(info.fields) if info is not None else list(FIELD_INFO)
 
     def set(self, **kw):
-        """Change view settings: ``field``, ``cmap``, ``range`` ('auto'/'fixed'), ``vmin``,
+        """Change view settings: ``field``, ``cmap``, ``range`` ('auto': each frame's own;
+        'whole run': the widest over the frames drawn; 'fixed': ``vmin``..``vmax``), ``vmin``,
         ``vmax``, ``point_scale`` (x particle spacing), ``configuration``
         ('current'/'reference'), ``camera`` (a key of `CAMERAS`)."""
         with self._lock:
@@ -175,6 +185,8 @@ class Viewer:
                     raise ValueError(f"unknown field {v!r}; allowed: {', '.join(FIELD_INFO)}")
                 if k == "cmap" and v not in COLORMAPS:
                     raise ValueError(f"unknown colour map {v!r}; allowed: {', '.join(COLORMAPS)}")
+                if k == "range" and v not in RANGES:
+                    raise ValueError(f"unknown range {v!r}; allowed: {', '.join(RANGES)}")
                 if k == "camera":
                     if v not in CAMERAS:
                         raise ValueError(f"unknown camera {v!r}; allowed: {', '.join(CAMERAS)}")
@@ -203,25 +215,33 @@ class Viewer:
         info = self.controller.scene_info
         return "top" if info is not None and info.dim == 2 else "iso"
 
-    def _camera_pose(self, name):
+    #: the view's vertical field of view (rad) and width / height where a client does not
+    #: say (viser's default camera; the workbench's frame is about 1.8 wide per 1 high)
+    FOV, ASPECT = 1.3, 1.8
+    #: margin around the body when a view is fitted
+    FIT_MARGIN = 1.1
+
+    def _camera_pose(self, name, fov=None, aspect=None):
+        """``(position, look_at, up)`` of camera ``name``. The axis-aligned views are fitted:
+        the body's extent across the view fills it (with `FIT_MARGIN`), so a 2-D plate
+        seen from the top fills the frame instead of a quarter of it."""
         info = self.controller.scene_info
         if info is None:
             return None
         lo, hi = info.lo.astype(float), info.hi.astype(float)
         c = 0.5 * (lo + hi)
-        ext = hi - lo
-        if name == "top":
-            r = max(ext[0], ext[1])
-        elif name == "front":
-            r = max(ext[0], ext[2])
-        elif name == "side":
-            r = max(ext[1], ext[2])
-        else:
-            r = float(np.linalg.norm(ext)) * 0.75
-        r = max(r, 10 * info.dx)
+        ext = np.maximum(hi - lo, 2 * info.dx)
         d, up = CAMERAS[name]
         d = np.asarray(d, float) / np.linalg.norm(d)
-        return c + d * (1.5 if name == "iso" else 1.2) * r, c, np.asarray(up, float)
+        axes = {"top": (0, 1, 2), "front": (0, 2, 1), "side": (1, 2, 0)}.get(name)
+        if axes is None:  # iso: the bounding sphere
+            return c + d * 1.5 * float(np.linalg.norm(ext)) * 0.75, c, np.asarray(up, float)
+        fov = self.FOV if not fov else float(fov)
+        aspect = self.ASPECT if not aspect else float(aspect)
+        w, h, depth = ext[axes[0]], ext[axes[1]], ext[axes[2]]
+        half = self.FIT_MARGIN * 0.5 * max(h, w / aspect)
+        dist = half / np.tan(0.5 * fov) + 0.5 * depth
+        return c + d * dist, c, np.asarray(up, float)
 
     def _camera_to(self, name, clients=None):
         pose = self._camera_pose(name)
@@ -232,6 +252,10 @@ class Viewer:
         self.server.initial_camera.look_at = tuple(look)
         self.server.initial_camera.up = tuple(up)
         for client in (clients if clients is not None else self.server.get_clients().values()):
+            try:  # fitted to this client's own view where it has reported one
+                pos, look, up = self._camera_pose(name, client.camera.fov, client.camera.aspect)
+            except Exception:  # noqa: BLE001 - a client that has not reported its camera yet
+                pass
             # position first: setting it translates look_at along (viser's convention)
             with client.atomic():
                 client.camera.position = tuple(pos)
@@ -297,6 +321,12 @@ class Viewer:
                 hi = lo + max(abs(lo), 1.0) * 1e-6
         else:
             lo, hi = auto_range(field, values)
+            if s["range"] == "whole run":  # every frame drawn since the scene was built
+                key = (fr.generation, field)
+                if key in self._run_range:
+                    rlo, rhi = self._run_range[key]
+                    lo, hi = min(lo, rlo), max(hi, rhi)
+                self._run_range = {key: (lo, hi)}
         rgb = colorize(values, lo, hi, s["cmap"])
         pts = info.X if s["configuration"] == "reference" else fr.x
         pts = np.ascontiguousarray(pts, np.float32)
@@ -336,11 +366,15 @@ class Viewer:
         lo, hi = info.lo.astype(float), info.hi.astype(float)
         c = 0.5 * (lo + hi)
         ext = hi - lo
-        span = float(max(ext[0], ext[1], 4 * info.dx)) * 3.0
-        cell = 10 ** np.floor(np.log10(max(span / 10, 1e-12)))
-        self.server.scene.add_grid(
-            "/grid", width=span, height=span, cell_size=cell, section_size=10 * cell,
-            position=(c[0], c[1], lo[2] - 0.5 * info.dx), plane="xy", shadow_opacity=0.0)
+        if self._grid is not None:
+            self._grid.remove()
+            self._grid = None
+        if info.dim == 3:  # a floor grid helps in 3-D; in 2-D it only distracts
+            span = float(max(ext[0], ext[1], 4 * info.dx)) * 3.0
+            cell = 10 ** np.floor(np.log10(max(span / 10, 1e-12)))
+            self._grid = self.server.scene.add_grid(
+                "/grid", width=span, height=span, cell_size=cell, section_size=10 * cell,
+                position=(c[0], c[1], lo[2] - 0.5 * info.dx), plane="xy", shadow_opacity=0.0)
         self._generation = info.generation
         cam = self._settings.get("camera") or self._default_camera()
         self._camera_to(cam)
@@ -361,6 +395,41 @@ class Viewer:
             with self.server.atomic():
                 self._cracks.points = cp
                 self._cracks.point_size = 1.6 * size
+
+    def screenshot(self, path, width: int = 800, height: int = 500, timeout: float = 30.0):
+        """Save the 3-D view as a PNG with its colour bar and the time beside it.
+
+        A connected browser renders the view (viser's ``get_render``: what that tab shows,
+        from its camera); the colour bar of `colorbar` is drawn under it. Returns the path.
+        Raises ``RuntimeError`` when no browser shows the view.
+        """
+        import matplotlib
+
+        matplotlib.use("Agg", force=False)
+        import matplotlib.pyplot as plt
+        from matplotlib.colors import Normalize
+
+        clients = list(self.server.get_clients().values())
+        if not clients:
+            raise RuntimeError("no browser shows the 3-D view: open the workbench page first")
+        img = clients[0].get_render(height=int(height), width=int(width),
+                                    transport_format="png", timeout=timeout)
+        cb = self.colorbar()
+        dpi = 100
+        fig = plt.figure(figsize=(width / dpi, height / dpi * 1.14), dpi=dpi)
+        ax = fig.add_axes((0, 0.14, 1, 0.86))
+        ax.imshow(img)
+        ax.set_axis_off()
+        if cb:
+            cax = fig.add_axes((0.1, 0.07, 0.8, 0.03))
+            sm = plt.cm.ScalarMappable(norm=Normalize(cb["vmin"], cb["vmax"]), cmap=cb["cmap"])
+            bar = fig.colorbar(sm, cax=cax, orientation="horizontal")
+            unit = f" [{cb['unit']}]" if cb["unit"] not in ("", "1") else ""
+            bar.set_label(f"{cb['label']}{unit} at t = {cb.get('time', 0.0):.6g} s, "
+                          f"step {cb.get('step', 0)}", fontsize=10)
+        fig.savefig(path, dpi=dpi)
+        plt.close(fig)
+        return path
 
     def close(self):
         self._stop.set()

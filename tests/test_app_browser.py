@@ -221,6 +221,16 @@ def test_workbench_in_chromium(workbench, tmp_path, capsys):
             _wait(lambda: page.locator(".wb-live").count() > 0, 20, "the live state again")
             assert int(_text(page, ".wb-step")) == n  # replaying took no step
 
+            # ---- a screenshot of the view (a PNG with its colour bar, on the server)
+            page.get_by_text("Screenshot (PNG)").first.click()
+            shot = _wait(lambda: page.locator(".wb-path-png").count() and
+                         _text(page, ".wb-path-png"), 60, "the screenshot")
+            import matplotlib.image as mpimg
+
+            img = mpimg.imread(shot)
+            assert img.shape[0] > 400 and img.shape[1] >= 800
+            assert _saturated_pixels(open(shot, "rb").read()) > 1500  # coloured particles
+
             # ---- a second tab sees the same run (and the pending edit)
             page2 = ctx.new_page()
             page2.goto(workbench.url)
