@@ -751,45 +751,41 @@ class _Page:
         except (ValueError, KeyError) as e:
             self._say(str(e), error=True)
 
-    def _on_screenshot(self, event=None):
+    def _in_background(self, what: str, work):
+        """Run ``work()`` (it returns the result to show under Export) off the page's
+        thread, one at a time; a failure is shown with the CLI's message or its type."""
         if self._export_busy:
             return
         self._export_busy = True
-        self.export_out.object = "<span>rendering the view…</span>"
+        self.export_out.object = f"<span>{html.escape(what)}…</span>"
 
-        def work():
-            from app.controller import _stamp
-
+        def run():
             try:
-                d = self.c.export_dir
-                d.mkdir(parents=True, exist_ok=True)
-                path = (d / f"{self.c.preset.name}-{_stamp()}-view.png").resolve()
-                self.v.screenshot(path)
-                self._export_result = {"ok": True, "png": str(path), "frames": 1}
-            except Exception as e:  # noqa: BLE001
-                self._export_result = {"ok": False, "error": f"screenshot failed: {type(e).__name__}: {e}"}
-            finally:
-                self._export_busy = False
-
-        threading.Thread(target=work, name="solidsph-screenshot", daemon=True).start()
-
-    def _on_export(self, netcdf: bool, vtk: bool):
-        if self._export_busy:
-            return
-        self._export_busy = True
-        self.export_out.object = "<span>exporting…</span>"
-
-        def work():
-            try:
-                self._export_result = {"ok": True, **self.c.export(netcdf=netcdf, vtk=vtk)}
+                self._export_result = {"ok": True, **work()}
             except EditRefused as e:
                 self._export_result = {"ok": False, "error": e.cli_line}
             except Exception as e:  # noqa: BLE001
-                self._export_result = {"ok": False, "error": f"export failed: {type(e).__name__}: {e}"}
+                self._export_result = {"ok": False,
+                                       "error": f"{what} failed: {type(e).__name__}: {e}"}
             finally:
                 self._export_busy = False
 
-        threading.Thread(target=work, name="solidsph-export", daemon=True).start()
+        threading.Thread(target=run, name=f"solidsph-{what}", daemon=True).start()
+
+    def _on_screenshot(self, event=None):
+        def shot():
+            from app.controller import _stamp
+
+            d = self.c.export_dir
+            d.mkdir(parents=True, exist_ok=True)
+            path = (d / f"{self.c.preset.name}-{_stamp()}-view.png").resolve()
+            self.v.screenshot(path)
+            return {"png": str(path), "frames": 1}
+
+        self._in_background("screenshot", shot)
+
+    def _on_export(self, netcdf: bool, vtk: bool):
+        self._in_background("export", lambda: self.c.export(netcdf=netcdf, vtk=vtk))
 
     # ================================================================== refresh
     _pending_say: tuple[str, bool, str | None] | None = None
