@@ -191,12 +191,33 @@ def _run(args):
         bar.close()
     wall = time.perf_counter() - wall0
     if not args.quiet:
+        e_unit = "J" if sim.dim == 3 else "J m-1"
         print(f"{preset.name}: t = {sim.t:.6g} s in {sim.step_count} steps, {sim.n} particles, "
               f"{wall:.2f} s wall ({sim.step_count / max(wall, 1e-9):.0f} steps/s), "
-              f"ballistic energy {O.ballistic_energy(sim):.6g}, {P['frames']} frames -> {out}"
+              f"ballistic energy {O.ballistic_energy(sim):.6g} {e_unit}, {P['frames']} frames -> {out}"
               + (f" and {args.vtk}" if args.vtk else "")
               + f" (output {100 * session.output_wall / max(wall, 1e-9):.1f} % of the run)")
+        _print_probes(preset, sim)
     return EXIT_OK
+
+
+def _print_probes(preset, sim):
+    """The probes' final values with their units, then what the preset expects (the
+    "Expected:" paragraph of its header: the presets state their expected ranges there)."""
+    import re
+
+    from solver.presets import probe_unit
+
+    for name, fn in dict(sim.scene.probes or {}).items():
+        try:
+            v = f"{float(fn(sim)):.6g}"
+        except Exception as e:  # noqa: BLE001 - a summary line must not end the command
+            v = f"not available ({type(e).__name__})"
+        unit = probe_unit(fn)
+        print(f"  {name} = {v}{'' if unit == '1' else ' ' + unit}")
+    m = re.search(r"^Expected:(.*?)(?:\n\s*\n|\n[A-Z][a-z]+:|\Z)", preset.doc or "", re.S | re.M)
+    if m:
+        print("  expected:", " ".join(m.group(1).split()))
 
 
 def cmd_serve(args):
