@@ -272,6 +272,7 @@ class RunController:
         self.timeline_points = int(timeline_points)
         self.timeline_wall = float(timeline_wall)
         self._last_tl_wall = -math.inf
+        self._tl_cost = 0.0  # wall-clock seconds the last timeline frame took
         self.timeline_bytes = int(timeline_bytes)
         self._timeline: list[LiveFrame] = []
         self._replay: int | None = None  # the timeline frame shown (None: the live state)
@@ -896,7 +897,7 @@ class RunController:
         if self._state == "failed":
             raise EditRefused(f"the run has failed ({self._message}); Reset to start again")
         if self._state == "finished":
-            self._message = "t_end reached: Reset, or raise t_end and Reset"
+            self._message = "t_end reached: replay it, continue to a later t_end, or Reset"
             return "finished"
         if self._replay is not None:  # the run goes on from the live state, not the replay
             self._replay, self._replay_playing = None, False
@@ -1071,8 +1072,10 @@ class RunController:
         now = time.perf_counter()
         if sim.t >= self._next_hist - tol or now - self._last_hist_wall >= self.history_wall:
             self._sample_history()
+        # on the wall-clock cadence at most 1/20 of the time goes to timeline frames (every
+        # colour field of 100k particles is not free)
         if sim.t >= self._next_tl - tol or sim.t >= t_end - tol or \
-                now - self._last_tl_wall >= self.timeline_wall:
+                now - self._last_tl_wall >= max(self.timeline_wall, 20.0 * self._tl_cost):
             self._sample_timeline()
         if sim.t >= t_end - tol:
             self._state, self._message = "finished", f"t_end = {t_end:g} s reached"
@@ -1108,8 +1111,10 @@ class RunController:
         tl = self._timeline
         if tl and tl[-1].step == sim.step_count:
             return
+        w0 = time.perf_counter()
         tl.append(self._live_frame(self.scene_info.fields))
         self._last_tl_wall = time.perf_counter()
+        self._tl_cost = self._last_tl_wall - w0
         while self._next_tl <= sim.t + self._tol:
             self._next_tl += self._tl_dt
         if len(tl) > self._tl_cap:

@@ -415,8 +415,15 @@ def test_probe_units_unwrapped_angles_and_the_energy_balance(twist, tmp_path):
 
 
 def test_crack_length_and_tip_speed_in_the_history(tmp_path):
+    from solver.fracture.crack import plane_strain_modulus
+
     with RunController("kalthoff_winkler", {"resolution": 30, "t_end": 4e-5, "frames": 3},
                        export_dir=tmp_path).ready(120) as c:
+        # a live E edit reaches the crack criterion too: E' = E / (1 - nu^2) doubles
+        Ep = c._sim.cracks.E_prime
+        c.set_param("material.youngs_modulus", "380e9")["future"].result(30)
+        assert c._sim.cracks.E_prime == pytest.approx(2 * Ep, rel=1e-12)
+        assert c._sim.cracks.E_prime == plane_strain_modulus(c._sim.material)
         c.run().result(10)
         c.wait_for(lambda s: s["state"] == "finished", 300)
         h = c.history.since(0)
