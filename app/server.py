@@ -268,7 +268,11 @@ class _Page:
                                              description="save the 3-D view with its colour bar "
                                                          "as a PNG (download link under Export)")
         self.shot_button.on_click(self._on_screenshot)
-        self.status = pn.pane.HTML("", sizing_mode="stretch_width", stylesheets=[CSS], css_classes=["wb-status-pane"])
+        # the status line stays in sight while the page scrolls to the plots
+        self.status = pn.pane.HTML("", sizing_mode="stretch_width", stylesheets=[CSS],
+                                   css_classes=["wb-status-pane"],
+                                   styles={"position": "sticky", "top": "0", "z-index": "20",
+                                           "background": "white"})
         self.view_frame = pn.pane.HTML(self._iframe_html(), sizing_mode="stretch_width", height=560,
                                        margin=(0, 5))
         # ---- plots
