@@ -268,6 +268,11 @@ class _Page:
                                              description="save the 3-D view with its colour bar "
                                                          "as a PNG (download link under Export)")
         self.shot_button.on_click(self._on_screenshot)
+        self.record_button = pn.widgets.Button(
+            label="Record replay (PNGs)", color="light", width=190,
+            description="replay the timeline (at most 60 frames, evenly chosen) into numbered "
+                        "PNGs with the colour bar, zipped (download link under Export)")
+        self.record_button.on_click(self._on_record)
         # the status line stays in sight while the page scrolls to the plots
         self.status = pn.pane.HTML("", sizing_mode="stretch_width", stylesheets=[CSS],
                                    css_classes=["wb-status-pane"],
@@ -578,6 +583,7 @@ class _Page:
             pn.Row(*self.camera_buttons, margin=(0, 5)),
             pn.layout.Divider(),
             self.shot_button,
+            self.record_button,
             width=240, margin=(0, 5))
         sidebar = [
             self.preset_select, self.preset_info, self.about,
@@ -788,6 +794,41 @@ class _Page:
 
         self._in_background("screenshot", shot)
 
+    #: most frames a recording takes from the timeline
+    RECORD_FRAMES = 60
+
+    def _on_record(self, event=None):
+        def record():
+            import zipfile
+
+            from app.controller import _stamp
+
+            n = self.c.status()["timeline_frames"]
+            if n < 2:
+                raise EditRefused("nothing to record yet: the timeline has fewer than 2 frames")
+            ks = sorted({round(i * (n - 1) / (min(n, self.RECORD_FRAMES) - 1))
+                         for i in range(min(n, self.RECORD_FRAMES))})
+            base = f"{self.c.preset.name}-{_stamp()}-replay"
+            d = (self.c.export_dir / base).resolve()
+            d.mkdir(parents=True, exist_ok=True)
+            paths = []
+            for i, k in enumerate(ks):
+                fr = self.c.replay(k).result(30)
+                end = time.monotonic() + 30
+                while time.monotonic() < end:  # the view has drawn frame k
+                    f = self.v._frame
+                    if f is not None and f.replay == k and self.v.colorbar().get("step") == fr["step"]:
+                        break
+                    time.sleep(0.02)
+                paths.append(self.v.screenshot(d / f"{base}-{i:04d}.png"))
+            zpath = d.with_suffix(".zip")
+            with zipfile.ZipFile(zpath, "w", zipfile.ZIP_DEFLATED) as z:
+                for p in paths:
+                    z.write(p, arcname=f"{base}/{Path(p).name}")
+            return {"recording": str(zpath), "frames": len(paths)}
+
+        self._in_background("recording", record)
+
     def _on_export(self, netcdf: bool, vtk: bool):
         self._in_background("export", lambda: self.c.export(netcdf=netcdf, vtk=vtk))
 
@@ -953,7 +994,8 @@ class _Page:
             return
         root = self.c.export_dir.resolve()
         rows = []
-        for key, label in (("png", "view (PNG)"), ("netcdf", "netCDF result set"),
+        for key, label in (("png", "view (PNG)"), ("recording", "replay as PNGs (.zip)"),
+                           ("netcdf", "netCDF result set"),
                            ("vtk_zip", "ParaView series (.zip)"),
                            ("pvd", "ParaView collection (.pvd) on the server")):
             if key not in r:
@@ -969,6 +1011,8 @@ class _Page:
                 pass
             rows.append(f"<li>{label}: {link}<code class='wb-path-{key}'>{html.escape(str(p))}</code></li>")
         what = "saved" if "png" in r else f"{r['frames']} frames exported"
+        if "recording" in r:
+            what = f"{r['frames']} frames recorded"
         self.export_out.object = f"<div>{what}:<ul>{''.join(rows)}</ul></div>"
 
 

@@ -3,9 +3,11 @@
 Opens the page, checks that the 3-D canvas renders (a screenshot that is not blank),
 clicks Run and sees the step counter advance, stiffens the material while it runs (the wave
 speed shown follows, t never returns to 0), edits a value that needs a rebuild (pending) and
-an invalid one (refused beside its field, which reverts), pauses, opens a second tab
+an invalid one (refused beside its field, which reverts), pauses, replays timeline frame 2
+(exactly as recorded, in the 3-D view too), saves a screenshot and a short recording, opens a second tab
 on the same run, exports, downloads the netCDF file and opens it with xarray, and applies
-the pending edit with a rebuild.
+the pending edit with a rebuild; then switches presets twice while running (the choices
+error of a form racing the switch never shows).
 
 Without chromium (or playwright) the test is skipped, unless SOLIDSPH_REQUIRE_BROWSER=1
 (as in CI, whose .ci/run installs chromium with apt): then it fails.
@@ -99,7 +101,7 @@ def _wait(predicate, timeout, what):
     raise AssertionError(f"timed out waiting for {what}")
 
 
-def test_workbench_in_chromium(workbench, tmp_path, capsys):
+def test_workbench_in_chromium(workbench, tmp_path, capsys, monkeypatch):
     from playwright.sync_api import sync_playwright
 
     from solver.cli import run_cli
@@ -230,6 +232,21 @@ def test_workbench_in_chromium(workbench, tmp_path, capsys):
             img = mpimg.imread(shot)
             assert img.shape[0] > 400 and img.shape[1] >= 800
             assert _saturated_pixels(open(shot, "rb").read()) > 1500  # coloured particles
+            # ---- a short recording: the timeline replayed into numbered PNGs (zipped); 5
+            # frames here (60 on the page) keep the test short
+            import app.server
+
+            monkeypatch.setattr(app.server._Page, "RECORD_FRAMES", 5)
+            page.get_by_text("Record replay (PNGs)").first.click()
+            rec_zip = _wait(lambda: page.locator(".wb-path-recording").count() and
+                            _text(page, ".wb-path-recording"), 120, "the recording")
+            import zipfile
+
+            with zipfile.ZipFile(rec_zip) as z:
+                names = sorted(z.namelist())
+            k_max = min(workbench.controller.status()["timeline_frames"], 5)
+            assert len(names) == k_max and names[0].endswith("-0000.png")
+            page.get_by_text("● live").first.click()
 
             # ---- a second tab sees the same run (and the pending edit)
             page2 = ctx.new_page()
