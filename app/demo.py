@@ -17,7 +17,8 @@ from __future__ import annotations
 #: preset -> overrides of its default run in the workbench. The comments give the estimated
 #: wall time of the whole run (t_end / Δt steps at the measured s per step, compiled
 #: kernels) on the shared 2-core machine of 2026-12-15, a lighter and a heavier loaded pass
-#: (the load of other users changed the step cost up to 5x between the passes)
+#: (the load of other users changed the step cost up to 5x between the passes);
+#: ``NUMBA_NUM_THREADS=2 python -m app.demo [PRESET ...]`` measures them again
 DEMO: dict[str, dict] = {
     "bending_column": {"resolution": 6},  # default 4: 11 s; 6: 11 s (1882 steps)
     "coining": {"resolution": 110},  # default 40: 3 s; 80: 12 s; 110: 19 s
@@ -38,3 +39,37 @@ def demo_overrides(preset: str, overrides=None) -> dict:
     """The workbench's overrides for ``preset``: its demo values, then ``overrides`` (the
     user's: they win)."""
     return {**DEMO.get(preset, {}), **dict(overrides or {})}
+
+
+def estimate(name: str, overrides=None, budget: float = 5.0) -> dict:
+    """The wall time of ``name``'s whole run at ``overrides`` (default: its demo values),
+    estimated as above: built, two steps to compile, stepped for ``budget`` wall-clock
+    seconds, then ``t_end / mean Δt`` steps at the measured seconds per step."""
+    import time
+
+    from solver import presets, session
+
+    pr = presets.load(name)
+    over = demo_overrides(name) if overrides is None else dict(overrides)
+    P = pr.resolve(over)
+    sim = session.build_simulation(pr, P, over)
+    sim.step()
+    sim.step()
+    t0, n, ts = time.perf_counter(), 0, sim.t
+    while time.perf_counter() - t0 < budget and sim.t < P["t_end"]:
+        sim.step()
+        n += 1
+    wall = time.perf_counter() - t0
+    steps = P["t_end"] * n / (sim.t - ts)
+    return {"preset": name, "overrides": over, "particles": sim.n,
+            "s_per_step": wall / n, "steps": round(steps), "estimate_s": steps * wall / n}
+
+
+if __name__ == "__main__":  # NUMBA_NUM_THREADS=2 python -m app.demo [PRESET ...]
+    import json
+    import sys
+
+    from solver import presets
+
+    for name in sys.argv[1:] or sorted(presets.available()):
+        print(json.dumps(estimate(name)), flush=True)
