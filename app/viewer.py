@@ -135,6 +135,7 @@ class Viewer:
         self._cloud = None
         self._cracks = None
         self._grid = None
+        self._precracks = None
         self._run_range: dict = {}  # (generation, field) -> the whole-run colour range
         self._generation = -1
         self._frame = None
@@ -375,9 +376,27 @@ class Viewer:
             self._grid = self.server.scene.add_grid(
                 "/grid", width=span, height=span, cell_size=cell, section_size=10 * cell,
                 position=(c[0], c[1], lo[2] - 0.5 * info.dx), plane="xy", shadow_opacity=0.0)
+        self._draw_precracks(info)
         self._generation = info.generation
         cam = self._settings.get("camera") or self._default_camera()
         self._camera_to(cam)
+
+    def _draw_precracks(self, info):
+        """The scene's notches and pre-cracks (2-D segments of its `Fracture` record) as
+        black lines in the reference configuration, just above the particles."""
+        if self._precracks is not None:
+            self._precracks.remove()
+            self._precracks = None
+        sim = getattr(self.controller, "_sim", None)
+        fr = getattr(sim, "fracture", None)
+        segs = list(getattr(fr, "precracks", ()) or ())
+        if not segs:
+            return
+        z = float(info.hi[2]) + 0.5 * info.dx
+        pts = np.array([[[a[0], a[1], z], [b[0], b[1], z]] for a, b in segs], np.float32)
+        self._precracks = self.server.scene.add_line_segments(
+            "/precracks", points=pts, colors=(0, 0, 0), thickness=max(0.4 * info.dx, 1e-9),
+            thickness_units="world")
 
     def _draw_cracks(self, fr, pts, size):
         crack = fr.crack
