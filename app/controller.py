@@ -129,6 +129,7 @@ class LiveFrame:
     x: np.ndarray  # (N, 3) float32 current positions
     fields: dict[str, np.ndarray] = field(default_factory=dict)  # name -> (N,) float32
     crack: np.ndarray | None = None  # (N,) bool where the scene has fracture
+    replay: int | None = None  # the timeline index when this is a replayed frame
 
 
 class LatestSlot:
@@ -172,13 +173,22 @@ class LatestSlot:
 class History:
     """Global series sampled as the run goes (for plots): append-only columns.
 
-    Columns: ``time``, ``step``, ``dt``, ``kinetic_energy``, ``strain_energy``,
-    ``ballistic_energy``, ``external_work`` and ``probe_<name>`` for the preset's probes.
+    Columns: ``time``, ``step``, ``dt``, ``kinetic_energy`` ``K``, ``strain_energy``
+    ``W_e``, ``ballistic_energy`` ``B = K + W_e``, ``external_work`` ``W_ext``,
+    ``plastic_work`` ``W_p``, ``fracture_dissipation`` ``D_frac``, ``edit_work`` ``W_edit``
+    (the jumps of ``K + W_e`` at live material edits), ``numerical_dissipation``
+    ``E_0 + W_ext + W_edit − K − W_e − W_p − D_frac`` with ``E_0 = K + W_e`` at ``t = 0``
+    (what the scheme dissipated, J; J m-1 in 2-D), ``c_p`` (m s-1); with fracture ``crack_length`` (m; m² in 3-D),
+    ``crack_tip_distance`` (m), ``tip_speed`` (its rate between two samples, m s-1) and the
+    Rayleigh speed ``c_R`` (m s-1; NaN without fracture); ``probe_<name>`` for the preset's
+    probes, angles (unit rad or degree) unwrapped (no jump of a whole turn between samples).
     `generation` changes when the run is rebuilt (consumers then start over).
     """
 
     BASE = ("time", "step", "dt", "kinetic_energy", "strain_energy", "ballistic_energy",
-            "external_work", "plastic_work")
+            "external_work", "plastic_work", "fracture_dissipation", "edit_work",
+            "numerical_dissipation", "c_p", "crack_length", "crack_tip_distance", "tip_speed",
+            "c_R")
 
     def __init__(self, probes=(), generation=0):
         self._lock = threading.Lock()
@@ -236,6 +246,11 @@ class RunController:
     history_points : int
         Target number of history samples over ``t_end`` (plus one every
         ``history_wall`` seconds of wall-clock time at the least).
+    timeline_points, timeline_bytes, timeline_wall
+        The replay timeline: up to ``timeline_points`` frames evenly spaced over
+        ``t_end`` (and one every ``timeline_wall`` seconds of wall-clock time at the least),
+        fewer where ``timeline_bytes`` would be exceeded; past that every second frame is
+        dropped (the timeline keeps spanning the whole run).
 
     Raises
     ------
@@ -248,11 +263,24 @@ class RunController:
     def __init__(self, preset: str = "twisting_column", overrides=None, *,
                  frame_rate: float = 25.0, export_dir: str | os.PathLike = "results/workbench",
                  live_fields=("von_mises",), history_points: int = 400,
-                 history_wall: float = 1.0):
+                 history_wall: float = 1.0, timeline_points: int = 200,
+                 timeline_bytes: int = 256 * 2**20, timeline_wall: float = 0.25):
         self.frame_rate = float(frame_rate)
         self.export_dir = Path(export_dir)
         self.history_points = int(history_points)
         self.history_wall = float(history_wall)
+        self.timeline_points = int(timeline_points)
+        self.timeline_wall = float(timeline_wall)
+        self._last_tl_wall = -math.inf
+        self._tl_cost = 0.0  # wall-clock seconds the last timeline frame took
+        self.timeline_bytes = int(timeline_bytes)
+        self._timeline: list[LiveFrame] = []
+        self._replay: int | None = None  # the timeline frame shown (None: the live state)
+        self._replay_playing = False
+        self._replay_clock = (0.0, 0.0)  # (wall clock, simulated time) when playback started
+        self._loop = False
+        self._speed: float | None = None  # simulated s per wall-clock s (None: full speed)
+        self._pace = (0.0, 0.0)  # (wall clock, simulated time) when pacing started
         self.frames = LatestSlot()
         self._live_fields = frozenset(live_fields)
         self._q: queue.Queue = queue.Queue()
@@ -260,10 +288,13 @@ class RunController:
         self._closed = False
         self._recorded: list[dict] = []
         self._edits: list[dict] = []
+        self._edit_work = 0.0  # J: the jumps of K + W_e at live material edits
+        self._E0 = 0.0  # J: K + W_e at t = 0
         self._pending: dict[str, Any] = {}
         self._generation = 0
         self._sim = None
         self.scene_info: SceneInfo | None = None
+        self.probe_units: dict[str, str] = {}
         self.history = History()
         self._state = "building"
         self._message = ""
@@ -309,12 +340,14 @@ class RunController:
     def param_specs(self) -> list[dict[str, Any]]:
         """The preset's parameters (`solver.params.Param.as_dict`) with their ``value``
         in the current run and a ``pending`` value where an edit waits for a rebuild."""
+        with self._lock:  # one preset's list with that preset's values (a switch is atomic)
+            preset, P, pend = self._preset, self.P, dict(self._pending)
         out = []
-        pend = self.pending
-        for d in self._preset.params.as_list():
-            d["value"] = self.P.get(d["name"], d["default"])
+        for d in preset.params.as_list():
+            d["value"] = P.get(d["name"], d["default"])
             d["pending"] = pend.get(d["name"])
             d["is_pending"] = d["name"] in pend
+            d["preset"] = preset.name
             out.append(d)
         return out
 
@@ -324,8 +357,55 @@ class RunController:
         return self
 
     def run(self) -> cf.Future:
-        """Start or resume marching towards ``t_end``."""
+        """Start or resume marching towards ``t_end`` (from the live state: a replay ends)."""
         return self._submit("run")
+
+    # ---------------------------------------------------------------- the timeline
+    def replay(self, index: int) -> cf.Future:
+        """Show timeline frame ``index`` (negative: from the end) instead of the live state;
+        a running run is paused first. Result: ``{"index", "time", "step", "frames"}``.
+
+        The timeline holds up to ``timeline_points`` frames evenly spaced over ``t_end``
+        (fewer where ``timeline_bytes`` would be exceeded: float32 positions and every
+        colour field), each published exactly as it was when recorded."""
+        return self._submit("replay", index=int(index))
+
+    def replay_step(self, delta: int = 1) -> cf.Future:
+        """Frame by frame: the timeline frame ``delta`` after (before) the one shown."""
+        return self._submit("replay_step", delta=int(delta))
+
+    def play_replay(self, on: bool = True) -> cf.Future:
+        """Play the timeline from the frame shown (from the start when at its end), at the
+        playback speed (`set_speed`; default: the whole timeline in 10 s), or stop it."""
+        return self._submit("play_replay", on=bool(on))
+
+    def live(self) -> cf.Future:
+        """Leave the replay: show the live state again."""
+        return self._submit("show_live")
+
+    def set_loop(self, on: bool) -> cf.Future:
+        """Loop: the replay starts again at its end, and a finished run replays in a loop."""
+        return self._submit("set_loop", on=bool(on))
+
+    def set_speed(self, factor: float | None) -> cf.Future:
+        """Playback speed as simulated seconds per wall-clock second (1: real time, 1e-5:
+        a 10 µs event over a second); ``None``: as fast as the machine goes. It paces the
+        run (never faster than this) and the replay."""
+        if factor is not None:
+            f = float(factor)
+            if not (math.isfinite(f) and f > 0):
+                raise EditRefused(f"parameter 'speed': value {factor!r} is not allowed; allowed: "
+                                  "a number > 0 (simulated seconds per second) or none",
+                                  "speed", factor)
+            factor = f
+        return self._submit("set_speed", factor=factor)
+
+    def continue_to(self, t_end) -> cf.Future:
+        """Raise ``t_end`` (validated as ``--set t_end=...``; above the current time) and
+        go on from where the run stands, without a reset: a finished run is paused, ready
+        to run on; the output schedule goes on at the same spacing."""
+        v = self.validate("t_end", t_end)
+        return self._submit("continue_to", t_end=v)
 
     def pause(self) -> cf.Future:
         """Stop after the step in progress."""
@@ -336,11 +416,13 @@ class RunController:
         return self._submit("step", n=int(n))
 
     def reset(self) -> cf.Future:
-        """Rebuild the scene from ``t = 0`` with the current values and the pending edits."""
+        """Rebuild the scene from ``t = 0`` with the current values and the pending edits
+        (*Apply & reset*: a run that was going on goes on from ``t = 0``)."""
         return self.rebuild()
 
     def rebuild(self, overrides=None) -> cf.Future:
-        """Rebuild with the pending edits and ``overrides`` (validated here first).
+        """Rebuild with the pending edits and ``overrides`` (validated here first); a run
+        that was going on goes on in the new scene.
 
         Raises `EditRefused` at once for an invalid value; a scene that cannot be built
         fails the future with `EditRefused` (the previous run is kept then).
@@ -351,7 +433,7 @@ class RunController:
         for name, value in (overrides or {}).items():
             merged[name] = self.validate(name, value)
         P = self._resolve_all(self._preset, merged)
-        return self._submit("rebuild", preset=self._preset, P=P)
+        return self._submit("rebuild", preset=self._preset, P=P, resume=True)
 
     def load_preset(self, preset: str, overrides=None) -> cf.Future:
         """Replace the run by a new preset (name or path) and rebuild."""
@@ -368,8 +450,9 @@ class RunController:
         P = self._cli_resolve(self._preset, self._preset_arg, [f"{name}={text}"])
         return P[name]
 
-    def set_param(self, name: str, value: Any) -> dict[str, Any]:
-        """Edit one parameter.
+    def set_param(self, name: str, value: Any, preset: str | None = None) -> dict[str, Any]:
+        """Edit one parameter (of ``preset``, when given: an edit made in the form of a
+        preset that has been replaced meanwhile is refused, never applied to the new one).
 
         Returns ``{"name", "value", "live": bool, "future"}``: a live parameter is
         applied between two steps (``future`` resolves to ``{"step", "time"}`` of the
@@ -377,6 +460,9 @@ class RunController:
         (``future`` is ``None``). Raises `EditRefused` (the CLI's message) for an
         invalid value; nothing changes then.
         """
+        if preset is not None and preset != self._preset.name:
+            raise EditRefused(f"parameter '{name}': the form was that of preset '{preset}', the "
+                              f"run is now '{self._preset.name}'; edit the new form", name, value)
         v = self.validate(name, value)
         spec = self._preset.params[name]
         if spec.live:
@@ -425,7 +511,9 @@ class RunController:
         last scheduled one. The file's ``status`` is ``complete`` when the run reached
         ``t_end``, ``partial`` for a paused or unfinished run and ``failed: ...`` after a
         numerical failure; ``workbench_run`` says where the run stood and
-        ``workbench_edits`` lists the live edits with their times. Runs in the caller's
+        ``parameters`` holds the values the run started from (its build) and ``edit_log``
+        (JSON) every live edit since: ``step``, ``time`` (s), ``name``, ``old``, ``new``
+        and what it changed (``c_p``, the next ``Δt``, the jump of ``K + W_e``). Runs in the caller's
         thread; only the snapshot of the current state is taken by the worker, between
         two steps.
 
@@ -453,15 +541,16 @@ class RunController:
             from solver.export.netcdf import ResultWriter
 
             path = (out_dir / f"{base}.nc").resolve()
-            w = ResultWriter(path, preset=info["preset"], parameters=info["P"],
+            w = ResultWriter(path, preset=info["preset"], parameters=info["P0"],
                              static=info["static"], dim=info["dim"],
                              solver_version=solver.__version__,
-                             title=f"solidsph {info['preset']}: {info['description']}")
+                             title=f"solidsph {info['preset']}: {info['description']}",
+                             probe_units=info["probe_units"])
             try:
                 for fr in frames:
                     w.append(fr)
                 w.set_attribute("workbench_run", info["run_note"])
-                w.set_attribute("workbench_edits", json.dumps(info["edits"]))
+                w.set_attribute("edit_log", json.dumps(info["edits"]))
             except BaseException as e:
                 w.fail(f"export failed: {type(e).__name__}: {e}")
                 raise
@@ -560,8 +649,9 @@ class RunController:
     def _worker(self):
         while True:
             running = self._state == "running"
+            wait = self._idle_wait() if not running else self._pace_wait()
             try:
-                cmd = self._q.get_nowait() if running else self._q.get(timeout=0.1)
+                cmd = self._q.get_nowait() if wait == 0.0 else self._q.get(timeout=wait)
             except queue.Empty:
                 cmd = None
             if cmd is not None:
@@ -580,13 +670,147 @@ class RunController:
                 self._update_status()
                 continue
             if self._state == "running":
+                if self._pace_wait() > 0.0:
+                    continue  # ahead of the playback speed
                 try:
                     self._advance()
                 except Exception as e:  # noqa: BLE001
                     self._fail(e)
+            elif self._replay_playing:
+                self._replay_tick()
+
+    def _idle_wait(self):
+        """How long the idle worker waits for a command (a playing replay ticks)."""
+        return 1.0 / self.frame_rate if self._replay_playing else 0.1
+
+    def _pace_wait(self):
+        """Seconds the run is ahead of the playback speed (0: step now)."""
+        if self._speed is None or self._sim is None:
+            return 0.0
+        w0, t0 = self._pace
+        ahead = (self._sim.t - t0) / self._speed - (time.perf_counter() - w0)
+        return min(max(ahead, 0.0), 1.0 / self.frame_rate)
+
+    def _replay_speed(self):
+        if self._speed is not None:
+            return self._speed
+        tl = self._timeline
+        return max(tl[-1].time - tl[0].time, 1e-300) / 10.0  # the whole timeline in 10 s
+
+    def _replay_tick(self):
+        tl = self._timeline
+        w0, t0 = self._replay_clock
+        t_show = t0 + self._replay_speed() * (time.perf_counter() - w0)
+        if t_show > tl[-1].time * (1 + 1e-12):
+            if self._loop and len(tl) > 1:
+                self._replay_clock = (time.perf_counter(), tl[0].time)
+                self._show(0)
+            else:
+                self._replay_playing = False
+                self._show(len(tl) - 1)
+            return
+        k = int(np.searchsorted([f.time for f in tl], t_show, side="right")) - 1
+        if k != self._replay:
+            self._show(max(k, 0))
+        else:
+            self._update_status()
+
+    def _show(self, k):
+        """Publish timeline frame ``k`` as it was recorded (the same arrays)."""
+        import dataclasses
+
+        self._replay = k
+        fr = self._timeline[k]
+        self.frames.put(dataclasses.replace(fr, replay=k))
+        self._update_status()
+        return {"index": k, "time": fr.time, "step": fr.step, "frames": len(self._timeline)}
+
+    def _stop_for_replay(self):
+        if not self._timeline:
+            raise EditRefused("nothing to replay yet: no frame has been recorded")
+        if self._state in ("running", "compiling"):
+            self._state = "paused"
+
+    def _do_replay(self, index):
+        self._stop_for_replay()
+        n = len(self._timeline)
+        k = index + n if index < 0 else index
+        if not 0 <= k < n:
+            raise EditRefused(f"parameter 'frame': value {index} is not allowed; allowed: "
+                              f"0 to {n - 1} (or -1 to -{n} from the end)", "frame", index)
+        self._replay_playing = False
+        return self._show(k)
+
+    def _do_replay_step(self, delta):
+        self._stop_for_replay()
+        cur = len(self._timeline) - 1 if self._replay is None else self._replay
+        self._replay_playing = False
+        return self._show(min(max(cur + delta, 0), len(self._timeline) - 1))
+
+    def _do_play_replay(self, on):
+        if not on:
+            self._replay_playing = False
+            self._update_status()
+            return self._replay
+        self._stop_for_replay()
+        tl = self._timeline
+        k = 0 if self._replay is None or self._replay >= len(tl) - 1 else self._replay
+        self._replay_clock = (time.perf_counter(), tl[k].time)
+        self._replay_playing = True
+        return self._show(k)
+
+    def _do_show_live(self):
+        self._replay, self._replay_playing = None, False
+        self._publish()
+        return self._state
+
+    def _do_set_loop(self, on):
+        self._loop = on
+        if on and self._state == "finished" and len(self._timeline) > 1 and \
+                not self._replay_playing:
+            self._do_play_replay(True)
+        return on
+
+    def _do_set_speed(self, factor):
+        self._speed = factor
+        if self._sim is not None:
+            self._pace = (time.perf_counter(), self._sim.t)
+        if self._replay_playing and self._replay is not None:
+            self._replay_clock = (time.perf_counter(), self._timeline[self._replay].time)
+        return factor
+
+    def _do_continue_to(self, t_end):
+        sim = self._sim
+        if sim is None or t_end <= sim.t + self._tol:
+            t = 0.0 if sim is None else sim.t
+            raise EditRefused(f"parameter 't_end': value {_fmt_set_value(t_end)} is not allowed; "
+                              f"allowed: a time after the current t = {t:.6g} s", "t_end", t_end)
+        old = self._t_end
+        times = list(self._record_times)
+        gap = (times[-1] - times[0]) / max(len(times) - 1, 1) if len(times) > 1 else t_end
+        while times[-1] + gap < t_end * (1 - 1e-12):
+            times.append(times[-1] + gap)
+        if times[-1] < t_end:
+            times.append(t_end)
+        self._record_times = [t for t in times if t <= t_end * (1 + 1e-12)]
+        self._t_end = float(t_end)
+        self._tol = 1e-9 * max(abs(self._t_end), 1e-30)
+        self._hist_dt = self._t_end / max(self.history_points, 1)
+        P = type(self.P)(self.P)
+        P["t_end"] = self._t_end
+        P["frames"] = len(self._record_times)
+        with self._lock:
+            self.P = P
+            self._edits.append({"name": "t_end", "old": old, "new": self._t_end,
+                                "value": self._t_end, "time": float(sim.t),
+                                "step": int(sim.step_count), "changed": ["t_end"]})
+        if self._state == "finished":
+            self._state, self._message = "paused", f"t_end raised to {t_end:g} s: Run goes on"
+        self._update_status()
+        return {"t_end": self._t_end, "state": self._state}
 
     # ---------------------------------------------------------------- commands
-    def _do_rebuild(self, preset, P, preset_arg=None):
+    def _do_rebuild(self, preset, P, preset_arg=None, resume=False):
         from solver import session
         from solver.session import frame_times
 
@@ -619,16 +843,18 @@ class RunController:
             if preset_arg is not None:
                 self._preset_arg = preset_arg
             self.P = P
+            self._P0 = P  # the values the run starts from (a live edit replaces self.P)
             self._overrides = overrides
             self._pending.clear()
             self._recorded = []
             self._edits = []
+            self._edit_work = 0.0
             self._generation += 1
             self._sim = sim
         self._last_error = ""
         self._t_end = float(P["t_end"])
         self._tol = 1e-9 * max(abs(self._t_end), 1e-30)
-        self._record_times = frame_times(P)  # the output times of `solidsph run`
+        self._record_times = [float(t) for t in frame_times(P)]  # `solidsph run`'s output times
         self._next_record = 0
         self._hist_dt = self._t_end / max(self.history_points, 1)
         self._next_hist = 0.0
@@ -636,6 +862,11 @@ class RunController:
         self._last_pub = -math.inf
         self._rate_window.clear()
         self._probes = dict(sim.scene.probes)
+        from solver.presets import probe_units
+
+        self.probe_units = probe_units(self._probes)  # name -> unit (UDUNITS)
+        self._last_angle: dict[str, float] = {}
+        self._last_tip = collections.deque([(0.0, 0.0)], maxlen=self.TIP_WINDOW)
         fields = list(BASE_FIELDS)
         extra = (["plastic_strain"] if getattr(sim, "plastic", False) else []) + \
             (["crack"] if getattr(sim, "crack", None) is not None else [])
@@ -646,20 +877,33 @@ class RunController:
                                     tuple(fields), tuple(self._probes))
         self.history = History(self._probes, self._generation)
         self._static = {"X": sim.X, "volume": sim.volume, "mass": sim.mass, "body": sim.body}
+        self._timeline = []
+        self._replay, self._replay_playing = None, False
+        # timeline frames: float32 positions and every colour field, within the budget
+        per_frame = sim.n * 4 * (3 + len(fields) + 1)
+        self._tl_cap = max(2, min(self.timeline_points, self.timeline_bytes // per_frame))
+        self._tl_dt = self._t_end / max(self._tl_cap - 1, 1)
+        self._next_tl = 0.0
         self._record()
         self._sample_history()
+        self._sample_timeline()
         self._state, self._message = "idle", ""
+        if resume and prev_state in ("running", "compiling"):
+            self._do_run()
         self._publish()
-        return {"generation": self._generation, "particles": sim.n}
+        return {"generation": self._generation, "particles": sim.n, "state": self._state}
 
     def _do_run(self):
         if self._state == "failed":
             raise EditRefused(f"the run has failed ({self._message}); Reset to start again")
         if self._state == "finished":
-            self._message = "t_end reached: Reset, or raise t_end and Reset"
+            self._message = "t_end reached: replay it, continue to a later t_end, or Reset"
             return "finished"
+        if self._replay is not None:  # the run goes on from the live state, not the replay
+            self._replay, self._replay_playing = None, False
         if self._state in ("idle", "paused"):
             self._state, self._message = "running", ""
+            self._pace = (time.perf_counter(), self._sim.t)
             self._rate_window.clear()
             self._rate_window.append((time.perf_counter(), self._sim.step_count))
         return self._state
@@ -675,6 +919,7 @@ class RunController:
             raise EditRefused(f"the run has failed ({self._message}); Reset to start again")
         if self._state == "running":
             self._state = "paused"
+        self._replay, self._replay_playing = None, False  # a step is taken from the live state
         for _ in range(max(1, n)):
             if self._state == "finished":
                 break
@@ -703,6 +948,9 @@ class RunController:
         from solver.boundary import ReplaceRefused
 
         sim = self._sim
+        if self.P.get(name) == value:  # nothing to apply (e.g. the same value sent twice)
+            return {"step": int(sim.step_count), "time": float(sim.t), "changed": [],
+                    "name": name, "old": value, "new": value}
         P = type(self.P)(self.P)
         P[name] = value
         new = self._preset.build(P)
@@ -720,6 +968,8 @@ class RunController:
         of, nf = getattr(sim.scene, "fracture", None), getattr(new, "fracture", None)
         if (of is None) != (nf is None):
             refuse("it switches fracture on or off")
+        if type(new.material) is not type(sim.material):
+            refuse("it changes the constitutive model")
         # check every replacement before applying any (an edit lands whole or not at all)
         swaps = []
         try:
@@ -730,7 +980,12 @@ class RunController:
         except ReplaceRefused as e:
             refuse(str(e))
         changed = []
+        old_value = self.P.get(name)
+        e_before = self._mechanical_energy()
+        dt_before = float(sim.stable_dt())
         try:
+            if sim.replace_material(new.material):
+                changed.append("material")
             if of is not None:
                 if sim.replace_fracture(nf):
                     changed.append(getattr(nf, "name", "fracture"))
@@ -739,13 +994,25 @@ class RunController:
                 changed.append(getattr(nb, "name", type(nb).__name__))
         except (ReplaceRefused, ValueError) as e:
             refuse(str(e))
+        # a new E, ν or ρ0 gives the same state another energy K + W: that jump is the
+        # edit's work, kept apart so that the energy balance and the certificate still hold
+        jump = self._mechanical_energy() - e_before if "material" in changed else 0.0
+        self._edit_work += jump
+        entry = {"name": name, "old": old_value, "new": value, "value": value, "time": float(sim.t),
+                 "step": int(sim.step_count), "changed": changed, "energy_jump": jump,
+                 "dt_before": dt_before, "dt_next": float(sim.stable_dt()), "c_p": float(sim.cp), "c_s": float(sim.cs)}
         with self._lock:
             self.P = P
             self._overrides = self._non_default(self._preset, P)
-            self._edits.append({"name": name, "value": value, "time": float(sim.t),
-                                "step": int(sim.step_count), "boundaries": changed})
-        self._publish_status_only()
-        return {"step": int(sim.step_count), "time": float(sim.t), "boundaries": changed}
+            self._edits.append(entry)
+        self._sample_history(force=True)
+        self._publish()
+        return dict(entry)
+
+    def _mechanical_energy(self):
+        from solver import observers as O
+
+        return O.kinetic_energy(self._sim) + O.strain_energy(self._sim)
 
     def _do_publish(self):
         self._publish()
@@ -770,7 +1037,8 @@ class RunController:
         note = (f"state {self._state} at t = {sim.t:.6g} s (t_end {self._t_end:.6g} s), "
                 f"step {sim.step_count}; {len(frames)} frames")
         info = {"preset": self._preset.name, "description": self._preset.description,
-                "P": dict(self.P), "static": self._static, "dim": sim.dim,
+                "P0": dict(self._P0), "static": self._static, "dim": sim.dim,
+                "probe_units": dict(self.probe_units),
                 "state": self._state, "message": self._message or s.get("message", ""),
                 "edits": list(self._edits), "run_note": note}
         return {"frames": frames, "info": info}
@@ -804,10 +1072,17 @@ class RunController:
         now = time.perf_counter()
         if sim.t >= self._next_hist - tol or now - self._last_hist_wall >= self.history_wall:
             self._sample_history()
+        # on the wall-clock cadence at most 1/20 of the time goes to timeline frames (every
+        # colour field of 100k particles is not free)
+        if sim.t >= self._next_tl - tol or sim.t >= t_end - tol or \
+                now - self._last_tl_wall >= max(self.timeline_wall, 20.0 * self._tl_cost):
+            self._sample_timeline()
         if sim.t >= t_end - tol:
             self._state, self._message = "finished", f"t_end = {t_end:g} s reached"
             self._sample_history(force=True)
             self._publish()
+            if self._loop and len(self._timeline) > 1:
+                self._do_play_replay(True)
         elif now - self._last_pub >= 1.0 / self.frame_rate:
             self._publish()
 
@@ -829,6 +1104,23 @@ class RunController:
             self._recorded.append(fr)
         self._next_record += 1
 
+    def _sample_timeline(self):
+        """A timeline frame now (every colour field); past the cap every second one goes
+        and the spacing doubles (the timeline keeps covering the whole run)."""
+        sim = self._sim
+        tl = self._timeline
+        if tl and tl[-1].step == sim.step_count:
+            return
+        w0 = time.perf_counter()
+        tl.append(self._live_frame(self.scene_info.fields))
+        self._last_tl_wall = time.perf_counter()
+        self._tl_cost = self._last_tl_wall - w0
+        while self._next_tl <= sim.t + self._tol:
+            self._next_tl += self._tl_dt
+        if len(tl) > self._tl_cap:
+            self._timeline = tl[:-1:2] + [tl[-1]] if (len(tl) - 1) % 2 else tl[::2]
+            self._tl_dt *= 2.0
+
     def _sample_history(self, force=False):
         from solver import observers as O
 
@@ -837,13 +1129,31 @@ class RunController:
         if not force or len(hist) == 0 or hist.column("step")[-1] != sim.step_count:
             K = O.kinetic_energy(sim)
             W = O.strain_energy(sim)
+            Wext = O.external_work(sim)
+            if len(hist) == 0:
+                self._E0 = K + W  # the energy the run starts with
+            Wp = float(getattr(sim, "plastic_work", 0.0))
+            Df = float(getattr(sim, "fracture_dissipation", 0.0))
             row = {"time": sim.t, "step": sim.step_count, "dt": sim.dt, "kinetic_energy": K,
-                   "strain_energy": W, "ballistic_energy": K + W,
-                   "external_work": O.external_work(sim),
-                   "plastic_work": float(getattr(sim, "plastic_work", 0.0))}
+                   "strain_energy": W, "ballistic_energy": K + W, "external_work": Wext,
+                   "plastic_work": Wp, "fracture_dissipation": Df,
+                   "edit_work": self._edit_work,
+                   "numerical_dissipation": self._E0 + Wext + self._edit_work - K - W - Wp - Df,
+                   "c_p": float(sim.cp)}
+            if getattr(sim, "fracture", None) is not None:
+                from solver.fracture.analytic import rayleigh_speed
+
+                d = O.crack_tip(sim)[1]
+                # the tip moves by whole spacings: its speed as a secant over the last
+                # `TIP_WINDOW` samples (not a spike per particle cracked)
+                t_prev, d_prev = self._last_tip[0]
+                row.update(crack_length=O.crack_length(sim), crack_tip_distance=d,
+                           tip_speed=(d - d_prev) / (sim.t - t_prev) if sim.t > t_prev else 0.0,
+                           c_R=rayleigh_speed(sim.cp, sim.cs))
+                self._last_tip.append((sim.t, d))
             for name, fn in self._probes.items():
                 try:
-                    row[f"probe_{name}"] = float(fn(sim))
+                    row[f"probe_{name}"] = self._unwrapped(name, float(fn(sim)))
                 except Exception:  # noqa: BLE001 - a probe must not stop the run
                     row[f"probe_{name}"] = math.nan
             hist.append(row)
@@ -851,11 +1161,29 @@ class RunController:
         while self._next_hist <= sim.t + self._tol:
             self._next_hist += self._hist_dt
 
-    def _live_frame(self) -> LiveFrame:
+    #: samples over which the crack-tip speed is taken (a secant)
+    TIP_WINDOW = 8
+
+    #: the period of an angle probe, by unit
+    TURN = {"rad": 2 * math.pi, "degree": 360.0}
+
+    def _unwrapped(self, name, v):
+        """An angle probe without jumps of a whole turn (the ±π of ``atan2``) between two
+        samples: the turns are counted, the plot shows the angle turned through."""
+        turn = self.TURN.get(self.probe_units.get(name))
+        if turn is None or not math.isfinite(v):
+            return v
+        prev = self._last_angle.get(name)
+        if prev is not None:
+            v += turn * round((prev - v) / turn)
+        self._last_angle[name] = v
+        return v
+
+    def _live_frame(self, want=None) -> LiveFrame:
         from solver import observers as O
 
         sim = self._sim
-        want = self._live_fields
+        want = self._live_fields if want is None else want
         fields: dict[str, np.ndarray] = {}
         if "von_mises" in want or "pressure" in want:
             from app.fields import stress_fields
@@ -885,6 +1213,9 @@ class RunController:
             return
         now = time.perf_counter()
         self._last_pub = now
+        if self._replay is not None:  # a replay shows its frame until it is left
+            self._show(self._replay)
+            return
         if self._state != "failed":
             self.frames.put(self._live_frame())
         self._update_status(now)
@@ -898,25 +1229,26 @@ class RunController:
     BALLISTIC_TOLERANCE = 1e-3
 
     def _ballistic(self):
-        """The stability certificate: ``B + W_p − W_ext`` must not grow (method.md §4;
-        ``W_p`` the plastic work, zero for elastic materials)."""
+        """The stability certificate: ``B + W_p + D_frac − W_ext − W_edit`` must not grow
+        (method.md §4; ``W_p`` the plastic work, ``D_frac`` the fracture dissipation, zero
+        where they do not apply; ``W_edit`` the jumps of ``B`` at live material edits)."""
         h = self.history
         if len(h) < 2:
             return {"ok": True, "growth": 0.0, "text": "ballistic energy: not enough samples yet"}
         B = h.column("ballistic_energy")
-        W = h.column("external_work")
-        E = B + h.column("plastic_work") - W
+        W = h.column("external_work") + h.column("edit_work")
+        E = B + h.column("plastic_work") + h.column("fracture_dissipation") - W
         scale = max(float(np.max(np.abs(B))), float(np.max(np.abs(W))), 1e-300)
         growth = float(np.max(E - np.minimum.accumulate(E)))
         rel = growth / scale
         ok = rel <= self.BALLISTIC_TOLERANCE
         if rel == 0.0:
-            text = "ballistic energy non-increasing (B + W_p − W_ext)"
+            text = "ballistic energy non-increasing (B + W_p + D_frac − W_ext − W_edit)"
         elif ok:
             text = (f"ballistic energy non-increasing within {self.BALLISTIC_TOLERANCE:g} "
-                    f"(largest rise {rel:.1e} of its scale; B + W_p − W_ext)")
+                    f"(largest rise {rel:.1e} of its scale; B + W_p + D_frac − W_ext − W_edit)")
         else:
-            text = f"ballistic energy grows: a rise of {rel:.2e} of its scale (B + W_p − W_ext)"
+            text = f"ballistic energy grows: a rise of {rel:.2e} of its scale (B + W_p + D_frac − W_ext − W_edit)"
         return {"ok": ok, "growth": growth, "relative": rel, "text": text}
 
     def _update_status(self, now=None):
@@ -943,16 +1275,29 @@ class RunController:
             "description": self._preset.description,
             "generation": self._generation,
             "t": float(sim.t) if sim is not None else 0.0,
-            "t_end": float(self.P["t_end"]),
+            "t_end": float(self._t_end),
             "step": int(sim.step_count) if sim is not None else 0,
             "dt": float(sim.dt) if sim is not None else 0.0,
             "steps_per_s": sps,
+            "c_p": float(sim.cp) if sim is not None else 0.0,
+            "c_s": float(sim.cs) if sim is not None else 0.0,
+            # wall-clock seconds to t_end at the present rate and step (None: not running)
+            "remaining_s": ((self._t_end - sim.t) / (sim.dt * sps)
+                            if sim is not None and sps > 0 and sim.dt > 0 else None),
             "particles": int(sim.n) if sim is not None else 0,
             "dim": int(sim.dim) if sim is not None else 0,
             "frames_recorded": nrec,
             "frames_planned": int(self.P["frames"]),
             "pending": pending,
             "edits": edits,
+            "timeline_frames": len(self._timeline),
+            "timeline_time": (self._timeline[-1].time if self._timeline else 0.0),
+            "replay": (None if self._replay is None or self._replay >= len(self._timeline) else
+                       {"index": self._replay, "time": self._timeline[self._replay].time,
+                        "step": self._timeline[self._replay].step,
+                        "playing": self._replay_playing}),
+            "loop": self._loop,
+            "speed": self._speed,
             "last_error": self._last_error,
             "ballistic": self._ballistic() if sim is not None else
             {"ok": True, "growth": 0.0, "text": ""},

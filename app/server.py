@@ -16,6 +16,7 @@ preset's probes; export buttons (download links and the files' paths on the serv
 from __future__ import annotations
 
 import html
+import logging
 import math
 import re
 import sys
@@ -23,6 +24,8 @@ import threading
 import time
 from pathlib import Path
 from typing import Any
+
+import numpy as np
 
 from app.controller import FIELD_INFO, EditRefused, RunController
 from app.viewer import CAMERAS, COLORMAPS, Viewer
@@ -54,6 +57,10 @@ CSS = """
 .wb-cbar .bar { height: 14px; border-radius: 3px; border: 1px solid #bbb; }
 .wb-cbar .ticks { display: flex; width: 100%; gap: 8px; white-space: nowrap; font-size: 12px; justify-content: space-between; font-variant-numeric: tabular-nums; }
 .wb-cbar { width: 100%; }
+.wb-field-note { font-size: 12px; margin: 0 0 2px 0; }
+.wb-field-note .wb-msg-error { font-size: 12px; }
+.wb-refused input, .wb-refused select { border: 2px solid #c0392b !important;
+  background: #fdecea !important; }
 .wb-pending { background: #fff4e5; border: 1px solid #f0b96b; border-radius: 6px; padding: 4px 8px;
   font-size: 13px; }
 .wb-export a { font-weight: 600; }
@@ -84,6 +91,23 @@ def _num(x: float, unit: str = "") -> str:
     return f"{s} {unit}".strip()
 
 
+def _parse_float(name: str, text: str) -> float:
+    try:
+        return float(text)
+    except ValueError:
+        raise EditRefused(f"parameter '{name}': value {text!r} is not allowed; allowed: a number",
+                          name, text) from None
+
+
+def _remaining(s) -> str:
+    """The wall-clock estimate to ``t_end`` at the present rate (running only)."""
+    r = s.get("remaining_s")
+    if r is None or s["state"] != "running" or not math.isfinite(r):
+        return ""
+    text = f"{r:.0f} s" if r < 120 else (f"{r / 60:.0f} min" if r < 7200 else f"{r / 3600:.1f} h")
+    return f'<span title="wall-clock time to t_end at the present rate">≈ <b class="wb-eta">{text}</b> left</span>'
+
+
 def _tick(x: float) -> str:
     """A colour-bar label: 3 significant digits."""
     if x == 0 or not math.isfinite(x):
@@ -111,6 +135,7 @@ class Workbench:
         self.port = port
         self.server = None
         self.access = None  # app.access.Access: who may use both ports
+        self.demo = False  # presets chosen on the page start from their demo values
 
     # ------------------------------------------------------------------ serving
     def page(self):
@@ -154,6 +179,12 @@ class _Page:
         self._hist_gen = None
         self._synced: dict[str, str] = {}
         self._widgets: dict[str, Any] = {}
+        self._notes: dict[str, Any] = {}  # name -> the message pane beside the field
+        self._rows: dict[str, Any] = {}  # name -> the field with its message pane
+        self._exp: dict[str, int] = {}  # name -> decimal exponent of its display unit
+        self._expiry: dict[str, float] = {}  # message key ("" = the sidebar's) -> when it goes
+        self._refusals: list[tuple[str, str]] = []  # (name, message) from the worker thread
+        self._form_preset = None  # the preset whose parameters the form shows
         self._export_result: dict[str, Any] | None = None
         self._export_busy = False
         self._last_error_seen = ""
@@ -171,12 +202,11 @@ class _Page:
         cur = self.c.status()["preset"]
         if cur not in names:
             names.append(cur)
+        # one step: choosing a preset loads it (its default values, from t = 0)
         self.preset_select = pn.widgets.Select(label="Preset", options=names, value=cur,
-                                               sizing_mode="stretch_width")
-        self.load_button = pn.widgets.Button(label="Load preset", color="default",
-                                             sizing_mode="stretch_width",
-                                             css_classes=["wb-load"])
-        self.load_button.on_click(self._on_load)
+                                               sizing_mode="stretch_width",
+                                               css_classes=["wb-preset"])
+        self.preset_select.param.watch(self._on_load, "value")
         self.preset_info = pn.pane.Markdown("", styles={"font-size": "13px", "color": "#555"},
                                             sizing_mode="stretch_width", margin=(0, 10))
         self.preset_doc = pn.pane.Markdown("", styles={"font-size": "12px"},
@@ -212,9 +242,10 @@ class _Page:
             width=190)
         self.cmap_select = pn.widgets.Select(label="Colour map", options=list(COLORMAPS),
                                              value=st["cmap"], width=120)
-        self.range_toggle = pn.widgets.RadioButtonGroup(label="Range", options=["auto", "fixed"],
+        self.range_toggle = pn.widgets.RadioButtonGroup(label="Range",
+                                                        options=["auto", "whole run", "fixed"],
                                                         value=st["range"], color="light",
-                                                        width=120)
+                                                        width=220)
         self.vmin_input = pn.widgets.FloatInput(label="min", value=0.0, width=110, disabled=True)
         self.vmax_input = pn.widgets.FloatInput(label="max", value=1.0, width=110, disabled=True)
         self.size_slider = pn.widgets.FloatSlider(label="Point size (× spacing)", start=0.2,
@@ -234,8 +265,27 @@ class _Page:
         self.vmax_input.param.watch(self._on_view, "value")
         self.size_slider.param.watch(self._on_view, "value_throttled")
         self.config_toggle.param.watch(self._on_view, "value")
-        self.colorbar = pn.pane.HTML("", sizing_mode="stretch_width", stylesheets=[CSS], css_classes=["wb-colorbar"])
-        self.status = pn.pane.HTML("", sizing_mode="stretch_width", stylesheets=[CSS], css_classes=["wb-status-pane"])
+        self._build_timeline()
+        # the colour bar lies over the 3-D view (screen recordings keep it)
+        self.colorbar = pn.pane.HTML("", width=300, stylesheets=[CSS], css_classes=["wb-colorbar"],
+                                     styles={"position": "absolute", "left": "16px",
+                                             "bottom": "18px", "z-index": "5",
+                                             "background": "rgba(255,255,255,0.88)",
+                                             "padding": "4px 8px", "border-radius": "6px"})
+        self.shot_button = pn.widgets.Button(label="Screenshot (PNG)", color="light", width=150,
+                                             description="save the 3-D view with its colour bar "
+                                                         "as a PNG (download link under Export)")
+        self.shot_button.on_click(self._on_screenshot)
+        self.record_button = pn.widgets.Button(
+            label="Record replay (PNGs)", color="light", width=190,
+            description="replay the timeline (at most 60 frames, evenly chosen) into numbered "
+                        "PNGs with the colour bar, zipped (download link under Export)")
+        self.record_button.on_click(self._on_record)
+        # the status line stays in sight while the page scrolls to the plots
+        self.status = pn.pane.HTML("", sizing_mode="stretch_width", stylesheets=[CSS],
+                                   css_classes=["wb-status-pane"],
+                                   styles={"position": "sticky", "top": "0", "z-index": "20",
+                                           "background": "white"})
         self.view_frame = pn.pane.HTML(self._iframe_html(), sizing_mode="stretch_width", height=560,
                                        margin=(0, 5))
         # ---- plots
@@ -250,6 +300,107 @@ class _Page:
                                        f"<code>{html.escape(str(self.c.export_dir.resolve()))}</code>."
                                        "</span>", sizing_mode="stretch_width",
                                        css_classes=["wb-export"], stylesheets=[CSS])
+
+    def _build_timeline(self):
+        """The timeline under the view: replay slider, frame by frame, play, live, loop,
+        playback speed and *continue to*."""
+        pn = self.pn
+        self.tl_slider = pn.widgets.IntSlider(label="Timeline frame", start=0, end=1, value=0,
+                                              sizing_mode="stretch_width",
+                                              css_classes=["wb-timeline-slider"])
+        self.tl_slider.param.watch(self._on_scrub, "value_throttled")
+        b = dict(width=46, margin=(2, 2), color="light")
+        self.tl_first = pn.widgets.Button(label="|◀◀", description="first frame", **b)
+        self.tl_prev = pn.widgets.Button(label="◀|", description="one frame back", **b)
+        self.tl_play = pn.widgets.Button(label="▶ replay", description="play the recorded frames",
+                                         width=90, margin=(2, 2), color="light")
+        self.tl_next = pn.widgets.Button(label="|▶", description="one frame on", **b)
+        self.tl_last = pn.widgets.Button(label="▶▶|", description="last frame", **b)
+        self.tl_live = pn.widgets.Button(label="● live", description="back to the live state",
+                                         width=70, margin=(2, 2), color="light")
+        self.tl_first.on_click(lambda e: self._command(lambda: self.c.replay(0)))
+        self.tl_last.on_click(lambda e: self._command(lambda: self.c.replay(-1)))
+        self.tl_prev.on_click(lambda e: self._command(lambda: self.c.replay_step(-1)))
+        self.tl_next.on_click(lambda e: self._command(lambda: self.c.replay_step(1)))
+        self.tl_live.on_click(lambda e: self._command(self.c.live))
+        self.tl_play.on_click(self._on_play_replay)
+        self.tl_loop = pn.widgets.Checkbox(label="loop", value=False, width=60, margin=(8, 6))
+        self.tl_loop.param.watch(lambda e: self._command(lambda: self.c.set_loop(e.new)), "value")
+        self.tl_speed = pn.widgets.TextInput(
+            label="speed (× real time)", value="", placeholder="full speed", width=150,
+            description="simulated seconds per second: 1 = real time, 1e-5 shows 10 µs in "
+                        "a second; empty: as fast as the machine goes (paces the run and the "
+                        "replay)", css_classes=["wb-speed"])
+        self.tl_speed.param.watch(self._on_speed, "value")
+        self.tl_continue = pn.widgets.TextInput(label="continue to t_end [s]", value="", width=150,
+                                                placeholder="a later time",
+                                                css_classes=["wb-continue"])
+        self.tl_continue_button = pn.widgets.Button(label="continue", width=90, margin=(22, 2, 2, 2),
+                                                    color="primary")
+        self.tl_continue_button.on_click(self._on_continue)
+        self.tl_label = pn.pane.HTML("", css_classes=["wb-timeline-label"], stylesheets=[CSS],
+                                     margin=(8, 6))
+        self.timeline = pn.Column(
+            pn.Row(self.tl_first, self.tl_prev, self.tl_play, self.tl_next, self.tl_last,
+                   self.tl_live, self.tl_loop, self.tl_label, sizing_mode="stretch_width"),
+            self.tl_slider,
+            pn.Row(self.tl_speed, self.tl_continue, self.tl_continue_button),
+            sizing_mode="stretch_width", margin=(0, 5))
+
+    def _on_scrub(self, event):
+        if event.new is not None:
+            self._command(lambda: self.c.replay(int(event.new)))
+
+    def _on_play_replay(self, event=None):
+        r = self.c.status().get("replay")
+        self._command(lambda: self.c.play_replay(not (r and r["playing"])))
+
+    def _on_speed(self, event):
+        text = (event.new or "").strip()
+        try:
+            self.c.set_speed(None if text in ("", "none") else _parse_float("speed", text))
+            self._say(f"playback speed {text} × real time" if text else "full speed")
+        except EditRefused as e:
+            self._say(e.cli_line, error=True)
+
+    def _on_continue(self, event=None):
+        text = (self.tl_continue.value or "").strip()
+        fut = None
+        try:
+            fut = self.c.continue_to(text)
+        except EditRefused as e:
+            self._say(e.cli_line, error=True)
+            return
+
+        def done(f):
+            try:
+                r = f.result()
+                self._pending_say = (f"t_end = {_fmt(r['t_end'])} s: Run goes on from here", False,
+                                     None)
+            except EditRefused as e:
+                self._pending_say = (e.cli_line, True, None)
+
+        fut.add_done_callback(done)
+
+    def _update_timeline(self, s):
+        n = s["timeline_frames"]
+        r = s.get("replay")
+        end = max(n - 1, 1)
+        if self.tl_slider.end != end:
+            self.tl_slider.end = end
+        k = r["index"] if r else n - 1
+        if self.tl_slider.value != k:
+            self.tl_slider.value = max(min(k, end), 0)
+        self.tl_play.label = "❚❚ replay" if r and r["playing"] else "▶ replay"
+        if self.tl_loop.value != s["loop"]:
+            self.tl_loop.value = s["loop"]
+        if r:
+            text = (f'<b class="wb-replay" data-index="{r["index"]}" data-time="{r["time"]!r}">'
+                    f'replay frame {r["index"]} / {n - 1}</b>, t = {_num(r["time"], "s")}, '
+                    f'step {r["step"]}')
+        else:
+            text = f'<span class="wb-live">live</span> ({n} frames to replay)'
+        self.tl_label.object = text
 
     def _iframe_html(self) -> str:
         host = self.wb.host
@@ -268,15 +419,21 @@ class _Page:
                 'allow="fullscreen"></iframe>')
 
     def _param_widget(self, d: dict):
+        from app.labels import PRETTY, display_unit, label
+
         pn = self.pn
-        unit = f" [{d['unit']}]" if d["unit"] else ""
+        disp, exp = (display_unit(d["unit"], d["default"]) if d["kind"] == "float"
+                     else (PRETTY.get(d["unit"], d["unit"]), 0))
+        self._exp[d["name"]] = exp
+        unit = f" [{disp}]" if disp else ""
         live = " ⚡" if d["live"] else ""
-        label = f"{d['name']}{unit}{live}"
+        text_label = f"{label(d['name'])}{unit}{live}"
         when = ("live: applies at once, between two steps" if d["live"]
                 else "applies on Apply & reset")
-        tip = f"{d['help']}. Allowed: {d['allowed']}. ({when})"
+        si = f", stored in {d['unit']}" if d["unit"] and exp else ""
+        tip = f"{d['name']}{si}: {d['help']}. Allowed: {d['allowed']}. ({when})"
         value = d["pending"] if d["is_pending"] else d["value"]
-        common = dict(label=label, description=tip, sizing_mode="stretch_width", margin=(2, 10),
+        common = dict(label=text_label, description=tip, sizing_mode="stretch_width", margin=(2, 10),
                       css_classes=["wb-param", "wb-param-" + d["name"].replace(".", "-")])
         if d["kind"] == "bool":
             w = pn.widgets.Checkbox(value=bool(value), **{k: v for k, v in common.items()
@@ -289,21 +446,31 @@ class _Page:
             w.param.watch(lambda e, n=d["name"]: self._on_edit(n, e.new), "value")
             text = str(value)
         else:
-            text = _fmt(value)
+            text = self._text_of(d, value)
             w = pn.widgets.TextInput(value=text, placeholder=d["allowed"], **common)
             w.param.watch(lambda e, n=d["name"]: self._on_edit(n, e.new), "value")
         self._synced[d["name"]] = text
+        w._wb_classes = list(common["css_classes"])
         return w
 
     def _build_param_widgets(self):
         pn = self.pn
         self._widgets.clear()
         self._synced.clear()
+        self._notes.clear()
         groups: dict[str, list] = {g: [] for g, _ in GROUPS}
-        for d in self.c.param_specs():
+        specs = self.c.param_specs()
+        self._form_preset = specs[0]["preset"] if specs else self.c.preset.name
+        for d in specs:
             w = self._param_widget(d)
+            note = pn.pane.HTML("", sizing_mode="stretch_width", margin=(0, 12), stylesheets=[CSS],
+                                css_classes=["wb-field-note",
+                                             "wb-note-" + d["name"].replace(".", "-")])
             self._widgets[d["name"]] = w
-            groups[_group_of(d["name"])].append(w)
+            self._notes[d["name"]] = note
+            self._rows[d["name"]] = row = pn.Column(w, note, sizing_mode="stretch_width", margin=0)
+            groups[_group_of(d["name"])].append(row)
+        self._update_applies(specs)
         cards = []
         for g, _ in GROUPS:
             if groups[g]:
@@ -311,8 +478,7 @@ class _Page:
                                      sizing_mode="stretch_width", margin=(4, 4),
                                      header_background="#eef3f8"))
         self.params_column.objects = cards
-        s = self.c.status()
-        self._preset = s["preset"]
+        self._preset = self._form_preset
         self.preset_info.object = html.escape(self.c.preset.description)
         doc = self.c.preset.doc.split("\n", 1)
         body = doc[1].strip() if len(doc) > 1 else ""
@@ -320,52 +486,96 @@ class _Page:
 
     def _build_plots(self):
         pn = self.pn
+
+        self.plots = pn.GridBox(ncols=3, sizing_mode="stretch_width")
+        self._plot_key = None
+        self._make_plots()
+
+    def _make_plots(self):
+        """The figures of the scene now built: energies, Δt, one per probe family (its own
+        axis and unit), crack length and tip speed against c_R where the scene has fracture.
+        Made anew for every scene (no legend entries of an earlier preset stay)."""
         from bokeh.models import ColumnDataSource
-        from bokeh.palettes import Category10_10
+        from bokeh.palettes import Category10_10 as C
+
+        info = self.c.scene_info
+        s = self.c.status()
+        self._plot_units = units = plot_units(s["t_end"], info, self.c.probe_units)
+        self.source = ColumnDataSource(self._empty_history())
+        tu = units["time"][0]
+        fig = self._figure
+        e_unit = "J" if (info is None or info.dim == 3) else "J/m"
+        fe = fig(f"Energies [{e_unit}]", e_unit, tu)
+        lines = [("kinetic_energy", "kinetic K"), ("strain_energy", "strain W_e"),
+                 ("external_work", "external work W_ext")]
+        fields = info.fields if info is not None else ()
+        if "plastic_strain" in fields:
+            lines.append(("plastic_work", "plastic work W_p"))
+        if "crack" in fields:
+            lines.append(("fracture_dissipation", "fracture D_frac"))
+        lines.append(("numerical_dissipation", "numerical = E₀ + W_ext − K − W_e"
+                      + (" − W_p" if "plastic_strain" in fields else "")
+                      + (" − D_frac" if "crack" in fields else "")))
+        for i, (col, label) in enumerate(lines):
+            fe.line("t_plot", col, source=self.source, legend_label=label, line_width=2,
+                    color=C[i], line_dash="dashed" if col in ("external_work",
+                                                              "numerical_dissipation") else "solid")
+        _legend_below(fe)
+        fe.legend[0].ncols = 2
+        fe.height = 280
+        figs = [fe]
+        du = units["dt"]
+        fd = fig(f"Time step Δt [{du[0]}]", du[0], tu)
+        fd.line("t_plot", "dt_plot", source=self.source, line_width=2, color=C[4])
+        figs.append(fd)
+        for label, unit, _scale, names in units["families"].values():
+            fp = fig(f"{label} [{unit}]" if unit else label, unit, tu)
+            for i, p in enumerate(names):
+                fp.line("t_plot", f"plot_probe_{p}", source=self.source, legend_label=p,
+                        line_width=2, color=C[(i + 6) % 10])
+            _legend_below(fp)
+            figs.append(fp)
+        if "crack" in fields:
+            lu = units["crack_length"]
+            fl = fig(f"Crack length [{lu[0]}]", lu[0], tu)
+            fl.line("t_plot", "plot_crack_length", source=self.source, line_width=2, color=C[3],
+                    legend_label="crack length")
+            _legend_below(fl)
+            fv = fig("Crack-tip speed [m/s]", "m/s", tu)
+            fv.line("t_plot", "tip_speed", source=self.source, line_width=2, color=C[3],
+                    legend_label="tip speed")
+            fv.line("t_plot", "c_R", source=self.source, line_width=2, color="black",
+                    line_dash="dashed", legend_label="Rayleigh speed c_R")
+            _legend_below(fv)
+            figs += [fl, fv]
+        self.plots.objects = [self.pn.pane.Bokeh(f, sizing_mode="stretch_width") for f in figs]
+
+    def _figure(self, title, unit, time_unit):
+        from bokeh.models import PrintfTickFormatter
         from bokeh.plotting import figure
 
-        self.source = ColumnDataSource(self._empty_history())
-        common = dict(height=240, sizing_mode="stretch_width", x_axis_label="t [s]",
-                      tools="pan,wheel_zoom,box_zoom,reset,save", toolbar_location="above")
-        fe = figure(title="Energies [J]", **common)
-        for i, (col, label) in enumerate((("kinetic_energy", "kinetic"), ("strain_energy", "strain"),
-                                          ("ballistic_energy", "ballistic K+Π"),
-                                          ("external_work", "external work"))):
-            fe.line("time", col, source=self.source, legend_label=label, line_width=2,
-                    color=Category10_10[i], line_dash="dashed" if col == "external_work" else "solid")
-        _legend_below(fe)
-        fd = figure(title="Time step Δt [s]", **common)
-        fd.line("time", "dt", source=self.source, line_width=2, color=Category10_10[4])
-        fp = figure(title="Probes", **common)
-        self._probe_fig = fp
-        self._probe_lines = []
-        self._setup_probe_lines()
-        self.plots = pn.Row(pn.pane.Bokeh(fe, sizing_mode="stretch_width"),
-                            pn.pane.Bokeh(fd, sizing_mode="stretch_width"),
-                            pn.pane.Bokeh(fp, sizing_mode="stretch_width"),
-                            sizing_mode="stretch_width")
+        f = figure(title=title, height=240, sizing_mode="stretch_width",
+                   x_axis_label=f"t [{time_unit}]", y_axis_label=unit or None,
+                   tools="pan,wheel_zoom,box_zoom,reset,save", toolbar_location="above")
+        # short tick labels (no "6.000e−58.000e−5"): times are in µs / ms / s already
+        f.xaxis.formatter = PrintfTickFormatter(format="%.4g")
+        f.yaxis.formatter = PrintfTickFormatter(format="%.3g")
+        return f
 
-    def _setup_probe_lines(self):
-        from bokeh.palettes import Category10_10
-
-        fp = self._probe_fig
-        for r in self._probe_lines:
-            if r in fp.renderers:
-                fp.renderers.remove(r)
-        self._probe_lines = []
-        info = self.c.scene_info
-        probes = info.probes if info is not None else ()
-        for i, p in enumerate(probes):
-            r = fp.line("time", f"probe_{p}", source=self.source, legend_label=p, line_width=2,
-                        color=Category10_10[(i + 6) % 10])
-            self._probe_lines.append(r)
-        fp.title.text = "Probes" if probes else "Probes (this preset defines none)"
-        if probes and fp.legend and fp.legend[0] not in fp.below:
-            _legend_below(fp)
-
-    def _empty_history(self):
-        h = self.c.history
-        return {c: [] for c in h.columns}
+    def _to_plot(self, cols: dict) -> dict:
+        """History columns plus those in display units (``t_plot``, ``dt_plot``,
+        ``plot_probe_*``, ``plot_crack_length``)."""
+        u = self._plot_units
+        out = dict(cols)
+        ts, ds = u["time"][1], u["dt"][1]
+        out["t_plot"] = [t * ts for t in cols["time"]]
+        out["dt_plot"] = [d * ds for d in cols["dt"]]
+        for _label, _unit, scale, names in u["families"].values():
+            for p in names:
+                out[f"plot_probe_{p}"] = [v * scale for v in cols.get(f"probe_{p}", [])]
+        cl = u["crack_length"][1]
+        out["plot_crack_length"] = [v * cl for v in cols.get("crack_length", [])]
+        return out
 
     def _build_layout(self):
         pn = self.pn
@@ -380,10 +590,11 @@ class _Page:
             pn.pane.Markdown("Camera", margin=(0, 10), styles={"font-size": "13px"}),
             pn.Row(*self.camera_buttons, margin=(0, 5)),
             pn.layout.Divider(),
-            self.colorbar,
+            self.shot_button,
+            self.record_button,
             width=240, margin=(0, 5))
         sidebar = [
-            self.preset_select, self.load_button, self.preset_info, self.about,
+            self.preset_select, self.preset_info, self.about,
             pn.Row(self.run_button, self.pause_button, sizing_mode="stretch_width"),
             pn.Row(self.step_button, self.reset_button, sizing_mode="stretch_width"),
             self.edit_message,
@@ -395,7 +606,10 @@ class _Page:
         ]
         main = [
             self.status,
-            pn.Row(self.view_frame, view_controls, sizing_mode="stretch_width"),
+            pn.Row(pn.Column(pn.Column(self.view_frame, self.colorbar, sizing_mode="stretch_width",
+                                       styles={"position": "relative"}, margin=0),
+                             self.timeline, sizing_mode="stretch_width"),
+                   view_controls, sizing_mode="stretch_width"),
             self.plots,
             pn.Card(pn.Row(self.export_nc, self.export_vtk), self.export_out,
                     title="Export", sizing_mode="stretch_width", header_background="#eef3f8"),
@@ -409,9 +623,47 @@ class _Page:
         return tpl
 
     # ================================================================== callbacks
-    def _say(self, text: str, error: bool = False):
+    #: seconds a message stays (an error longer: it has to be read)
+    MESSAGE_S = {False: 8.0, True: 20.0}
+
+    def _say(self, text: str, error: bool = False, field: str | None = None):
+        """A message in the sidebar, or beside the field ``field``; it goes after
+        `MESSAGE_S` seconds (or when the next one comes)."""
         cls = "wb-msg-error" if error else "wb-msg-info"
-        self.edit_message.object = f'<div class="{cls}">{html.escape(text)}</div>' if text else ""
+        pane = self._notes.get(field) if field is not None else self.edit_message
+        if pane is None:
+            pane, field = self.edit_message, None
+        pane.object = f'<div class="{cls}">{html.escape(text)}</div>' if text else ""
+        self._expiry[field or ""] = time.monotonic() + self.MESSAGE_S[error]
+
+    def _expire_messages(self):
+        now = time.monotonic()
+        for key, when in list(self._expiry.items()):
+            if now < when:
+                continue
+            del self._expiry[key]
+            pane = self._notes.get(key) if key else self.edit_message
+            if pane is not None:
+                pane.object = ""
+            w = self._widgets.get(key)
+            if w is not None:
+                self._mark(key, False)
+
+    def _mark(self, name: str, refused: bool):
+        """Show the field ``name`` as refused (red) or not."""
+        w = self._widgets.get(name)
+        if w is None:
+            return
+        classes = list(w._wb_classes) + (["wb-refused"] if refused else [])
+        if list(w.css_classes) != classes:
+            w.css_classes = classes
+
+    def _refuse(self, name: str, message: str):
+        """A refused edit: the field is marked, the message stands beside it and the field
+        goes back to the value in use (or the one pending for a rebuild)."""
+        self._sync_widgets(force=True, only=name)
+        self._mark(name, True)
+        self._say(message, error=True, field=name)
 
     def _command(self, fn):
         try:
@@ -423,35 +675,55 @@ class _Page:
         text = value if isinstance(value, str) else _fmt(value)
         if self._synced.get(name) == text:
             return  # a refresh from the controller, not the user
+        if self._form_preset != self.c.preset.name:
+            return  # a form left over from the preset before a switch: rebuilt at the refresh
+        from app.labels import from_display
+
+        si = from_display(value, self._exp.get(name, 0)) if isinstance(value, str) else value
         try:
-            r = self.c.set_param(name, value)
+            r = self.c.set_param(name, si, preset=self._form_preset)
         except EditRefused as e:
-            self._say(e.cli_line, error=True)
+            self._refuse(name, e.cli_line)
             return
+        self._mark(name, False)
         self._synced[name] = _fmt(r["value"]) if not isinstance(value, str) or \
             self._widgets[name].__class__.__name__ != "TextInput" else text
         if r["live"]:
             fut = r["future"]
 
-            def done(f, name=name, v=r["value"]):
+            def done(f, name=name, v=r["value"]):  # in the worker thread: report at the refresh
                 try:
                     res = f.result()
-                    self._pending_say = (f"{name} = {_fmt(v)} applied at step {res['step']} "
-                                         f"(t = {_num(res['time'], 's')})", False)
+                    extra = (f"; c_p {_num(res['c_p'], 'm/s')}" if "material" in res["changed"]
+                             else "")
+                    self._pending_say = (f"applied at step {res['step']} "
+                                         f"(t = {_num(res['time'], 's')}){extra}", False, name)
                 except EditRefused as e:
-                    self._pending_say = (e.cli_line, True)
+                    self._refusals.append((name, e.cli_line))
 
             fut.add_done_callback(done)
-            self._say(f"{name} = {_fmt(r['value'])}: applying between two steps…")
+            self._say("applying between two steps…", field=name)
         else:
-            self._say(f"{name} = {_fmt(r['value'])} is pending: it applies on Apply & reset.")
+            self._say("pending: it applies on Apply & reset.", field=name)
 
     def _on_reset(self, event=None):
         try:
-            self.c.reset()
-            self._say("rebuilding…")
+            fut = self.c.reset()
         except EditRefused as e:
             self._say(e.cli_line, error=True)
+            return
+        self._say("rebuilding…")
+
+        def done(f):  # the "rebuilding…" line never outlives the rebuild
+            try:
+                r = f.result()
+                self._pending_say = (f"rebuilt: {r['particles']} particles from t = 0"
+                                     + ("; running" if r["state"] == "running" else ""), False, None)
+            except Exception as e:  # noqa: BLE001
+                self._pending_say = (e.cli_line if isinstance(e, EditRefused) else
+                                     f"rebuild failed: {type(e).__name__}: {e}", True, None)
+
+        fut.add_done_callback(done)
 
     def _on_discard(self, event=None):
         self.c.discard_pending()
@@ -460,8 +732,12 @@ class _Page:
 
     def _on_load(self, event=None):
         name = self.preset_select.value
+        if name == self.c.preset.name:
+            return  # the refresh showing the run's preset (another tab chose it)
+        from app.demo import demo_overrides
+
         try:
-            self.c.load_preset(name)
+            self.c.load_preset(name, demo_overrides(name) if self.wb.demo else None)
             self._say(f"loading preset {name}…")
         except EditRefused as e:
             self._say(e.cli_line, error=True)
@@ -493,32 +769,85 @@ class _Page:
         except (ValueError, KeyError) as e:
             self._say(str(e), error=True)
 
-    def _on_export(self, netcdf: bool, vtk: bool):
+    def _in_background(self, what: str, work):
+        """Run ``work()`` (it returns the result to show under Export) off the page's
+        thread, one at a time; a failure is shown with the CLI's message or its type."""
         if self._export_busy:
             return
         self._export_busy = True
-        self.export_out.object = "<span>exporting…</span>"
+        self.export_out.object = f"<span>{html.escape(what)}…</span>"
 
-        def work():
+        def run():
             try:
-                self._export_result = {"ok": True, **self.c.export(netcdf=netcdf, vtk=vtk)}
+                self._export_result = {"ok": True, **work()}
             except EditRefused as e:
                 self._export_result = {"ok": False, "error": e.cli_line}
             except Exception as e:  # noqa: BLE001
-                self._export_result = {"ok": False, "error": f"export failed: {type(e).__name__}: {e}"}
+                self._export_result = {"ok": False,
+                                       "error": f"{what} failed: {type(e).__name__}: {e}"}
             finally:
                 self._export_busy = False
 
-        threading.Thread(target=work, name="solidsph-export", daemon=True).start()
+        threading.Thread(target=run, name=f"solidsph-{what}", daemon=True).start()
+
+    def _on_screenshot(self, event=None):
+        def shot():
+            from app.controller import _stamp
+
+            d = self.c.export_dir
+            d.mkdir(parents=True, exist_ok=True)
+            path = (d / f"{self.c.preset.name}-{_stamp()}-view.png").resolve()
+            self.v.screenshot(path)
+            return {"png": str(path), "frames": 1}
+
+        self._in_background("screenshot", shot)
+
+    #: most frames a recording takes from the timeline
+    RECORD_FRAMES = 60
+
+    def _on_record(self, event=None):
+        def record():
+            import zipfile
+
+            from app.controller import _stamp
+
+            n = self.c.status()["timeline_frames"]
+            if n < 2:
+                raise EditRefused("nothing to record yet: the timeline has fewer than 2 frames")
+            ks = sorted({round(i * (n - 1) / (min(n, self.RECORD_FRAMES) - 1))
+                         for i in range(min(n, self.RECORD_FRAMES))})
+            base = f"{self.c.preset.name}-{_stamp()}-replay"
+            d = (self.c.export_dir / base).resolve()
+            d.mkdir(parents=True, exist_ok=True)
+            paths = []
+            for i, k in enumerate(ks):
+                fr = self.c.replay(k).result(30)
+                end = time.monotonic() + 30
+                while time.monotonic() < end:  # the view has drawn frame k
+                    f = self.v._frame
+                    if f is not None and f.replay == k and self.v.colorbar().get("step") == fr["step"]:
+                        break
+                    time.sleep(0.02)
+                paths.append(self.v.screenshot(d / f"{base}-{i:04d}.png"))
+            zpath = d.with_suffix(".zip")
+            with zipfile.ZipFile(zpath, "w", zipfile.ZIP_DEFLATED) as z:
+                for p in paths:
+                    z.write(p, arcname=f"{base}/{Path(p).name}")
+            return {"recording": str(zpath), "frames": len(paths)}
+
+        self._in_background("recording", record)
+
+    def _on_export(self, netcdf: bool, vtk: bool):
+        self._in_background("export", lambda: self.c.export(netcdf=netcdf, vtk=vtk))
 
     # ================================================================== refresh
-    _pending_say: tuple[str, bool] | None = None
+    _pending_say: tuple[str, bool, str | None] | None = None
 
     def _refresh(self):
         s = self.c.status()
-        if s["preset"] != self._preset:
+        if self.c.preset.name != self._form_preset:
             self._build_param_widgets()
-            self.preset_select.value = s["preset"]
+            self.preset_select.value = self._form_preset
         if s["generation"] != self._gen:
             self._gen = s["generation"]
             self._sync_widgets(force=True)
@@ -527,13 +856,17 @@ class _Page:
         else:
             self._sync_widgets()
         self._update_status(s)
+        self._update_timeline(s)
         self._update_history()
         self._update_colorbar()
         self._update_pending(s)
         if self._pending_say is not None:
-            text, err = self._pending_say
+            text, err, field = self._pending_say
             self._pending_say = None
-            self._say(text, error=err)
+            self._say(text, error=err, field=field)
+        while self._refusals:
+            self._refuse(*self._refusals.pop(0))
+        self._expire_messages()
         if s["last_error"] and s["last_error"] != self._last_error_seen:
             self._last_error_seen = s["last_error"]
             self._say(s["last_error"], error=True)
@@ -541,15 +874,49 @@ class _Page:
             self._show_export(self._export_result)
             self._export_result = None
 
-    def _sync_widgets(self, force=False):
+    def _text_of(self, d, v) -> str:
+        """A value as its field shows it (floats in the field's display unit)."""
+        from app.labels import to_display
+
+        if d["kind"] == "choice":
+            return str(v)
+        if d["kind"] == "float":
+            return to_display(v, self._exp.get(d["name"], 0))
+        return _fmt(v)
+
+    def _update_applies(self, specs):
+        """Show only the parameters that apply: a model's own constants for that model (the
+        one in use, or the one pending for a rebuild)."""
+        from solver.materials.registry import models
+
+        own = {p.name: m.name for m in models() for p in m.params + m.opt_in}
+        chosen = {}
+        for d in specs:
+            if d["name"].endswith(".model") or d["name"] == "model":
+                chosen[d["name"][:-len("model")]] = d["pending"] if d["is_pending"] else d["value"]
+        for d in specs:
+            prefix, _, short = d["name"].rpartition(".")
+            model = chosen.get(prefix + "." if prefix else "")
+            row = self._rows.get(d["name"])
+            if row is None or model is None or short not in own:
+                continue
+            want = own[short] == model
+            if row.visible != want:
+                row.visible = want
+
+    def _sync_widgets(self, force=False, only=None):
         """Show the controller's values (other tabs' edits too) where the user has not
-        typed something else."""
-        for d in self.c.param_specs():
+        typed something else (``only``: that field alone)."""
+        specs = self.c.param_specs()
+        if specs and specs[0]["preset"] != self._form_preset:
+            return  # the preset has changed: the form is rebuilt at the next refresh
+        self._update_applies(specs)
+        for d in specs:
             w = self._widgets.get(d["name"])
-            if w is None:
+            if w is None or (only is not None and d["name"] != only):
                 continue
             v = d["pending"] if d["is_pending"] else d["value"]
-            text = _fmt(v) if d["kind"] not in ("choice",) else str(v)
+            text = self._text_of(d, v)
             cur = w.value if isinstance(w.value, str) else _fmt(w.value)
             if cur == text:
                 self._synced[d["name"]] = text
@@ -577,24 +944,30 @@ class _Page:
             f'<span>t = <b class="wb-time">{_num(s["t"], "s")}</b> / {_num(s["t_end"], "s")} '
             f'<span class="wb-progress"><div style="width:{100 * frac:.1f}%"></div></span></span>'
             f'<span>step <b class="wb-step">{s["step"]}</b></span>'
-            f'<span>Δt = <b>{_num(s["dt"], "s")}</b></span>'
+            f'<span>Δt = <b class="wb-dt">{_num(s["dt"], "s")}</b></span>'
+            f'<span title="P-wave speed at F = I (shear: {_num(s["c_s"], "m/s")})">c<sub>p</sub> = '
+            f'<b class="wb-cp" data-value="{s["c_p"]!r}">{_num(s["c_p"], "m/s")}</b></span>'
             f'<span><b class="wb-rate">{s["steps_per_s"]:.0f}</b> steps/s</span>'
+            f'{_remaining(s)}'
             f'<span><b class="wb-particles">{s["particles"]}</b> particles</span>'
             f'<span>frames {s["frames_recorded"]}/{s["frames_planned"]}</span>'
             f'{bal_html}{msg}</div>')
 
+    def _empty_history(self):
+        return self._to_plot({c: [] for c in self.c.history.columns})
+
     def _update_history(self):
         h = self.c.history
-        if h.generation != self._hist_gen:
-            self._hist_gen = h.generation
+        key = (h.generation, self.c.status()["t_end"])
+        if key != self._hist_gen:  # a new scene, or t_end moved (the time unit may change)
+            self._hist_gen = key
             self._hist_index = 0
-            self.source.data = self._empty_history()
-            self._setup_probe_lines()
-        new = h.since(self._hist_index)
+            self._make_plots()
+        new = self._to_plot(h.since(self._hist_index))
         n = len(new["time"])
         if n:
             if set(new) != set(self.source.data):
-                self.source.data = h.since(0)
+                self.source.data = self._to_plot(h.since(0))
             else:
                 self.source.stream(new)
             self._hist_index += n
@@ -629,7 +1002,9 @@ class _Page:
             return
         root = self.c.export_dir.resolve()
         rows = []
-        for key, label in (("netcdf", "netCDF result set"), ("vtk_zip", "ParaView series (.zip)"),
+        for key, label in (("png", "view (PNG)"), ("recording", "replay as PNGs (.zip)"),
+                           ("netcdf", "netCDF result set"),
+                           ("vtk_zip", "ParaView series (.zip)"),
                            ("pvd", "ParaView collection (.pvd) on the server")):
             if key not in r:
                 continue
@@ -643,7 +1018,44 @@ class _Page:
             except ValueError:
                 pass
             rows.append(f"<li>{label}: {link}<code class='wb-path-{key}'>{html.escape(str(p))}</code></li>")
-        self.export_out.object = (f"<div>{r['frames']} frames exported:<ul>{''.join(rows)}</ul></div>")
+        what = "saved" if "png" in r else f"{r['frames']} frames exported"
+        if "recording" in r:
+            what = f"{r['frames']} frames recorded"
+        self.export_out.object = f"<div>{what}:<ul>{''.join(rows)}</ul></div>"
+
+
+#: probe families: unit -> (title, display unit, factor from the SI value)
+FAMILIES = {"m": ("Lengths", "m", 1.0), "rad": ("Angles", "rad", 1.0),
+            "degree": ("Angles", "°", 1.0), "N": ("Forces", "N", 1.0),
+            "N m-1": ("Forces per thickness", "N/m", 1.0), "Pa": ("Stresses", "MPa", 1e-6),
+            "J": ("Energies", "J", 1.0), "s": ("Times", "s", 1.0),
+            "m s-1": ("Speeds", "m/s", 1.0), "1": ("Dimensionless", "", 1.0)}
+
+
+def time_unit(t_end: float) -> tuple[str, float]:
+    """The display unit of times over a run to ``t_end`` (s): µs, ms or s, and its factor."""
+    if t_end < 2e-3:
+        return "µs", 1e6
+    if t_end < 2.0:
+        return "ms", 1e3
+    return "s", 1.0
+
+
+def plot_units(t_end: float, info, probe_units: dict) -> dict:
+    """Display units of the plots: ``time``, ``dt``, ``crack_length`` as (unit, factor);
+    ``families``: unit -> (title, display unit, factor, probe names), one panel each.
+    Lengths of a body under 0.5 m show in mm; Pa in MPa."""
+    small = info is not None and float(np.max(info.hi - info.lo)) < 0.5
+    fams: dict[str, list] = {}
+    for name, unit in probe_units.items():
+        title, disp, f = FAMILIES.get(unit, (unit, unit, 1.0))
+        if unit == "m" and small:
+            disp, f = "mm", 1e3
+        fams.setdefault(unit, [title, disp, f, []])[3].append(name)
+    du = time_unit(t_end / 1e3)  # a step is far shorter than the run
+    return {"time": time_unit(t_end), "dt": du,
+            "crack_length": ("mm", 1e3) if small else ("m", 1.0),
+            "families": {k: tuple(v) for k, v in fams.items()}}
 
 
 _DESIGN = None
@@ -680,12 +1092,14 @@ def _origins(host: str, port: int) -> list[str]:
 
 def start(preset: str = "twisting_column", host: str = "127.0.0.1", port: int = 8080, *,
           overrides=None, export_dir="results/workbench", viser_port: int | None = None,
-          block: bool = False, verbose: bool = False, token: str | None = None) -> Workbench:
+          block: bool = False, verbose: bool = False, token: str | None = None,
+          demo: bool = True) -> Workbench:
     """Start controller, viewer and page server; returns the `Workbench`.
 
     Every request to either port is checked (`app.access`): Host and Origin always, the
     token when one is given or generated (a bind to anything but loopback); ``wb.url``
-    carries it.
+    carries it. With ``demo`` every preset (this one and those chosen on the page) starts
+    from its workbench demo values (`app.demo.DEMO`), under ``overrides``.
 
     With ``block=False`` the page server runs in a background thread (tests); stop it
     with `Workbench.stop`. Raises `EditRefused` for a bad preset or override.
@@ -696,13 +1110,18 @@ def start(preset: str = "twisting_column", host: str = "127.0.0.1", port: int = 
 
     export_dir = Path(export_dir)
     export_dir.mkdir(parents=True, exist_ok=True)
-    controller = RunController(preset, overrides, export_dir=export_dir)
+    _quiet_tab_closes()
+    from app.demo import demo_overrides
+
+    controller = RunController(preset, demo_overrides(preset, overrides) if demo else overrides,
+                               export_dir=export_dir)
     access = Access.for_bind(host, [port, viser_port or port + 1], token)
     install_tornado(access, port)  # Host, Origin and token on every route of the page server
     with guard_viser(access):  # ... and of the 3-D view's port
         viewer = Viewer(controller, host=host, port=viser_port or port + 1)
     wb = Workbench(controller, viewer, host, port)
     wb.access = access
+    wb.demo = demo
     pn.extension(notifications=False, sizing_mode=None)
     kw = dict(port=port, address=host, websocket_origin=_origins(host, port), show=False,
               title="solidsph workbench", verbose=verbose,
@@ -713,6 +1132,35 @@ def start(preset: str = "twisting_column", host: str = "127.0.0.1", port: int = 
         wb.server = pn.serve({"/": wb.page}, threaded=True, **kw)
         _wait_port(host, port)
     return wb
+
+
+#: what a browser tab that closes leaves in the logs: tornado's write to a closed
+#: WebSocket (an unretrieved task exception) and bokeh's notes about the lost connection
+_CLOSED_NOISE = ("WebSocketClosedError", "StreamClosedError", "connection was closed",
+                 "Failed sending message", "WebSocket connection closed", "ServerConnection")
+
+
+class _QuietTabCloses(logging.Filter):
+    """Drops the log records of a tab that closed (nothing went wrong: the page is gone)."""
+
+    def filter(self, record: logging.LogRecord) -> bool:
+        exc = record.exc_info[1] if record.exc_info else None
+        if exc is not None and type(exc).__name__ in _CLOSED_NOISE:
+            return False
+        try:
+            msg = record.getMessage()
+        except Exception:  # noqa: BLE001
+            return True
+        return not any(k in msg for k in _CLOSED_NOISE)
+
+
+def _quiet_tab_closes():
+    f = _QuietTabCloses()
+    for name in ("asyncio", "tornado.application", "tornado.general", "bokeh",
+                 "bokeh.server.views.ws", "bokeh.server.protocol_handler", "bokeh.server.session"):
+        lg = logging.getLogger(name)
+        if not any(isinstance(x, _QuietTabCloses) for x in lg.filters):
+            lg.addFilter(f)
 
 
 def _wait_port(host, port, timeout=20.0):

@@ -212,14 +212,35 @@ def _run(args):
     if session.energy.failed_at is not None:  # said even with --quiet: the run is suspect
         print(f"warning: {session.energy.status()}; result set {out}", file=sys.stderr)
     if not args.quiet:
+        e_unit = "J" if sim.dim == 3 else "J m-1"
         print(f"{preset.name}: t = {sim.t:.6g} s in {sim.step_count} steps, {sim.n} particles, "
               f"{wall:.2f} s wall ({sim.step_count / max(wall, 1e-9):.0f} steps/s), "
-              f"ballistic energy {O.ballistic_energy(sim):.6g} (energy check "
+              f"ballistic energy {O.ballistic_energy(sim):.6g} {e_unit} (energy check "
               f"{session.energy.attributes()['energy_check']}, margin "
               f"{session.energy.attributes()['energy_margin']:.3g}), {P['frames']} frames -> {out}"
               + (f" and {args.vtk}" if args.vtk else "")
               + f" (output {100 * session.output_wall / max(wall, 1e-9):.1f} % of the run)")
+        _print_probes(preset, sim)
     return EXIT_OK
+
+
+def _print_probes(preset, sim):
+    """The probes' final values with their units, then what the preset expects (the
+    "Expected:" paragraph of its header: the presets state their expected ranges there)."""
+    import re
+
+    from solver.presets import probe_unit
+
+    for name, fn in dict(sim.scene.probes or {}).items():
+        try:
+            v = f"{float(fn(sim)):.6g}"
+        except Exception as e:  # noqa: BLE001 - a summary line must not end the command
+            v = f"not available ({type(e).__name__})"
+        unit = probe_unit(fn)
+        print(f"  {name} = {v}{'' if unit == '1' else ' ' + unit}")
+    m = re.search(r"^Expected:(.*?)(?:\n\s*\n|\n[A-Z][a-z]+:|\Z)", preset.doc or "", re.S | re.M)
+    if m:
+        print("  expected:", " ".join(m.group(1).split()))
 
 
 def cmd_serve(args):
@@ -306,11 +327,19 @@ def main(argv=None):
     all give the same exit status. Use `run_cli` to get the status as a return value.
     """
     try:
-        code = run_cli(argv)
+        status = run_cli(argv)
+        sys.stdout.flush()
     except KeyboardInterrupt:  # Ctrl-C before a command's own handling (argument parsing)
         print("interrupted", file=sys.stderr)
-        code = EXIT_SIGINT
-    sys.exit(code)
+        status = EXIT_SIGINT
+    except BrokenPipeError:
+        # the reader has gone (`solidsph presets | head`): no traceback; stdout goes to
+        # devnull so that the interpreter's own flush at exit cannot raise again
+        import os
+
+        os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stdout.fileno())
+        status = 141  # 128 + SIGPIPE, as a tool killed by the broken pipe would end
+    sys.exit(status)
 
 
 if __name__ == "__main__":

@@ -1,10 +1,13 @@
 """The workbench in a real browser: playwright drives Debian's chromium, headless.
 
 Opens the page, checks that the 3-D canvas renders (a screenshot that is not blank),
-clicks Run and sees the step counter advance, changes a material value (pending until a
-rebuild) and an invalid one (refused with the CLI's message), pauses, opens a second tab
+clicks Run and sees the step counter advance, stiffens the material while it runs (the wave
+speed shown follows, t never returns to 0), edits a value that needs a rebuild (pending) and
+an invalid one (refused beside its field, which reverts), pauses, replays timeline frame 2
+(exactly as recorded, in the 3-D view too), saves a screenshot and a short recording, opens a second tab
 on the same run, exports, downloads the netCDF file and opens it with xarray, and applies
-the pending edit with a rebuild.
+the pending edit with a rebuild; then switches presets twice while running (the choices
+error of a form racing the switch never shows).
 
 Without chromium (or playwright) the test is skipped, unless SOLIDSPH_REQUIRE_BROWSER=1
 (as in CI, whose .ci/run installs chromium with apt): then it fails.
@@ -98,7 +101,7 @@ def _wait(predicate, timeout, what):
     raise AssertionError(f"timed out waiting for {what}")
 
 
-def test_workbench_in_chromium(workbench, tmp_path, capsys):
+def test_workbench_in_chromium(workbench, tmp_path, capsys, monkeypatch):
     from playwright.sync_api import sync_playwright
 
     from solver.cli import run_cli
@@ -135,21 +138,59 @@ def test_workbench_in_chromium(workbench, tmp_path, capsys):
             _wait(lambda: int(_text(page, ".wb-step")) > s1, 30, "more steps")
             assert _text(page, ".wb-state") in ("running", "compiling kernels")
 
-            # ---- a material value: valid -> pending until Apply & reset
+            # ---- a live E edit while running: the wave speed shown doubles (4 E), the run
+            # goes on and t never returns to 0
+            def cp_shown():
+                return float(page.locator(".wb-cp").first.get_attribute("data-value"))
+
+            def t_shown():
+                return float(_text(page, ".wb-time").split()[0])
+
+            cp0, t0 = cp_shown(), t_shown()
+            assert cp0 == pytest.approx(workbench.controller._sim.cp, rel=1e-12) and t0 > 0
+            # E shows in MPa (stored in Pa): 17 MPa -> 68 MPa
+            assert "MPa" in _text(page, ".wb-param-material-youngs_modulus label")
             box = page.locator(".wb-param-material-youngs_modulus input").first
-            box.fill("2e7")
+            assert box.input_value() == "17"
+            box.fill("68")
             box.press("Enter")
-            _wait(lambda: "material.youngs_modulus = 2e+07" in _text(page, ".wb-pending"), 10,
+            times = [t0]
+
+            def doubled():
+                times.append(t_shown())
+                return cp_shown() == pytest.approx(2 * cp0, rel=1e-9)
+
+            _wait(doubled, 30, "the wave speed to follow the stiffer E")
+            step_at = int(_text(page, ".wb-step"))
+            _wait(lambda: times.append(t_shown()) or int(_text(page, ".wb-step")) > step_at, 30,
+                  "the run to go on after the edit")
+            assert min(times) > 0 and times == sorted(times), times  # never back to t = 0
+            assert workbench.controller.pending == {}
+            log = workbench.controller.status()["edits"]
+            assert [(e["name"], e["old"], e["new"]) for e in log] == [
+                ("material.youngs_modulus", 17e6, 68e6)]
+            # ---- a value that needs a rebuild: pending until Apply & reset
+            box = page.locator(".wb-param-h_factor input").first
+            box.fill("1.4")
+            box.press("Enter")
+            _wait(lambda: "h_factor = 1.4" in _text(page, ".wb-pending"), 10,
                   "the pending edit to show")
-            assert workbench.controller.pending == {"material.youngs_modulus": 2e7}
-            # ... and an invalid one: refused with the CLI's message
+            assert workbench.controller.pending == {"h_factor": 1.4}
+            # ... and an invalid one: refused with the CLI's message beside its field, the
+            # field marked and back to the value in use
             capsys.readouterr()
             assert run_cli(["check", "twisting_column", "--set", "material.poisson_ratio=0.7"]) == 2
             cli_line = capsys.readouterr().err.strip().splitlines()[-1]
             box = page.locator(".wb-param-material-poisson_ratio input").first
             box.fill("0.7")
             box.press("Enter")
-            _wait(lambda: _text(page, ".wb-msg-error") == cli_line, 10, "the refusal message")
+            _wait(lambda: _text(page, ".wb-note-material-poisson_ratio .wb-msg-error") == cli_line,
+                  10, "the refusal message beside the field")
+            _wait(lambda: box.input_value() == "0.45", 10, "the field to revert to the value in use")
+            assert page.locator(".wb-param-material-poisson_ratio.wb-refused").count() == 1
+            # only the parameters that apply: neo-Hookean shows no Mooney-Rivlin split
+            assert page.locator(".wb-param-material-mooney_beta_fraction").count() == 0 or \
+                not page.locator(".wb-param-material-mooney_beta_fraction").first.is_visible()
             assert workbench.controller.P["material.poisson_ratio"] == 0.45
 
             # ---- Pause: the counter stops
@@ -159,13 +200,61 @@ def test_workbench_in_chromium(workbench, tmp_path, capsys):
             time.sleep(0.6)
             assert int(_text(page, ".wb-step")) == n
 
+            # ---- the timeline while paused: frame 2 replays exactly as recorded, in the
+            # 3-D view too
+            page.get_by_text("|◀◀").first.click()
+            _wait(lambda: page.locator(".wb-replay").count() and
+                  page.locator(".wb-replay").first.get_attribute("data-index") == "0", 20,
+                  "the first timeline frame")
+            for _ in range(2):
+                page.get_by_text("|▶").first.click()
+                time.sleep(0.3)
+            _wait(lambda: page.locator(".wb-replay").first.get_attribute("data-index") == "2", 20,
+                  "timeline frame 2")
+            rec = workbench.controller._timeline[2]
+            shown = float(page.locator(".wb-replay").first.get_attribute("data-time"))
+            assert shown == rec.time
+            viewer = workbench.viewer
+            _wait(lambda: viewer._frame is not None and viewer._frame.replay == 2 and
+                  viewer.colorbar().get("time") == rec.time, 20, "the view to draw frame 2")
+            assert np.array_equal(viewer._frame.x, rec.x)
+            assert all(np.array_equal(viewer._frame.fields[f], rec.fields[f]) for f in rec.fields)
+            page.get_by_text("● live").first.click()
+            _wait(lambda: page.locator(".wb-live").count() > 0, 20, "the live state again")
+            assert int(_text(page, ".wb-step")) == n  # replaying took no step
+
+            # ---- a screenshot of the view (a PNG with its colour bar, on the server)
+            page.get_by_text("Screenshot (PNG)").first.click()
+            shot = _wait(lambda: page.locator(".wb-path-png").count() and
+                         _text(page, ".wb-path-png"), 60, "the screenshot")
+            import matplotlib.image as mpimg
+
+            img = mpimg.imread(shot)
+            assert img.shape[0] > 400 and img.shape[1] >= 800
+            assert _saturated_pixels(open(shot, "rb").read()) > 1500  # coloured particles
+            # ---- a short recording: the timeline replayed into numbered PNGs (zipped); 5
+            # frames here (60 on the page) keep the test short
+            import app.server
+
+            monkeypatch.setattr(app.server._Page, "RECORD_FRAMES", 5)
+            page.get_by_text("Record replay (PNGs)").first.click()
+            rec_zip = _wait(lambda: page.locator(".wb-path-recording").count() and
+                            _text(page, ".wb-path-recording"), 120, "the recording")
+            import zipfile
+
+            with zipfile.ZipFile(rec_zip) as z:
+                names = sorted(z.namelist())
+            k_max = min(workbench.controller.status()["timeline_frames"], 5)
+            assert len(names) == k_max and names[0].endswith("-0000.png")
+            page.get_by_text("● live").first.click()
+
             # ---- a second tab sees the same run (and the pending edit)
             page2 = ctx.new_page()
             page2.goto(workbench.url)
             page2.locator(".wb-state").first.wait_for(timeout=30000)
             _wait(lambda: _text(page2, ".wb-state") == "paused" and
                   int(_text(page2, ".wb-step")) == n, 30, "the second tab to show the run")
-            assert "material.youngs_modulus = 2e+07" in _text(page2, ".wb-pending")
+            assert "h_factor = 1.4" in _text(page2, ".wb-pending")
             page2.close()
 
             # ---- Export: a file on the server and a download
@@ -177,12 +266,38 @@ def test_workbench_in_chromium(workbench, tmp_path, capsys):
             got = tmp_path / "downloaded.nc"
             dl.value.save_as(got)
 
-            # ---- Apply & reset: the pending modulus is used from t = 0
+            # ---- Apply & reset: the pending value is used from t = 0 (the live E stays)
             page.get_by_text("Apply & reset").first.click()
             _wait(lambda: _text(page, ".wb-state") == "idle" and _text(page, ".wb-step") == "0",
                   30, "the rebuild")
-            assert workbench.controller.P["material.youngs_modulus"] == 2e7
+            assert workbench.controller.P["h_factor"] == 1.4
+            assert workbench.controller.P["material.youngs_modulus"] == 68e6
             page.screenshot(path=str(tmp_path / "page.png"))
+
+            # ---- a preset switch under load (one step: choosing loads) never races the form:
+            # the old form's values are never sent to the new preset
+            def switch(to, marker):
+                page.get_by_text("▶ Run").first.click()
+                _wait(lambda: _text(page, ".wb-state") in ("running", "compiling kernels"), 30,
+                      "the run before the switch")
+                page.locator(".wb-preset select").first.select_option(to)
+                seen = []
+
+                def switched():
+                    seen.append(page.locator("body").inner_text())
+                    return workbench.controller.status()["preset"] == to and \
+                        page.locator(marker).count() > 0
+
+                _wait(switched, 60, f"the form of {to}")
+                for _ in range(10):  # a few more refreshes of the new form
+                    seen.append(page.locator("body").inner_text())
+                    time.sleep(0.1)
+                bad = [t for t in seen if "not one of the choices" in t or "the form was" in t]
+                assert not bad, bad[-1][:2000]
+                assert workbench.controller.status()["last_error"] == ""
+
+            switch("bending_column", ".wb-param-loading")
+            switch("twisting_column", ".wb-param-twist_rate")
         finally:
             browser.close()
 

@@ -238,8 +238,12 @@ def test_run_without_out_writes_to_results_and_prints_a_summary(tmp_path):
     files = list((tmp_path / "results").glob("patch_test-*.nc"))
     assert len(files) == 1
     summary = r.stdout.strip().splitlines()
-    assert len(summary) == 1 and summary[0].startswith("patch_test: t = 2e-05 s")
+    assert summary[0].startswith("patch_test: t = 2e-05 s")
     assert str(Path("results") / files[0].name) in summary[0]
+    assert "ballistic energy" in summary[0] and " J m-1, " in summary[0]  # with its unit (2-D)
+    # then the probes with their units (the patch test has none) and what the preset expects
+    assert summary[1:] == ["  expected: velocities stay at round-off (|v| / (|P| dt / (rho dx)) "
+                           "below 1e-9), stress uniform for the whole run."]
 
 
 def test_run_2d_with_vtk(tmp_path):
@@ -486,3 +490,18 @@ def test_numerical_failure_exits_3_and_keeps_the_frames_so_far(tmp_path):
         assert np.all(ds["time"].values <= t_fail)
         assert np.all(np.isfinite(ds["x"].values[0]))
         assert ds.attrs["preset"] == "violent_box"
+
+
+def test_presets_into_a_closed_pipe_ends_without_a_traceback():
+    """`solidsph presets | head`: the reader has gone; no BrokenPipeError traceback."""
+    import os
+    import subprocess
+    import sys
+
+    env = dict(os.environ, PYTHONPATH=os.pathsep.join(sys.path))
+    p = subprocess.Popen([sys.executable, "-m", "solver", "presets"], stdout=subprocess.PIPE,
+                         stderr=subprocess.PIPE, env=env)
+    p.stdout.close()  # before the first line is written
+    err = p.stderr.read().decode()
+    assert p.wait(60) == 141, err
+    assert "Traceback" not in err and "BrokenPipe" not in err, err
