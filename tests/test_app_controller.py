@@ -133,8 +133,9 @@ def test_frames_delivered_at_a_wall_clock_cadence(tmp_path):
         # both consumers saw frames of the one run (the same sequence numbers)
         assert {q for _, _, q in got["a"]} & {q for _, _, q in got["b"]}
         s = c.status()
-        # the solver steps faster than frames are published: many steps per frame
-        assert s["step"] > 2 * want
+        # at most one frame per step (a frame is never published twice or without a step;
+        # how many steps fall between two frames depends on the machine, so it is not asked)
+        assert c.frames.seq <= s["step"] + 1, (c.frames.seq, s["step"])
         c.set_live_fields(["J", "pressure"])
         c.step().result(10)
         assert set(c.frames.latest().fields) == {"J", "pressure"}
