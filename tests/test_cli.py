@@ -240,7 +240,7 @@ def test_run_without_out_writes_to_results_and_prints_a_summary(tmp_path):
     summary = r.stdout.strip().splitlines()
     assert summary[0].startswith("patch_test: t = 2e-05 s")
     assert str(Path("results") / files[0].name) in summary[0]
-    assert "ballistic energy" in summary[0] and " J m-1, " in summary[0]  # with its unit (2-D)
+    assert "ballistic energy" in summary[0] and " J m-1 " in summary[0]  # with its unit (2-D)
     # then the probes with their units (the patch test has none) and what the preset expects
     assert summary[1:] == ["  expected: velocities stay at round-off (|v| / (|P| dt / (rho dx)) "
                            "below 1e-9), stress uniform for the whole run."]
