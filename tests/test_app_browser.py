@@ -206,11 +206,11 @@ def test_workbench_in_chromium(workbench, tmp_path, capsys, monkeypatch):
             _wait(lambda: page.locator(".wb-replay").count() and
                   page.locator(".wb-replay").first.get_attribute("data-index") == "0", 20,
                   "the first timeline frame")
-            for _ in range(2):
+            for k in ("1", "2"):  # one click, one frame, each waited for: under load a second
+                # click sent 0.3 s after the first was lost (CI replica: no frame 2 in 20 s)
                 page.get_by_text("|▶").first.click()
-                time.sleep(0.3)
-            _wait(lambda: page.locator(".wb-replay").first.get_attribute("data-index") == "2", 20,
-                  "timeline frame 2")
+                _wait(lambda k=k: page.locator(".wb-replay").first.get_attribute("data-index") == k,
+                      30, f"timeline frame {k}")
             rec = workbench.controller._timeline[2]
             shown = float(page.locator(".wb-replay").first.get_attribute("data-time"))
             assert shown == rec.time
