@@ -1,4 +1,11 @@
-"""Prescribed velocity (strong: imposed after every stage), fixed supports included."""
+"""Prescribed velocity (strong: imposed after every stage), fixed supports included.
+
+Energy: the constraint takes the internal force ``R`` of its entries (reaction power
+``−v̄ · R``, in the stages like the right-hand side), and the work of the imposed velocity
+change is counted once per step as the exact kinetic-energy change of the prescribed
+entries (`imposed_work`), so that ``B − W_ext`` obeys the energy certificate however
+``v̄(t)`` varies inside a step.
+"""
 
 from __future__ import annotations
 
@@ -34,18 +41,30 @@ def impose_velocity(p, pidx, pcomp, pbc, vals):
 
 
 @njit(nogil=True, cache=True)
-def velocity_reaction(force, v, pidx, pcomp, pbc, rates, mass):
-    """Reaction power ``Σ v̄_c (m dv̄_c/dt − R_c)`` of the prescribed entries, whose force is
-    then zeroed (the constraint takes it). ``rates[bc, c]`` is ``dv̄_c/dt`` of each
-    condition. Returns the power (W)."""
+def velocity_reaction(force, v, pidx, pcomp):
+    """Reaction power ``−Σ v̄_c R_c`` of the prescribed entries (W): the constraint takes the
+    internal force ``R`` (``force``, N) of its entries, which is then zeroed, so that the
+    prescribed components change only where `impose_velocity` sets them."""
     power = 0.0
     for e in range(pidx.shape[0]):
-        i = pidx[e]
-        c = pcomp[e]
-        power += v[i, c] * (mass[i] * rates[pbc[e], c] - force[i, c])
+        power -= v[pidx[e], pcomp[e]] * force[pidx[e], pcomp[e]]
     for e in range(pidx.shape[0]):
         force[pidx[e], pcomp[e]] = 0.0
     return power
+
+
+@njit(nogil=True, cache=True)
+def imposed_work(p, p_start, pidx, pcomp, volume, rho):
+    """Work of the imposition over a step, ``Σ_(i,c) Ω_i (p_ic² − p⁰_ic²) / (2 ρ0)`` (J): the
+    kinetic energy the prescribed entries gained since ``p_start`` (their momenta, kg m-2
+    s-1, at the step's start, ``(n_entries,)``, overwritten with the present ones)."""
+    w = 0.0
+    for e in range(pidx.shape[0]):
+        q = p[pidx[e], pcomp[e]]
+        q0 = p_start[e]
+        w += volume[pidx[e]] * (q * q - q0 * q0) / (2.0 * rho)
+        p_start[e] = q
+    return w
 
 
 @register(Velocity)
@@ -74,8 +93,11 @@ class Velocities(Boundary):
 
     def initial(self, sim):
         self.impose(sim, sim.U, 0.0)
+        # the velocity imposed at t = 0 is initial kinetic energy (in B(0)), not work
+        self.p_start = np.ascontiguousarray(sim.p[self.pidx, self.pcomp])
 
     def impose(self, sim, U, t) -> float:
+        # the work of these corrections is counted once per step, exactly, in `advance`
         p = sim._views_of(U)["p"]
         vals = self.vals
         for k, bc in enumerate(self.records):
@@ -84,14 +106,15 @@ class Velocities(Boundary):
         return 0.0
 
     def reactions(self, sim, S, t) -> float:
-        # reaction power of the constraints: v̄ · (Ω ṗ̄ − R_int), with ṗ̄ from the table
-        rates = self.vals
-        eps = 1e-9 * max(1e-6, abs(t))
-        for k, bc in enumerate(self.records):
-            if t > eps:
-                dv = (bc.time(t + eps) - bc.time(t - eps)) / (2 * eps)
-            else:
-                dv = (bc.time(t + eps) - bc.time(t)) / eps
-            rates[k] = np.asarray(bc.value, float) * dv
-        return velocity_reaction(sim._force, sim._v_ext, self.pidx, self.pcomp, self.pbc, rates,
-                                 sim.mass)
+        # the constraint takes the internal force of its entries: power −v̄ · R, integrated
+        # with the stages' weights like the rest of the right-hand side
+        return velocity_reaction(sim._force, sim._v_ext, self.pidx, self.pcomp)
+
+    def advance(self, sim, t, dt):
+        # The prescribed entries change only by imposition (their force is zeroed), so the
+        # work of the imposed velocity change over the step is exactly their kinetic-energy
+        # change, whatever v̄(t) does inside the step (a ramp's kink, a jump, a live edit).
+        # The former trapezoidal ``v̄ m dv̄/dt`` missed a kink inside a step by O(m V²)
+        # (kalthoff_winkler's 1 us ramp: +4.4 % of the work at 2 us).
+        sim.external_work += imposed_work(sim.p, self.p_start, self.pidx, self.pcomp,
+                                          sim.ref.volume, float(sim.material.rho))
