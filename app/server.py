@@ -1084,8 +1084,20 @@ def _legend_below(fig):
     leg.border_line_alpha = 0
 
 
+class _NoWildcardWarning(logging.Filter):
+    """Drops bokeh's "Host wildcard '*' will allow connections ..." warning: for a bind to
+    every interface bokeh's own origin list is ``*`` because `app.access` checks Host,
+    Origin and the token of every request itself (the warning would say the opposite)."""
+
+    def filter(self, record: logging.LogRecord) -> bool:
+        return "Host wildcard" not in str(record.msg)
+
+
 def _origins(host: str, port: int) -> list[str]:
     if host in ("0.0.0.0", "", "::"):
+        lg = logging.getLogger("bokeh.server.util")
+        if not any(isinstance(x, _NoWildcardWarning) for x in lg.filters):
+            lg.addFilter(_NoWildcardWarning())
         return ["*"]
     return sorted({f"{host}:{port}", f"localhost:{port}", f"127.0.0.1:{port}"})
 
@@ -1235,12 +1247,15 @@ def serve(preset: str = "twisting_column", host: str = "127.0.0.1", port: int = 
     except KeyboardInterrupt:  # Ctrl-C while the preset builds or the kernels compile
         print("\nstopped before the workbench started", file=sys.stderr)
         return 130
-    print(f"solidsph workbench: {wb.url}  (preset {wb.controller.preset.name}; 3-D view on port "
-          f"{wb.viewer.port}; exports in {wb.controller.export_dir.resolve()}; Ctrl-C stops)",
+    # the URL goes last and alone on its line (what a user copies, or a script reads with
+    # ``tail -1``); everything about it comes before
+    print(f"solidsph workbench: preset {wb.controller.preset.name}; 3-D view on port "
+          f"{wb.viewer.port}; exports in {wb.controller.export_dir.resolve()}; Ctrl-C stops",
           flush=True)
     if wb.access.token is not None:
-        print(f"token required (bound to {host}): open the URL above with its ?token=...; "
+        print(f"token required (bound to {host}): open the URL below with its ?token=...; "
               f"anyone with it can run and edit this workbench", flush=True)
+    print(wb.url, flush=True)
     try:
         wb.server.start()
         wb.server.io_loop.start()

@@ -525,6 +525,42 @@ def test_serve_refuses_a_bad_token(capsys):
     assert "parameter '--token': value 'a b' is not a token" in capsys.readouterr().err
 
 
+def test_serve_prints_the_url_last_and_alone(tmp_path):
+    """`solidsph serve --host 0.0.0.0` as a user starts it: the token note comes first, the
+    URL (with its token) is the last line and alone on it (what one copies), no bokeh
+    wildcard warning (app.access checks Host and Origin itself); Ctrl-C ends it, exit 0."""
+    import socket
+
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        port = s.getsockname()[1]
+    p = subprocess.Popen([sys.executable, "-m", "solver", "serve", "twisting_column", "--host",
+                          "0.0.0.0", "--port", str(port)], cwd=tmp_path, env=ENV,
+                         stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    import threading
+
+    watchdog = threading.Timer(120, p.kill)  # readline blocks: a server that never prints
+    watchdog.start()
+    try:
+        lines = []
+        while not (lines and lines[-1].startswith("http")):
+            line = p.stdout.readline()
+            if not line:
+                break
+            lines.append(line.rstrip("\n"))
+        p.send_signal(signal.SIGINT)
+        out, err = p.communicate(timeout=60)
+    finally:
+        watchdog.cancel()
+        if p.poll() is None:
+            p.kill()
+            p.communicate()
+    assert lines and lines[-1].startswith(f"http://127.0.0.1:{port}/?token="), lines
+    assert " " not in lines[-1] and out.strip() == "", (lines, out)
+    assert "token required" in lines[-2] and "URL below" in lines[-2], lines
+    assert p.returncode == 0 and "Traceback" not in err and "Host wildcard" not in err, err
+
+
 # ----------------------------------------------------------------------------- G
 def test_energy_certificate_passes_a_stable_run_and_records_the_margin(tmp_path, capsys):
     """The column at its minimum resolution (stable: tests/test_column_stability.py):
