@@ -534,7 +534,9 @@ class RunController:
         result: dict[str, Any] = {"frames": len(frames)}
         # `complete` only for a run that reached t_end; a paused or unfinished one is
         # `partial` (../shared/spec/interfaces.md), a failed one `failed: ...`
-        status = {"finished": "complete", "failed": f"failed: {info['message']}"}.get(
+        # (a finished run whose energy certificate failed: the CLI's
+        # ``complete: energy check failed at t = ...``)
+        status = {"finished": info["energy_status"], "failed": f"failed: {info['message']}"}.get(
             info["state"], "partial")
         if netcdf:
             import solver
@@ -551,6 +553,8 @@ class RunController:
                     w.append(fr)
                 w.set_attribute("workbench_run", info["run_note"])
                 w.set_attribute("edit_log", json.dumps(info["edits"]))
+                for k, v in info["energy"].items():  # energy_check, _margin, _tolerance
+                    w.set_attribute(k, v)
             except BaseException as e:
                 w.fail(f"export failed: {type(e).__name__}: {e}")
                 raise
@@ -884,6 +888,10 @@ class RunController:
         self._tl_cap = max(2, min(self.timeline_points, self.timeline_bytes // per_frame))
         self._tl_dt = self._t_end / max(self._tl_cap - 1, 1)
         self._next_tl = 0.0
+        from solver.session import EnergyCertificate
+
+        # `solidsph run`'s energy certificate, checked on the same output frames (`_record`)
+        self._cert = EnergyCertificate(sim)
         self._record()
         self._sample_history()
         self._sample_timeline()
@@ -998,6 +1006,12 @@ class RunController:
         # edit's work, kept apart so that the energy balance and the certificate still hold
         jump = self._mechanical_energy() - e_before if "material" in changed else 0.0
         self._edit_work += jump
+        # the certificate's allowance depends on the largest c_p Δt / h of the run: carry
+        # the largest Δt so far over to the new c_p (the product stays what it was)
+        cert = self._cert
+        if sim.cp > 0 and cert.cp > 0:
+            cert.dt_max *= cert.cp / float(sim.cp)
+            cert.cp = float(sim.cp)
         entry = {"name": name, "old": old_value, "new": value, "value": value, "time": float(sim.t),
                  "step": int(sim.step_count), "changed": changed, "energy_jump": jump,
                  "dt_before": dt_before, "dt_next": float(sim.stable_dt()), "c_p": float(sim.cp), "c_s": float(sim.cs)}
@@ -1040,7 +1054,8 @@ class RunController:
                 "P0": dict(self._P0), "static": self._static, "dim": sim.dim,
                 "probe_units": dict(self.probe_units),
                 "state": self._state, "message": self._message or s.get("message", ""),
-                "edits": list(self._edits), "run_note": note}
+                "edits": list(self._edits), "run_note": note,
+                "energy": self._cert.attributes(), "energy_status": self._cert.status()}
         return {"frames": frames, "info": info}
 
     # ---------------------------------------------------------------- stepping
@@ -1066,9 +1081,13 @@ class RunController:
         if first:
             _KERNELS_READY.set()
             self._state, self._message = prev, ""
-        while (self._next_record < len(self._record_times)
-               and self._record_times[self._next_record] <= sim.t + tol):
-            self._record()
+        try:
+            while (self._next_record < len(self._record_times)
+                   and self._record_times[self._next_record] <= sim.t + tol):
+                self._record()
+        except NumericalFailure as e:  # a non-finite frame or a gross energy rise
+            self._fail(e)
+            return
         now = time.perf_counter()
         if sim.t >= self._next_hist - tol or now - self._last_hist_wall >= self.history_wall:
             self._sample_history()
@@ -1099,7 +1118,12 @@ class RunController:
     def _record(self):
         from solver.session import record_frame
 
-        fr = record_frame(self._sim)  # the same frame as the CLI's result set
+        sim = self._sim
+        fr = record_frame(sim)  # the same frame as the CLI's result set
+        # the certificate sees the frame without the live edits' work: a new E, nu or rho0
+        # gives the same state another B (`_do_edit` books the jump as ``W_edit``)
+        self._cert.check({**fr, "ballistic_energy": fr["ballistic_energy"] - self._edit_work},
+                         sim)  # a gross rise: NumericalFailure, the run fails as in the CLI
         with self._lock:
             self._recorded.append(fr)
         self._next_record += 1
@@ -1223,33 +1247,26 @@ class RunController:
     def _publish_status_only(self):
         self._update_status()
 
-    #: Largest rise of ``B + W_p − W_ext`` between two samples, relative to the energy
-    #: scale, still shown as behaving: the certificate holds for the semi-discrete scheme;
-    #: the RK2 steps themselves may raise it by a little (about 1e-4 on a spinning cube).
-    BALLISTIC_TOLERANCE = 1e-3
-
     def _ballistic(self):
-        """The stability certificate: ``B + W_p + D_frac − W_ext − W_edit`` must not grow
-        (method.md §4; ``W_p`` the plastic work, ``D_frac`` the fracture dissipation, zero
-        where they do not apply; ``W_edit`` the jumps of ``B`` at live material edits)."""
-        h = self.history
-        if len(h) < 2:
-            return {"ok": True, "growth": 0.0, "text": "ballistic energy: not enough samples yet"}
-        B = h.column("ballistic_energy")
-        W = h.column("external_work") + h.column("edit_work")
-        E = B + h.column("plastic_work") + h.column("fracture_dissipation") - W
-        scale = max(float(np.max(np.abs(B))), float(np.max(np.abs(W))), 1e-300)
-        growth = float(np.max(E - np.minimum.accumulate(E)))
-        rel = growth / scale
-        ok = rel <= self.BALLISTIC_TOLERANCE
-        if rel == 0.0:
-            text = "ballistic energy non-increasing (B + W_p + D_frac − W_ext − W_edit)"
-        elif ok:
-            text = (f"ballistic energy non-increasing within {self.BALLISTIC_TOLERANCE:g} "
-                    f"(largest rise {rel:.1e} of its scale; B + W_p + D_frac − W_ext − W_edit)")
+        """The badge: the run's energy certificate (`solver.session.EnergyCertificate`,
+        the one `solidsph run` checks), on the same output frames: ``B + W_p + D_frac −
+        W_ext − W_edit`` may not rise above its initial value by more than
+        ``(c_p Δt_max / h)⁴ / 4 + 1e-9`` of ``S = |B(0)| + max |W_ext|`` (``W_edit`` the
+        jumps of ``B`` at live material edits). ``ok`` is False exactly when the run would
+        end ``complete: energy check failed at t = ...``; ``margin`` the certificate's
+        smallest ``(allowed − rise) / S`` so far."""
+        cert = getattr(self, "_cert", None)
+        if cert is None or cert.E0 is None:
+            return {"ok": True, "margin": None, "text": "energy certificate: no frame yet"}
+        a = cert.attributes()
+        if cert.failed_at is None:
+            text = (f"energy certificate holds (B + W_p + D_frac − W_ext − W_edit): margin "
+                    f"{a['energy_margin']:.3g} of its scale, allowed rise "
+                    f"{a['energy_tolerance']:.3g}; checked on the output frames")
         else:
-            text = f"ballistic energy grows: a rise of {rel:.2e} of its scale (B + W_p + D_frac − W_ext − W_edit)"
-        return {"ok": ok, "growth": growth, "relative": rel, "text": text}
+            text = cert.status().replace("complete: ", "", 1)
+        return {"ok": cert.failed_at is None, "margin": a["energy_margin"],
+                "tolerance": a["energy_tolerance"], "failed_at": cert.failed_at, "text": text}
 
     def _update_status(self, now=None):
         sim = self._sim

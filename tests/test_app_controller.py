@@ -680,3 +680,40 @@ def test_viewer_draws_cracked_particles(tmp_path):
     finally:
         v.close()
         c.close()
+
+
+def test_energy_badge_is_the_run_certificate(tmp_path, capsys):
+    """The badge judges `solidsph run`'s energy certificate on the same frames: without
+    the upwind stabilisation the column's balance rises past the one-step allowance, the
+    badge turns red at the time the CLI's status names, and the workbench export records
+    the CLI's ``status``, ``energy_check`` and ``energy_margin``; the stabilised run stays
+    green with the CLI's margin."""
+    import xarray as xr
+
+    for kind, passes in (("none", False), (None, True)):
+        over = {"resolution": 4, "t_end": 0.03, **({"stabilisation.kind": kind} if kind else {})}
+        out = tmp_path / f"cli-{kind}.nc"
+        sets = [x for k, v in over.items() for x in ("--set", f"{k}={v}")]
+        assert run_cli(["run", "twisting_column", *sets, "--quiet", "--out", str(out)]) == 0
+        capsys.readouterr()
+        with xr.open_dataset(out) as ds:
+            cli = dict(ds.attrs)
+        assert (cli["energy_check"] == "passed") == passes, cli["status"]
+        c = RunController("twisting_column", over, export_dir=tmp_path / f"wb-{kind}").ready(120)
+        try:
+            assert c.status()["ballistic"]["ok"]  # frame 0 only
+            c.run().result(10)
+            s = c.wait_for(lambda s: s["state"] in ("finished", "failed"), 120)
+            assert s["state"] == "finished", s["message"]
+            bal = s["ballistic"]
+            assert bal["ok"] == passes, bal["text"]
+            assert bal["margin"] == pytest.approx(cli["energy_margin"], rel=1e-9, abs=1e-15)
+            if not passes:
+                assert cli["status"] == "complete: " + bal["text"]  # the same time and rise
+            r = c.export(netcdf=True, vtk=False)
+            with xr.open_dataset(r["netcdf"]) as ds:
+                assert ds.attrs["status"] == cli["status"]
+                assert ds.attrs["energy_check"] == cli["energy_check"]
+                assert ds.attrs["energy_margin"] == pytest.approx(cli["energy_margin"], rel=1e-9)
+        finally:
+            c.close()
