@@ -130,6 +130,38 @@ class LiveFrame:
     fields: dict[str, np.ndarray] = field(default_factory=dict)  # name -> (N,) float32
     crack: np.ndarray | None = None  # (N,) bool where the scene has fracture
     replay: int | None = None  # the timeline index when this is a replayed frame
+    walls: tuple = ()  # the rigid walls' points at this time, (3,) m each (`scene_walls`)
+
+
+def scene_walls(sim) -> list[tuple[Any, np.ndarray, np.ndarray]]:
+    """The scene's rigid walls as ``(name, point, unit normal)`` now (``point`` at
+    ``sim.t``: a die moves; the normal points into the body). Read from the solver's
+    running wall states (`solver.boundary.rigid_wall.RigidWalls.state`)."""
+    from solver.boundary import RigidWall
+
+    out = []
+    for bc in getattr(sim.scene, "boundaries", ()) or ():
+        if isinstance(bc, RigidWall):
+            kind, i = sim.boundary_of(bc)
+            wall = kind.walls[i]
+            pos, _ = kind.state(sim, wall, sim.t)
+            out.append((bc.name, np.asarray(pos, float).copy(), np.asarray(wall.n, float).copy()))
+    return out
+
+
+def symmetry_planes(sim) -> list[tuple[np.ndarray, np.ndarray]]:
+    """The scene's symmetry planes ``(point, unit normal)``: the mirror images across them
+    are the rest of the body the model stands for (a quarter Taylor bar is the whole bar
+    with its three images). Skew-symmetry planes are left out: their image is not a
+    mirror image (the tangential displacement changes sign)."""
+    from solver.boundary.mirror import Symmetry
+
+    out = []
+    for bc in getattr(sim.scene, "boundaries", ()) or ():
+        if isinstance(bc, Symmetry):
+            n = np.asarray(bc.normal, float)
+            out.append((np.asarray(bc.point, float), n / np.linalg.norm(n)))
+    return out
 
 
 class LatestSlot:
@@ -1229,8 +1261,9 @@ class RunController:
         crack = None if crack is None else np.asarray(crack, bool).copy()
         if crack is not None and "crack" in want:
             fields["crack"] = crack.astype(np.float32)
+        walls = tuple(p for _, p, _ in scene_walls(sim))
         return LiveFrame(0, self._generation, float(sim.t), int(sim.step_count),
-                         np.asarray(sim.x, np.float32), fields, crack)
+                         np.asarray(sim.x, np.float32), fields, crack, walls=walls)
 
     def _publish(self):
         if self._sim is None:

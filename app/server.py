@@ -254,6 +254,10 @@ class _Page:
         self.config_toggle = pn.widgets.RadioButtonGroup(
             label="Configuration", options={"current": "current", "reference": "reference"},
             value=st["configuration"], color="light", width=190)
+        # the whole body of a quarter / half model: its images across the symmetry planes
+        self.mirror_toggle = pn.widgets.Checkbox(
+            label="mirror across symmetry planes", value=st["mirror"], width=230,
+            css_classes=["wb-mirror"])
         self.camera_buttons = [pn.widgets.Button(label=n, color="light", width=60, margin=(2, 2))
                                for n in CAMERAS]
         for btn in self.camera_buttons:
@@ -265,6 +269,7 @@ class _Page:
         self.vmax_input.param.watch(self._on_view, "value")
         self.size_slider.param.watch(self._on_view, "value_throttled")
         self.config_toggle.param.watch(self._on_view, "value")
+        self.mirror_toggle.param.watch(self._on_view, "value")
         self._build_timeline()
         # the colour bar lies over the 3-D view (screen recordings keep it)
         self.colorbar = pn.pane.HTML("", width=300, stylesheets=[CSS], css_classes=["wb-colorbar"],
@@ -587,6 +592,7 @@ class _Page:
             self.size_slider,
             pn.pane.Markdown("Configuration", margin=(0, 10), styles={"font-size": "13px"}),
             self.config_toggle,
+            self.mirror_toggle,
             pn.pane.Markdown("Camera", margin=(0, 10), styles={"font-size": "13px"}),
             pn.Row(*self.camera_buttons, margin=(0, 5)),
             pn.layout.Divider(),
@@ -766,6 +772,8 @@ class _Page:
                 self.v.set(point_scale=event.new)
             elif w is self.config_toggle:
                 self.v.set(configuration=event.new)
+            elif w is self.mirror_toggle:
+                self.v.set(mirror=bool(event.new))
         except (ValueError, KeyError) as e:
             self._say(str(e), error=True)
 
@@ -935,7 +943,7 @@ class _Page:
         bal = s["ballistic"]
         bal_html = (f'<span class="wb-ok" title="{html.escape(bal["text"])}">✓ energy</span>'
                     if bal["ok"] else
-                    f'<span class="wb-bad" title="{html.escape(bal["text"])}">⚠ energy grows</span>')
+                    f'<span class="wb-bad" title="{html.escape(bal["text"])}">⚠ energy check failed</span>')
         msg = f'<span style="color:#555">{html.escape(s["message"])}</span>' if s["message"] else ""
         self.status.object = (
             '<div class="wb-status">'

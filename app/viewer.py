@@ -88,6 +88,31 @@ def colorize(values: np.ndarray, lo: float, hi: float, cmap: str) -> np.ndarray:
     return rgb
 
 
+def _z_to(n) -> tuple[float, float, float, float]:
+    """The unit quaternion ``(w, x, y, z)`` turning the z axis onto the unit vector ``n``
+    (half-angle form: ``q = (1 + z·n, z × n)`` normalised; ``n = -z``: a half turn about x)."""
+    n = np.asarray(n, float)
+    w = 1.0 + n[2]
+    if w < 1e-12:
+        return (0.0, 1.0, 0.0, 0.0)
+    q = np.array([w, -n[1], n[0], 0.0])
+    return tuple(q / np.linalg.norm(q))
+
+
+def mirror_images(pts: np.ndarray, planes) -> list[np.ndarray]:
+    """The images of the points ``pts`` (N, 3) across every combination of the symmetry
+    ``planes`` (``(point, unit normal)`` each): reflection ``x' = x − 2 ((x − p)·n) n``,
+    applied for each non-empty subset of the planes (2^k − 1 images, float32 (N, 3))."""
+    out = []
+    for mask in range(1, 1 << len(planes)):
+        q = np.asarray(pts, np.float64).copy()
+        for j, (p, n) in enumerate(planes):
+            if mask >> j & 1:
+                q -= 2.0 * ((q - p) @ n)[:, None] * n[None, :]
+        out.append(np.ascontiguousarray(q, np.float32))
+    return out
+
+
 class Viewer:
     """viser scene fed by a `RunController`.
 
@@ -127,7 +152,7 @@ class Viewer:
         self._settings: dict[str, Any] = {
             "field": "von_mises", "cmap": DEFAULT_CMAP["von_mises"], "range": "auto",
             "vmin": 0.0, "vmax": 1.0, "point_scale": 0.9, "configuration": "current",
-            "camera": None,
+            "camera": None, "mirror": False,
         }
         self._colorbar: dict[str, Any] = {}
         self._dirty = threading.Event()
@@ -136,6 +161,9 @@ class Viewer:
         self._cracks = None
         self._grid = None
         self._precracks = None
+        self._walls: list = []  # (handle, normal, half-size) of each rigid wall drawn
+        self._planes: list = []  # the scene's symmetry planes (point, unit normal)
+        self._mirrors: list = []  # point clouds of the mirror images (setting "mirror")
         self._run_range: dict = {}  # (generation, field) -> the whole-run colour range
         self._generation = -1
         self._frame = None
@@ -177,7 +205,8 @@ class Viewer:
         """Change view settings: ``field``, ``cmap``, ``range`` ('auto': each frame's own;
         'whole run': the widest over the frames drawn; 'fixed': ``vmin``..``vmax``), ``vmin``,
         ``vmax``, ``point_scale`` (x particle spacing), ``configuration``
-        ('current'/'reference'), ``camera`` (a key of `CAMERAS`)."""
+        ('current'/'reference'), ``camera`` (a key of `CAMERAS`), ``mirror`` (bool: draw
+        the mirror images across the scene's symmetry planes, `mirror_images`)."""
         with self._lock:
             for k, v in kw.items():
                 if k not in self._settings:
@@ -193,6 +222,10 @@ class Viewer:
                         raise ValueError(f"unknown camera {v!r}; allowed: {', '.join(CAMERAS)}")
                 if k in ("vmin", "vmax", "point_scale"):
                     v = float(v)
+                if k == "mirror":
+                    if not isinstance(v, (bool, np.bool_)):
+                        raise ValueError(f"mirror must be True or False, not {v!r}")
+                    v = bool(v)
                 self._settings[k] = v
             if "field" in kw:
                 if "cmap" not in kw:
@@ -355,6 +388,8 @@ class Viewer:
         self._last_key = key if self.always_send else None
         self._last_arrays = (pts, rgb)
         self._draw_cracks(fr, pts, size)
+        self._draw_walls(fr, info)
+        self._draw_mirrors(pts, rgb, size, s["mirror"])
         self.frames_sent += 1
         self.bytes_sent += pts.nbytes + rgb.nbytes
 
@@ -377,6 +412,11 @@ class Viewer:
                 "/grid", width=span, height=span, cell_size=cell, section_size=10 * cell,
                 position=(c[0], c[1], lo[2] - 0.5 * info.dx), plane="xy", shadow_opacity=0.0)
         self._draw_precracks(info)
+        self._new_walls(info)
+        from app.controller import symmetry_planes
+
+        sim = getattr(self.controller, "_sim", None)
+        self._planes = symmetry_planes(sim) if sim is not None else []
         self._generation = info.generation
         cam = self._settings.get("camera") or self._default_camera()
         self._camera_to(cam)
@@ -397,6 +437,60 @@ class Viewer:
         self._precracks = self.server.scene.add_line_segments(
             "/precracks", points=pts, colors=(0, 0, 0), thickness=max(0.4 * info.dx, 1e-9),
             thickness_units="world")
+
+    #: the walls' colour (grey, translucent: the body behind stays visible)
+    WALL_RGB, WALL_OPACITY = (120, 124, 130), 0.45
+
+    def _new_walls(self, info):
+        """A thin translucent plate for each rigid wall of the scene (`scene_walls`),
+        across the body's extent (1.5x), just behind the wall's plane; `_draw_walls` moves
+        it with the wall."""
+        from app.controller import scene_walls
+
+        for h, _, _ in self._walls:
+            h.remove()
+        self._walls = []
+        sim = getattr(self.controller, "_sim", None)
+        if sim is None:
+            return
+        ext = float(np.max(info.hi - info.lo)) + 2 * info.dx
+        side = 1.5 * ext
+        thick = max(0.5 * info.dx, 1e-9)
+        for k, (name, _, n) in enumerate(scene_walls(sim)):
+            h = self.server.scene.add_box(
+                f"/walls/{k}-{name}", color=self.WALL_RGB, dimensions=(side, side, thick),
+                opacity=self.WALL_OPACITY, wxyz=_z_to(n), cast_shadow=False,
+                receive_shadow=False)
+            self._walls.append((h, n, thick))
+
+    def _draw_walls(self, fr, info):
+        """Each wall at its position at the frame's time (a replayed frame: where it was),
+        centred on the body's centre projected onto the wall's plane."""
+        if not self._walls or len(fr.walls) != len(self._walls):
+            return
+        c = 0.5 * (info.lo.astype(float) + info.hi.astype(float))
+        with self.server.atomic():
+            for (h, n, thick), p in zip(self._walls, fr.walls, strict=True):
+                on_plane = c - float((c - p) @ n) * n
+                h.position = tuple(on_plane - 0.5 * thick * n)  # behind it: n points in
+
+    def _draw_mirrors(self, pts, rgb, size, on):
+        """The mirror images across the symmetry planes (all 2^k - 1 of k planes), coloured
+        as the particles they mirror; removed when ``on`` is False."""
+        images = mirror_images(pts, self._planes) if on else []
+        while len(self._mirrors) > len(images):
+            self._mirrors.pop().remove()
+        with self.server.atomic():
+            for k, q in enumerate(images):
+                if k < len(self._mirrors):
+                    m = self._mirrors[k]
+                    m.points, m.colors = q, rgb
+                    if m.point_size != size:
+                        m.point_size = size
+                else:
+                    self._mirrors.append(self.server.scene.add_point_cloud(
+                        f"/mirror/{k}", points=q, colors=rgb, point_size=size,
+                        point_shape="rounded", precision="float32", point_shading="gradient"))
 
     def _draw_cracks(self, fr, pts, size):
         crack = fr.crack

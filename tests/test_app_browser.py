@@ -310,3 +310,48 @@ def test_workbench_in_chromium(workbench, tmp_path, capsys, monkeypatch):
             assert float(ds.time[-1]) > 0 and int(ds.step[-1]) == n
     assert not external, f"the page requested outside resources: {external[:5]}"
     shutil.rmtree(tmp_path / "exports", ignore_errors=True)
+
+
+def test_mirror_toggle_draws_the_whole_taylor_bar(tmp_path):
+    """The quarter Taylor bar in chromium: ticking "mirror across symmetry planes" adds its
+    three mirror images to the 3-D view (over 1.5x the particles' dark pixels: 15 400 -> 29 500
+    measured at resolution 3), unticking removes them again."""
+    _need_browser()
+    from playwright.sync_api import sync_playwright
+
+    from app.server import start
+
+    wb = start("taylor_bar", "127.0.0.1", _free_port(), overrides={"resolution": 3},
+               export_dir=tmp_path / "exports", demo=False)
+    try:
+        wb.controller.ready(120)
+        with sync_playwright() as p:
+            browser = p.chromium.launch(executable_path=CHROMIUM, args=FLAGS, headless=True)
+            try:
+                page = browser.new_page(viewport={"width": 1500, "height": 1000})
+                page.goto(wb.url)
+                page.locator(".wb-state").first.wait_for(timeout=30000)
+                page.frame_locator("#viser-view").locator("canvas").last.wait_for(timeout=30000)
+
+                def pixels():  # dark pixels: the particles at t = 0 (turbo's low end)
+                    import matplotlib.image as mpimg
+
+                    png = page.locator("#viser-view").screenshot()
+                    img = mpimg.imread(io.BytesIO(png), format="png")[..., :3]
+                    return int(np.count_nonzero(img.max(axis=2) < 0.35))
+
+                quarter = _wait(lambda: (n := pixels()) > 300 and n, 40, "the quarter bar")
+                time.sleep(1.0)
+                quarter = pixels()  # settled
+                page.locator(".wb-mirror input").first.check()
+                _wait(lambda: wb.viewer.settings["mirror"] and len(wb.viewer._mirrors) == 3, 20,
+                      "the three mirror images")
+                whole = _wait(lambda: (n := pixels()) > 1.5 * quarter and n, 30,
+                              f"more particle pixels than the quarter's {quarter}")
+                page.locator(".wb-mirror input").first.uncheck()
+                _wait(lambda: wb.viewer._mirrors == [] and pixels() < 0.7 * whole, 30,
+                      "the images removed")
+            finally:
+                browser.close()
+    finally:
+        wb.stop()

@@ -717,3 +717,73 @@ def test_energy_badge_is_the_run_certificate(tmp_path, capsys):
                 assert ds.attrs["energy_margin"] == pytest.approx(cli["energy_margin"], rel=1e-9)
         finally:
             c.close()
+
+
+def test_viewer_walls_and_mirror_images(tmp_path):
+    """The quarter Taylor bar: its rigid wall is drawn (a plate in the plane z = 0, behind
+    it), the mirror toggle adds the three images across its two symmetry planes (the
+    whole bar: x and y both reach -R0 .. R0), and turning it off removes them. The coining
+    dies move: the upper die's plate follows the die between two frames."""
+    import socket
+
+    from app.controller import scene_walls
+    from app.viewer import Viewer
+
+    def free_port():
+        with socket.socket() as s:
+            s.bind(("127.0.0.1", 0))
+            return s.getsockname()[1]
+
+    def viewer(c):  # drawn by the test alone: its own drawing thread stopped
+        v = Viewer(c, port=free_port())
+        v._stop.set()
+        v._thread.join(10)
+        return v
+
+    c = RunController("taylor_bar", {"resolution": 2}, export_dir=tmp_path / "e").ready(120)
+    v = viewer(c)
+    try:
+        fr = c._live_frame()
+        v._draw(fr)
+        assert len(v._walls) == 1 and len(fr.walls) == 1
+        h, n, thick = v._walls[0]
+        assert tuple(n) == (0.0, 0.0, 1.0)
+        assert h.position[2] == pytest.approx(-0.5 * thick) and h.opacity < 1
+        assert v._mirrors == []
+        v.set(mirror=True)
+        v._draw(fr)
+        assert len(v._mirrors) == 3
+        allx = np.concatenate([fr.x] + [m.points for m in v._mirrors])
+        R0 = c.P["radius"]
+        for a in (0, 1):  # the quarter covers 0..R0, the images -R0..0
+            assert allx[:, a].min() == pytest.approx(-fr.x[:, a].max(), rel=1e-6)
+            assert fr.x[:, a].min() > -1e-3 * R0 and allx[:, a].min() < -0.5 * R0
+        with pytest.raises(ValueError, match="mirror must be True or False"):
+            v.set(mirror="yes")
+        v.set(mirror=False)
+        v._draw(fr)
+        assert v._mirrors == []
+    finally:
+        v.close()
+        c.close()
+
+    c = RunController("coining", {"resolution": 8, "t_end": 2e-3},
+                      export_dir=tmp_path / "c").ready(120)
+    v = viewer(c)
+    try:
+        v._draw(c._live_frame())
+        names = [bc.name for bc in c._sim.scene.boundaries if type(bc).__name__ == "RigidWall"]
+        assert len(v._walls) == len(names) == 3
+        y0 = [h.position[1] for h, _, _ in v._walls]
+        c.run().result(10)
+        c.wait_for(lambda s: s["state"] == "finished", 120)
+        fr = c._live_frame()
+        v._draw(fr)
+        y1 = [h.position[1] for h, _, _ in v._walls]
+        assert y1[0] == pytest.approx(y0[0])  # the base stays
+        assert y1[1] < y0[1] - 1e-6 and y1[2] < y0[2] - 1e-6  # the dies came down
+        # the frame carries the walls where the solver has them at its time
+        assert np.allclose(np.array(fr.walls), [p for _, p, _ in scene_walls(c._sim)])
+    finally:
+        v.close()
+        c.close()
