@@ -146,7 +146,7 @@ def _face_operator(owner, inner, vec, n_real):
     ``(a, b) -> (3,)``; and the extrapolation weights ``(r_owner, r_inner)``."""
     Ed = np.zeros((n_real, 3))
     Eo = {}
-    for a, b, v in zip(owner, inner, vec):
+    for a, b, v in zip(owner, inner, vec, strict=True):
         if b < 0:
             Ed[a] += v
             continue
@@ -358,7 +358,7 @@ def _close_free_faces(Xall, vol_all, indptr, nbr, n_real, src, T, Xab, Xba, h, d
         D = Xall[nbr[ks]] - Xall[a]
         for i in range(dim):
             for l in range(dim):
-                for k, dl in zip(ks, D[:, l]):
+                for k, dl in zip(ks, D[:, l], strict=True):
                     rows.append(r), cols.append(slot_col[k] * dim + i), vals.append(dl)
                 if i == l:  # unknown Ω_a / Δx^(d−1): its column is O(Δx^(d−1)) like the others
                     rows.append(r), cols.append(vol_col[a]), vals.append(-scale)
