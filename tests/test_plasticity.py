@@ -155,33 +155,36 @@ def taylor_runs():
 # the literature at 80 us (../shared/reference/benchmarks.md §7, second hand): final length
 # about 21.4-21.5 mm, impact-face radius about 7.0-7.1 mm, peak plastic strain about 2.9-3.2
 @pytest.mark.slow
-@pytest.mark.xfail(strict=True, reason="R0/dx = 6 measured: final length 21.96 mm against "
-                   "21.4-21.5 mm (2.2 % long)")
+@pytest.mark.xfail(strict=True, reason="R0/dx = 6 measured: final length 21.91 mm against "
+                   "21.4-21.5 mm (1.9 % long; 21.96 mm before the free-face closure)")
 def test_taylor_bar_final_length_in_the_literature_band(taylor_runs):
     assert 21.4e-3 <= taylor_runs[6][0] <= 21.5e-3
 
 
 @pytest.mark.slow
-@pytest.mark.xfail(strict=True, reason="R0/dx = 6 measured: impact-face radius 6.32 mm against "
-                   "7.0-7.1 mm (the mushroom is under-resolved at 6 particles per radius)")
+@pytest.mark.xfail(strict=True, reason="R0/dx = 6 measured: impact-face radius 6.13 mm against "
+                   "7.0-7.1 mm (the mushroom is under-resolved at 6 particles per radius; "
+                   "6.32 mm before the free-face closure)")
 def test_taylor_bar_impact_radius_in_the_literature_band(taylor_runs):
     assert 7.0e-3 <= taylor_runs[6][1] <= 7.1e-3
 
 
 @pytest.mark.slow
-@pytest.mark.xfail(strict=True, reason="R0/dx = 6 measured: peak plastic strain 2.12 against "
-                   "2.9-3.2 (it grows with resolution: 1.58 at R0/dx = 4)")
+@pytest.mark.xfail(strict=True, reason="R0/dx = 6 measured: peak plastic strain 2.01 against "
+                   "2.9-3.2 (it grows with resolution: 1.39 at R0/dx = 4; 2.12 and 1.58 "
+                   "before the free-face closure)")
 def test_taylor_bar_peak_plastic_strain_in_the_literature_band(taylor_runs):
     assert 2.9 <= taylor_runs[6][2] <= 3.2
 
 
 @pytest.mark.slow
 def test_taylor_bar_as_measured_and_converging_towards_the_bands(taylor_runs):
-    """Regression guard of today's figures (L 21.81 / 21.96 mm, R 5.99 / 6.32 mm, peak
-    plastic strain 1.58 / 2.12 at R0/dx = 4 / 6), and the direction of refinement: radius
-    and peak strain grow towards the literature's bands."""
+    """Regression guard of today's figures (L 21.67 / 21.91 mm, R 5.65 / 6.13 mm, peak
+    plastic strain 1.39 / 2.01 at R0/dx = 4 / 6, with the free-face closure of issue 13;
+    before it 21.81 / 21.96 mm, 5.99 / 6.32 mm, 1.58 / 2.12), and the direction of
+    refinement: radius and peak strain grow towards the literature's bands."""
     (L4, R4, e4), (L6, R6, e6) = taylor_runs[4], taylor_runs[6]
-    assert L4 == pytest.approx(21.81e-3, rel=5e-3) and L6 == pytest.approx(21.96e-3, rel=5e-3)
-    assert R4 == pytest.approx(5.99e-3, rel=1e-2) and R6 == pytest.approx(6.32e-3, rel=1e-2)
-    assert e4 == pytest.approx(1.58, rel=3e-2) and e6 == pytest.approx(2.12, rel=3e-2)
+    assert L4 == pytest.approx(21.67e-3, rel=5e-3) and L6 == pytest.approx(21.91e-3, rel=5e-3)
+    assert R4 == pytest.approx(5.65e-3, rel=1e-2) and R6 == pytest.approx(6.13e-3, rel=1e-2)
+    assert e4 == pytest.approx(1.39, rel=3e-2) and e6 == pytest.approx(2.01, rel=3e-2)
     assert R4 < R6 < 7.0e-3 and e4 < e6 < 2.9
