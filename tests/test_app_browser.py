@@ -193,6 +193,11 @@ def test_workbench_in_chromium(workbench, tmp_path, capsys, monkeypatch):
                 not page.locator(".wb-param-material-mooney_beta_fraction").first.is_visible()
             assert workbench.controller.P["material.poisson_ratio"] == 0.45
 
+            # the timeline samples on a wall-clock cadence that stretches with the cost of a
+            # sample (at most 1/20 of the time), so on a loaded machine three frames can take
+            # a while: wait for them before pausing (the replay below steps to frame 2)
+            _wait(lambda: workbench.controller.status()["timeline_frames"] >= 3, 180,
+                  "three timeline frames")
             # ---- Pause: the counter stops
             page.get_by_text("❚❚ Pause").first.click()
             _wait(lambda: _text(page, ".wb-state") == "paused", 10, "the paused state")
