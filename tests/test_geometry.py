@@ -12,14 +12,13 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
+import pyvista as pv  # a dependency: a missing pyvista must fail, not skip
 
-pv = pytest.importorskip("pyvista")
-
-from solver import observers as O  # noqa: E402
-from solver import presets  # noqa: E402
-from solver.cli import run_cli  # noqa: E402
-from solver.geometry import MeshError, mesh_particles, read_surface  # noqa: E402
-from solver.simulation import Simulation  # noqa: E402
+from solver import observers as O
+from solver import presets
+from solver.cli import run_cli
+from solver.geometry import MeshError, mesh_particles, read_surface
+from solver.simulation import Simulation
 
 R = 0.5
 

@@ -10,8 +10,10 @@ its defaults (dx = H/10, the preset's material) and the 3-D elastic block of
 
 The roofline of this machine is measured, not quoted: the memory bandwidth by a STREAM-like
 triad ``a = b + s c`` over arrays much larger than the last-level cache, the double-precision
-peak by independent fused multiply-adds on data held in L1 (both numba, ``fastmath`` for the
-peak only, at the thread count in force). A pair kernel needs ``flops_per_pair`` operations
+peak by independent fused multiply-adds on data held in L1 (both numba; for the peak only the
+fast-math flags ``contract, reassoc, nsz, arcp, afn``, without ``nnan``/``ninf``: it assumes
+nothing about NaN or inf and measures the same 81 GFLOP/s per core as ``fastmath=True``, where
+``contract`` alone does not vectorise (14 GFLOP/s); at the thread count in force). A pair kernel needs ``flops_per_pair`` operations
 and streams ``bytes_per_pair`` of per-pair arrays (the neighbour index and the pair vectors;
 the neighbour's particle rows are gathered and counted apart, since with neighbours close in
 memory they come from cache); its bound is ``min(peak / flops, bandwidth / bytes)`` pairs per
@@ -65,7 +67,7 @@ def _triad(a, b, c, s):
         a[i] = b[i] + s * c[i]
 
 
-@njit(parallel=True, nogil=True, cache=True, fastmath=True)
+@njit(parallel=True, nogil=True, cache=True, fastmath={"contract", "reassoc", "nsz", "arcp", "afn"})
 def _fma_peak(x, reps):
     """``reps`` rounds of 8 chained multiply-adds on each element of a 1024-element block
     (16 flops per element and round; the elements are independent, so the inner loop is
