@@ -130,6 +130,8 @@ class Discretisation:
             if self.Hn_ext.shape[0] > 1:
                 ghost_tensors(N, src, Tg, Tg, self.Hn_ext)
         gradient_pass(mat, self.space, self.pairs, self.v_ext, S["F"], H, self.G_ext, R["F"], dH, dJ)
+        for b in sim._graders:  # boundary terms of the gradient (Dirichlet faces' penalty)
+            b.gradient(sim, S, t, self.G_ext, R["F"], dH, dJ)
         if has_ghosts and not isinstance(self.recon, Constant):
             ghost_tensors(N, src, Sg, Tg, self.G_ext)
         if self.phi.shape[0] > 1:

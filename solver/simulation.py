@@ -180,6 +180,7 @@ class Simulation:
         # the kinds that do something in each per-stage hook (small scenes: every call counts)
         self._imposers = _overriding(self.boundaries, "impose")
         self._reactors = _overriding(self.boundaries, "reactions")
+        self._graders = _overriding(self.boundaries, "gradient")
         self._advancers = _overriding(self.boundaries, "advance")
         # ---- the discretisation: feature records and the right-hand side's work arrays
         self.disc = Discretisation(self)

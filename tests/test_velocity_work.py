@@ -46,7 +46,13 @@ def test_rigid_translation_work_is_its_kinetic_energy():
 def test_driven_strip_ramp_end_inside_a_step_keeps_the_balance():
     """A strip driven by a `Velocity` face whose 3-step ramp ends 0.95 into a step: the
     balance ``B − W_ext`` (the upwind terms only dissipate) rises at no step by more than
-    RK2's allowance ``(c_p Δt / h)⁴ / 4`` of the work (before the exact accounting: +22 % at that step)."""
+    RK2's allowance ``(c_p Δt / h)⁴ / 4`` of the work (before the exact accounting: +22 % at that step).
+
+    The face is a Dirichlet face of the closure (`solver.boundary.velocity`): its work is
+    the power ``t*·v̄`` of the Riemann face traction, and ``Z |v̄ − R v|²`` dissipates while
+    the particles catch up with the face: measured ``(B − W)/W`` −0.41, −0.19, −0.11 over
+    the ramp's three steps, −0.095 at step 8, −0.033 at step 40 (the strong imposition:
+    −0.027, −0.047, −0.057, −0.028)."""
     scene = driven_wave_scene(20, across=2)
     sim = Simulation(scene)
     dt = sim.stable_dt()
@@ -56,5 +62,31 @@ def test_driven_strip_ramp_end_inside_a_step_keeps_the_balance():
     tol = 0.25 * (sim.cp * dt / sim.ref.h) ** 4
     rise = (B - W) / W
     assert rise.max() <= tol, (rise.max(), tol)
-    # the work does not run away either: B − W_ext stays a small (dissipated) part of W
-    assert rise.min() > -0.2, rise.min()
+    # the work does not run away either: after the ramp B − W_ext stays a small (dissipated)
+    # part of W, and that part shrinks
+    assert rise[3:].min() > -0.15 and rise[-1] > rise[3], rise
+
+
+def test_dirichlet_face_jump_and_release_create_no_energy():
+    """The driven strip's face jumps to ``v̄ = V`` at t = 0 and back to 0 after 6.4 steps:
+    ``B − W_ext`` never rises (measured at most −0.15 of the work: the Riemann term
+    dissipates the jumps), the face is weak (no strong entry left)."""
+    scene = driven_wave_scene(20, across=2)
+    dt = Simulation(scene).stable_dt()
+    scene.boundaries[-1].time = TimeFunction.ramp_hold(0.0, 6.4 * dt)
+    sim = Simulation(scene)
+    vel = sim.boundaries[-1]
+    assert vel.faces is not None and vel.pidx.size == 0
+    B, W = _steps(sim, 30)
+    tol = 0.25 * (sim.cp * dt / sim.ref.h) ** 4
+    rise = (B - W) / np.maximum.accumulate(np.abs(W))
+    assert rise.max() <= tol, (rise.max(), tol)
+
+
+def test_multi_layer_regions_keep_the_strong_imposition():
+    """Only a region one layer deep at a closed face gets Dirichlet faces: a clamp three
+    layers deep (the face's inner particle is in the region) is imposed as before."""
+    scene = driven_wave_scene(20, across=2)
+    scene.boundaries[-1].region = lambda X: X[:, 0] < 3 * 0.05
+    vel = Simulation(scene).boundaries[-1]
+    assert vel.faces is None and vel.pidx.size == 3 * 2

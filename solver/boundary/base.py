@@ -85,6 +85,9 @@ class Boundary:
         on the initial state (t = 0).
     ``loads(sim, t, fext)``
         add external forces (N) at time ``t`` into ``fext`` (N, 3); only if ``has_loads``.
+    ``gradient(sim, S, t, G, dF, dH, dJ)``
+        after the velocity gradient ``G`` (N+G,3,3) and the rates ``dF``, ``dH``, ``dJ`` of
+        state ``S`` at time ``t``, before anything reads them: add a boundary's terms.
     ``reactions(sim, S, t)``
         after the internal forces: remove what the constraint takes from ``sim._force``;
         returns the reaction's power on the body (W).
@@ -123,6 +126,9 @@ class Boundary:
         pass
 
     def loads(self, sim, t, fext):
+        pass
+
+    def gradient(self, sim, S, t, G, dF, dH, dJ):
         pass
 
     def reactions(self, sim, S, t) -> float:
