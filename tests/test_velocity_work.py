@@ -90,3 +90,33 @@ def test_multi_layer_regions_keep_the_strong_imposition():
     scene.boundaries[-1].region = lambda X: X[:, 0] < 3 * 0.05
     vel = Simulation(scene).boundaries[-1]
     assert vel.faces is None and vel.pidx.size == 3 * 2
+
+
+def test_gradient_penalty_enters_the_geometric_rates_like_the_gradient():
+    """`add_gradient`: ``dH += F ⨯ dG`` (the rate `gradient_pass` forms from ``G``, written
+    out here component by component), ``dJ += H : dG``, or ``cof F : dG`` without ``H``."""
+    from solver.boundary.velocity import add_gradient
+    from solver.tensor import cofactor3
+
+    rng = np.random.default_rng(3)
+    F = np.eye(3) + 0.3 * rng.standard_normal((2, 3, 3))
+    H = np.empty_like(F)
+    for a in range(2):
+        cofactor3(F[a], H[a])
+    dG = 0.1 * rng.standard_normal((1, 3, 3))
+    rows = np.array([1])
+    expect = np.zeros((3, 3))
+    for i in range(3):
+        j, k = (i + 1) % 3, (i + 2) % 3
+        for I in range(3):
+            J_, K = (I + 1) % 3, (I + 2) % 3
+            expect[i, I] = (F[1, j, J_] * dG[0, k, K] - F[1, j, K] * dG[0, k, J_]
+                            - F[1, k, J_] * dG[0, j, K] + F[1, k, K] * dG[0, j, J_])
+    for carry_H in (True, False):
+        G, dF, dH, dJ = (np.zeros((2, 3, 3)), np.zeros((2, 3, 3)), np.zeros((2, 3, 3)), np.zeros(2))
+        add_gradient(rows, dG, F, H, carry_H, True, G, dF, dH, dJ)
+        np.testing.assert_array_equal(G[1], dG[0])
+        np.testing.assert_array_equal(dF[1], dG[0])
+        assert not G[0].any() and not dJ[0]
+        np.testing.assert_allclose(dH[1], expect if carry_H else 0.0, atol=1e-14)
+        np.testing.assert_allclose(dJ[1], np.sum(H[1] * dG[0]), rtol=1e-13)

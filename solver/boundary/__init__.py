@@ -4,7 +4,7 @@
 |---|---|---|
 | `traction` | `Traction` | external force ``t̄ (N̄·A_a)`` on a face (dead load) |
 | `body_force` | `BodyForce` | external force ``m_a b(t)`` |
-| `velocity` | `Velocity` | prescribed velocity imposed after every stage; reaction power |
+| `velocity` | `Velocity` | prescribed velocity: Dirichlet faces of the free-face closure (gradient penalty, Riemann face traction, its power) where the region is one layer at a closed face, else imposed after every stage (reaction power) |
 | `mirror` | `Symmetry`, `SkewSymmetry` | mirror ghosts in the reference (no run-time hook) |
 | `rigid_wall` | `RigidWall` | unilateral frictionless contact; reaction force and work |
 

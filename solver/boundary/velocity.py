@@ -53,10 +53,12 @@ RIEMANN = True
 
 @dataclass
 class Velocity:
-    """Prescribed velocity ``v̄(t) = value · time(t)`` (m/s) on ``region`` (strong, every stage).
+    """Prescribed velocity ``v̄(t) = value · time(t)`` (m/s) on ``region``.
 
     ``components`` selects which components are prescribed (default all); fixed is
-    ``value = 0``.
+    ``value = 0``. A region one particle layer deep at a face of a closed lattice body is a
+    Dirichlet face (``v̄`` holds at the face, module docstring); any other region is imposed
+    strongly after every stage.
     """
 
     region: Region
