@@ -280,10 +280,11 @@ class Velocities(Boundary):
         for idx, comps in self.sets:
             mask[np.ix_(idx, comps)] = True
 
-    def _values(self, sim, t):
+    def _values(self, t, scale=1.0):
+        # v̄ · scale per condition (scale = ρ0: momenta, rounded as the imposition always was)
         vals = self.vals
         for k, bc in enumerate(self.records):
-            vals[k] = np.asarray(bc.value, float) * bc.time(t)
+            vals[k] = np.asarray(bc.value, float) * (scale * bc.time(t))
         return vals
 
     def initial(self, sim):
@@ -296,7 +297,7 @@ class Velocities(Boundary):
         if self.pidx.size:
             p = sim._views_of(U)["p"]
             impose_velocity(p, self.pidx, self.pcomp, self.pbc,
-                            self._values(sim, t) * sim.material.rho)
+                            self._values(t, sim.material.rho))
         return 0.0
 
     def gradient(self, sim, S, t, G, dF, dH, dJ):
@@ -304,7 +305,7 @@ class Velocities(Boundary):
         if self.faces is None:
             return
         fo, fi, fvec, fc, fbc = self.faces
-        dirichlet_gradient(fo, fi, fvec, fc, fbc, self.frow, self._values(sim, t), sim._v_ext,
+        dirichlet_gradient(fo, fi, fvec, fc, fbc, self.frow, self._values(t), sim._v_ext,
                            sim.ref.volume, self.dG)
         H = S.get("H", sim._dummy3x3)
         add_gradient(self.rows, self.dG, S["F"], H, sim.carry_H, sim.carry_J, G, dF, dH, dJ)
@@ -316,7 +317,7 @@ class Velocities(Boundary):
         if self.faces is not None:
             # the Dirichlet faces' traction t*: its power t*·v̄ is the face's work
             fo, fi, fvec, fc, fbc = self.faces
-            power += dirichlet_traction(fo, fi, fvec, fc, fbc, self.fz, self._values(sim, t),
+            power += dirichlet_traction(fo, fi, fvec, fc, fbc, self.fz, self._values(t),
                                         sim._v_ext, sim.disc.P_ext, sim._force)
         return power
 
