@@ -47,7 +47,8 @@ from numba import njit
 from solver.boundary.base import Boundary, Region, TimeFunction, register
 from solver.tensor import cofactor3
 
-#: the Riemann term ``Z (v̄ − R v)`` in the Dirichlet faces' traction (False: central faces)
+#: the Riemann term ``Z (v̄ − R v)`` in the Dirichlet faces' traction; False (central faces,
+#: for comparison only) creates energy in the time integration (docs/method-decisions.md)
 RIEMANN = True
 
 
@@ -240,8 +241,10 @@ def dirichlet_faces(sim, sets):
 
 @register(Velocity)
 class Velocities(Boundary):
-    """All prescribed-velocity conditions, fused into flat (particle, component, condition)
-    entries so that one small kernel imposes them all at every stage."""
+    """All prescribed-velocity conditions: their Dirichlet faces (``faces``: owner, behind,
+    area vector, component, condition per row; None if there are none) and the remaining
+    strong entries, fused into flat (particle, component, condition) arrays so that one
+    small kernel imposes them all at every stage."""
 
     order = 30
 
@@ -269,7 +272,8 @@ class Velocities(Boundary):
             self.rows = np.unique(np.concatenate([fo, fi[fi >= 0]]))
             row_of = np.full(sim.ref.n, -1, np.int64)
             row_of[self.rows] = np.arange(self.rows.size)
-            self.frow = np.ascontiguousarray(np.stack([row_of[fo], np.where(fi >= 0, row_of[np.maximum(fi, 0)], -1)], axis=1))
+            behind = np.where(fi >= 0, row_of[np.maximum(fi, 0)], -1)
+            self.frow = np.ascontiguousarray(np.stack([row_of[fo], behind], axis=1))
             self.dG = np.zeros((self.rows.size, 3, 3))
         ent = [(i, c, k) for k, (idx, comps) in enumerate(self.sets) for i in idx for c in comps
                if not weak[i, c]]
@@ -313,13 +317,14 @@ class Velocities(Boundary):
     def reactions(self, sim, S, t) -> float:
         # the constraint takes the internal force of its entries: power −v̄ · R, integrated
         # with the stages' weights like the rest of the right-hand side
-        power = velocity_reaction(sim._force, sim._v_ext, self.pidx, self.pcomp)
+        power = 0.0
         if self.faces is not None:
-            # the Dirichlet faces' traction t*: its power t*·v̄ is the face's work
+            # the Dirichlet faces' traction t*: its power t*·v̄ is the face's work (added
+            # first, so that a strong entry behind a face takes it with its reaction)
             fo, fi, fvec, fc, fbc = self.faces
             power += dirichlet_traction(fo, fi, fvec, fc, fbc, self.fz, self._values(t),
                                         sim._v_ext, sim.disc.P_ext, sim._force)
-        return power
+        return power + velocity_reaction(sim._force, sim._v_ext, self.pidx, self.pcomp)
 
     def advance(self, sim, t, dt):
         # The prescribed entries change only by imposition (their force is zeroed), so the
