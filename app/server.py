@@ -22,6 +22,7 @@ import re
 import sys
 import threading
 import time
+import weakref
 from pathlib import Path
 from typing import Any
 
@@ -190,7 +191,15 @@ class _Page:
         self._last_error_seen = ""
         self._build_widgets()
         self.layout = self._build_layout()
-        pn.state.add_periodic_callback(self._refresh, period=REFRESH_MS)
+        # a background callback: panel's busy accounting around every run of a periodic
+        # callback sets the busy indicator of every open tab (N tabs: 8 N² model updates a
+        # second, a third of the page server's loop with seven tabs); the refresh is not
+        # work that the user waits for
+        from panel.io.callbacks import PeriodicCallback
+
+        self._refresher = PeriodicCallback(callback=self._refresh, period=REFRESH_MS,
+                                           background=True)
+        self._refresher.start()
         self._refresh()
 
     # ================================================================== widgets
@@ -494,7 +503,8 @@ class _Page:
 
         self.plots = pn.GridBox(ncols=3, sizing_mode="stretch_width")
         self._plot_key = None
-        self._make_plots()
+        # the figures come with the first refresh (`_update_history`, at the end of the
+        # constructor): made here too, they were made twice for every new tab
 
     def _make_plots(self):
         """The figures of the scene now built: energies, Δt, one per probe family (its own
@@ -1146,12 +1156,129 @@ def start(preset: str = "twisting_column", host: str = "127.0.0.1", port: int = 
     kw = dict(port=port, address=host, websocket_origin=_origins(host, port), show=False,
               title="solidsph workbench", verbose=verbose,
               static_dirs={"exports": str(export_dir.resolve())})
+    app = page_application(wb.page, kw["title"])  # pages built off the IO loop
     if block:
-        wb.server = pn.serve({"/": wb.page}, start=False, **kw)
+        wb.server = pn.serve({"/": app}, start=False, **kw)
     else:
-        wb.server = pn.serve({"/": wb.page}, threaded=True, **kw)
+        wb.server = pn.serve({"/": app}, threaded=True, **kw)
         _wait_port(host, port)
     return wb
+
+
+class _PageWorker:
+    """One thread that does the page server's heavy work for new tabs, away from the IO
+    loop: serialising a document for a tab that waits for it (priority 0) before building
+    a page (priority 1).
+
+    One thread, not a pool: the work is pure Python and holds the GIL, so more threads
+    would not build faster, only take the GIL from the loop more often. Measured on the
+    shared 2-core machine (load 10-13): the loop's longest wait with one busy Python thread
+    beside it 0.04 s, with two 0.30 s, with three 0.74 s.
+    """
+
+    def __init__(self):
+        import queue
+
+        self._queue: queue.PriorityQueue = queue.PriorityQueue()
+        self._seq = 0
+        self._lock = threading.Lock()
+        self._thread = None
+
+    def submit(self, priority: int, fn, *args):
+        """``fn(*args)`` on the worker; an asyncio future of its result (call on a loop)."""
+        import asyncio
+        import concurrent.futures as cf
+
+        fut: cf.Future = cf.Future()
+        with self._lock:
+            self._seq += 1
+            self._queue.put((priority, self._seq, fn, args, fut))
+            if self._thread is None:
+                self._thread = threading.Thread(target=self._run, name="solidsph-pages",
+                                                daemon=True)
+                self._thread.start()
+        return asyncio.wrap_future(fut)
+
+    def _run(self):
+        while True:
+            _, _, fn, args, fut = self._queue.get()
+            if not fut.set_running_or_notify_cancel():
+                continue
+            try:
+                fut.set_result(fn(*args))
+            except BaseException as e:  # noqa: BLE001 - handed to the awaiting coroutine
+                fut.set_exception(e)
+
+
+_PAGES = _PageWorker()
+
+
+def page_application(page, title: str):
+    """The panel application of the page ``page`` (a function returning a new one), whose
+    sessions are built on a worker thread (`_PageWorker`) instead of the page server's IO
+    loop.
+
+    A browser tab's ``GET /`` makes bokeh create a session: it awaits the application's
+    ``on_session_created`` hooks, then builds the document (``initialize_document``: here
+    `_Page` and panel's bokeh models, about 1 s; 2 s on a loaded machine) in the IO loop's
+    own thread. Five tabs opening together blocked that loop for 3.6-20 s, and every open
+    tab's refresh and clicks waited. Here ``on_session_created`` has the document built on
+    the worker and awaits it, so the loop goes on serving meanwhile; ``initialize_document``
+    then finds the document built. The build touches nothing but its own new document (no
+    session is attached to it yet) and the controller's and viewer's read accessors, which
+    every tab's refresh already calls from the loop while the run's worker thread steps.
+
+    panel records which thread a document belongs to (``state._thread_id_``: model changes
+    made from any other thread are deferred to the loop); after the build the document is
+    given back to the loop's thread, where the session's callbacks run.
+    """
+    from functools import partial
+
+    from panel.io.application import Application, _eval_panel
+    from panel.io.handlers import FunctionHandler
+    from panel.io.state import state
+
+    class ThreadedPages(Application):
+        _built: weakref.WeakSet = weakref.WeakSet()
+
+        async def on_session_created(self, session_context):
+            await super().on_session_created(session_context)
+            doc = session_context._document
+            await _PAGES.submit(1, super().initialize_document, doc)
+            state._thread_id_[doc] = threading.get_ident()  # the loop's thread from now on
+            self._built.add(doc)
+
+        def initialize_document(self, doc):
+            if doc in self._built:
+                self._built.discard(doc)
+                return
+            super().initialize_document(doc)  # the build on the worker failed: bokeh's path
+
+    _pull_off_the_loop()
+    return ThreadedPages(FunctionHandler(partial(_eval_panel, page, None, title, True, False)))
+
+
+def _pull_off_the_loop():
+    """Serialise a document for its websocket (the ``PULL-DOC-REPLY`` a new tab asks for
+    once its HTML has come: every model of the page, 165 kB of JSON, 0.1-0.3 s) on the
+    `_PageWorker` instead of the IO loop, still under the session's document lock (no
+    callback of that session can change the document meanwhile; no other session shares
+    its models).
+
+    bokeh's ``ServerSession._handle_pull`` is replaced once for the process; the lock is
+    bokeh's own decorator, which awaits the serialisation inside the critical section."""
+    from bokeh.server import session as bk_session
+
+    cls = bk_session.ServerSession
+    if getattr(cls, "_solidsph_pull_off_loop", False):
+        return
+
+    def _handle_pull(self, message, connection):
+        return _PAGES.submit(0, connection.protocol.create, "PULL-DOC-REPLY",
+                             message.header["msgid"], self.document)
+
+    cls._handle_pull = bk_session._needs_document_lock(_handle_pull)
+    cls._solidsph_pull_off_loop = True
 
 
 #: what a browser tab that closes leaves in the logs: tornado's write to a closed

@@ -706,49 +706,76 @@ def test_ctrl_c_during_start_up_is_exit_130_without_traceback(tmp_path):
 
 
 # ----------------------------------------------------------------------------- I
-@pytest.mark.slow
-@pytest.mark.xfail(strict=True, reason="measured: page renders run one at a time on the "
-                   "page server's IO loop (1.3 s each, about 80 % of it panel's server_doc); "
-                   "5 concurrent loads took 1.2-5.8 s and blocked the loop for 3.6 s")
-def test_concurrent_page_loads_do_not_stall_open_tabs(tmp_path):
-    """Five concurrent page loads while a probe (a static GET every 50 ms, standing for an
-    open tab's updates) measures the IO loop: no probe may wait more than 1 s."""
-    import threading
+#: most CPU time one callback of the page server's IO loop may take while pages load: a
+#: page built on the loop took 0.9-2 s (measured: 0.03 s with the builds on threads)
+LOOP_CALLBACK_CPU_S = 0.15
 
+
+def _loads_report(res) -> str:
+    loads = ", ".join(f"{d.get('t_ready', float('nan')):.2f}" for d in res["loads"])
+    slow = "; ".join(f"{c:.3f} s CPU ({w:.3f} s wall) {what}" for _, c, w, what in res["slowest"])
+    return (f"loads complete after {loads} s; IO loop's longest block {res['max_block_s']:.3f} s,"
+            f" longest callback {res['max_cpu_s']:.3f} s CPU; slowest: {slow}")
+
+
+def test_concurrent_page_loads_are_built_off_the_io_loop(open_workbench):
+    """Three tabs open at once (HTML, websocket, document, as panel's client does; the
+    clients in another process): every page arrives whole, and no callback of the page
+    server's IO loop takes more than `LOOP_CALLBACK_CPU_S` of CPU (the pages are built on
+    worker threads; the loop's wall-clock waits, which a loaded machine stretches, are in
+    the slow test below)."""
+    from tests.page_load_probe import concurrent_loads
+
+    open_workbench.controller.ready(120)
+    res = concurrent_loads(open_workbench, 3)
+    assert [d["status"] for d in res["loads"]] == [200] * 3, res["loads"]
+    assert all("t_ready" in d and d["doc_bytes"] > 50_000 for d in res["loads"]), res["loads"]
+    assert res["max_cpu_s"] < LOOP_CALLBACK_CPU_S, _loads_report(res)
+
+
+@pytest.mark.slow
+def test_concurrent_page_loads_do_not_stall_open_tabs(tmp_path):
+    """Five concurrent page loads while a probe on the page server's IO loop (a coroutine
+    sleeping 10 ms again and again, standing for an open tab's updates and clicks) measures
+    how long the loop is blocked: never 1 s (before: 3.6-20 s, the pages built one after
+    another on the loop), and no callback takes more than `LOOP_CALLBACK_CPU_S` of CPU."""
     from app.server import start
+    from tests.page_load_probe import concurrent_loads, open_session
 
     port = _free_port_pair()
     wb = start("twisting_column", "127.0.0.1", port, export_dir=tmp_path / "exports",
                overrides={"resolution": 4, "twist_rate": 20.0, "t_end": 5000.0})
     try:
-        (tmp_path / "exports" / "x.txt").write_text("x")
-        assert _get(port, "/")[0] == 200  # warm
-        probe, loads, stop = [], [], threading.Event()
-
-        def prober():
-            while not stop.is_set():
-                t0 = time.perf_counter()
-                _get(port, "/exports/x.txt")
-                probe.append(time.perf_counter() - t0)
-                time.sleep(0.05)
-
-        def load():
-            t0 = time.perf_counter()
-            loads.append((_get(port, "/")[0], time.perf_counter() - t0))
-
-        p = threading.Thread(target=prober)
-        p.start()
-        ts = [threading.Thread(target=load) for _ in range(5)]
-        for t in ts:
-            t.start()
-        for t in ts:
-            t.join()
-        stop.set()
-        p.join()
-        assert all(s == 200 for s, _ in loads)
-        assert max(probe) < 1.0, f"IO loop blocked {max(probe):.2f} s; loads {loads}"
+        wb.controller.ready(120)
+        assert open_session(port)["status"] == 200  # warm
+        res = concurrent_loads(wb, 5)
+        assert [d["status"] for d in res["loads"]] == [200] * 5, res["loads"]
+        assert all("t_ready" in d for d in res["loads"]), res["loads"]
+        assert res["max_cpu_s"] < LOOP_CALLBACK_CPU_S, _loads_report(res)
+        assert res["max_block_s"] < 1.0, _loads_report(res)
     finally:
         wb.stop()
+
+
+def test_workbench_export_while_running_is_partial(tmp_path):
+    """An export of a run still marching towards ``t_end`` (neither paused nor finished)
+    says ``partial`` (paused: test_workbench_export_status_follows_the_run)."""
+    import xarray as xr
+
+    from app.controller import RunController
+
+    c = RunController("twisting_column", {"resolution": 4, "t_end": 5000.0},
+                      export_dir=tmp_path / "exports").ready(120)
+    try:
+        c.run().result(60)
+        c.wait_for(lambda s: s["state"] == "running" and s["step"] > 0, 60)
+        r = c.export(vtk=False)
+        assert c.status()["state"] == "running"
+        with xr.open_dataset(r["netcdf"]) as ds:
+            assert ds.attrs["status"] == "partial"
+            assert ds.sizes["time"] >= 1
+    finally:
+        c.close()
 
 
 def test_paraview_output_failing_is_exit_4_with_the_result_set_closed(tmp_path, capsys,
