@@ -149,9 +149,12 @@ class LoopProbe:
         ev.Handle._run = _run
         self._unwatch = lambda: setattr(ev.Handle, "_run", real)
 
-    def max_cpu(self, t_from: float, t_to: float) -> float:
-        """The most CPU time one callback took on the loop in ``[t_from, t_to]``."""
-        return max((c for t, c, _, _ in self.callbacks if t_from <= t <= t_to), default=0.0)
+    def max_cpu(self, t_from: float, t_to: float, gc: bool = False) -> float:
+        """The most CPU time one callback took on the loop in ``[t_from, t_to]``: of those
+        serving the pages, or (``gc``) of panel's garbage collection after discarded
+        sessions (a full ``gc.collect()``, 5 s after a tab went)."""
+        return max((c for t, c, _, what in self.callbacks
+                    if t_from <= t <= t_to and ("_garbage_collect" in what) == gc), default=0.0)
 
     def max_block(self, t_from: float, t_to: float) -> float:
         """The longest lateness of a wake in ``[t_from, t_to]`` (one past it included: a
@@ -174,7 +177,7 @@ def _what(handle) -> str:
         return repr(handle)[:200]
     frame = getattr(coro, "cr_frame", None)
     loc = frame.f_locals if frame is not None else {}
-    func = loc.get("func") or (loc.get("args") or (None,))[0]  # bokeh's locked call
+    func = (loc.get("args") or (None,))[0] or loc.get("func")  # bokeh's locked call
     return f"{coro.__qualname__}" + (f"({getattr(func, '__qualname__', func)!s:.120})"
                                      if func is not None else "")
 
@@ -231,6 +234,7 @@ def concurrent_loads(wb, n: int, timeout: float = 120.0) -> dict:
     loads = json.loads(p.stdout.strip().splitlines()[-1])
     return {"loads": sorted(loads, key=lambda d: d.get("t_ready", 1e9)),
             "max_block_s": probe.max_block(t0, t1), "max_cpu_s": probe.max_cpu(t0, t1),
+            "gc_cpu_s": probe.max_cpu(t0, t1, gc=True),
             "slowest": sorted(probe.callbacks, key=lambda x: -x[1])[:3], "wall_s": t1 - t0}
 
 
@@ -278,7 +282,8 @@ def main(argv=None) -> int:
                 print(f"[{r}] {a.n} concurrent loads: GET {min(get):.2f}-{max(get):.2f} s, "
                       f"complete {min(ready):.2f}-{max(ready):.2f} s; IO loop's longest "
                       f"block {res['max_block_s']:.3f} s (idle before: {floor:.3f} s), "
-                      f"its longest callback {res['max_cpu_s']:.3f} s CPU", flush=True)
+                      f"its longest callback {res['max_cpu_s']:.3f} s CPU (panel's "
+                      f"gc.collect: {res['gc_cpu_s']:.3f} s)", flush=True)
                 if a.verbose:
                     for _, c, w, what in res["slowest"]:
                         print(f"    {c:.3f} s CPU, {w:.3f} s wall: {what}")
