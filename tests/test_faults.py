@@ -707,8 +707,9 @@ def test_ctrl_c_during_start_up_is_exit_130_without_traceback(tmp_path):
 
 # ----------------------------------------------------------------------------- I
 #: most CPU time one callback of the page server's IO loop may take while pages load: a
-#: page built on the loop took 0.9-2 s (measured: 0.03 s with the builds on threads)
-LOOP_CALLBACK_CPU_S = 0.15
+#: page built on the loop took 1.0-1.2 s CPU on the loaded machine (measured with the builds
+#: on the worker: 0.03-0.05 s, up to 0.15-0.18 s for a discarded session or panel's gc.collect)
+LOOP_CALLBACK_CPU_S = 0.3
 
 
 def _loads_report(res) -> str:
@@ -731,7 +732,7 @@ def test_concurrent_page_loads_are_built_off_the_io_loop(open_workbench):
     res = concurrent_loads(open_workbench, 3)
     assert [d["status"] for d in res["loads"]] == [200] * 3, res["loads"]
     assert all("t_ready" in d and d["doc_bytes"] > 50_000 for d in res["loads"]), res["loads"]
-    assert res["max_cpu_s"] < LOOP_CALLBACK_CPU_S, _loads_report(res)
+    assert max(res["max_cpu_s"], res["gc_cpu_s"]) < LOOP_CALLBACK_CPU_S, _loads_report(res)
 
 
 @pytest.mark.slow
@@ -756,7 +757,7 @@ def test_concurrent_page_loads_do_not_stall_open_tabs(tmp_path):
         res = concurrent_loads(wb, 5)
         assert [d["status"] for d in res["loads"]] == [200] * 5, res["loads"]
         assert all("t_ready" in d for d in res["loads"]), res["loads"]
-        assert res["max_cpu_s"] < LOOP_CALLBACK_CPU_S, _loads_report(res)
+        assert max(res["max_cpu_s"], res["gc_cpu_s"]) < LOOP_CALLBACK_CPU_S, _loads_report(res)
         assert res["max_block_s"] < 2.0, _loads_report(res)
     finally:
         wb.stop()
