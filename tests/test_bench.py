@@ -50,7 +50,7 @@ def test_bench_writes_table_json_png(tmp_path, capsys, name, extra):
 def test_convergence_orders_are_numbers(tmp_path, capsys):
     out = tmp_path / "c"
     assert run_cli(["bench", "convergence", "--resolutions", "4,8", "--resolutions-3d", "",
-                    "--h-factors", "1.3", "--out", str(out)]) == 0
+                    "--h-factors", "1.3", "--box-resolutions", "", "--out", str(out)]) == 0
     data = json.loads((out / "convergence.json").read_text())
     cases = data["cases"]
     assert {c["dim"] for c in cases} == {2}

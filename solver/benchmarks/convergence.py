@@ -29,6 +29,8 @@ OPTIONS = (
     int_list_option("--resolutions-3d", "3-D cube resolutions (default 4,8,16; 32 costs ~70 s)"),
     (("--h-factors",), dict(type=float_list, default=None, metavar="X,X",
                             help="h/dx values (default 1.3,1.6)")),
+    int_list_option("--box-resolutions", "compressive-traction box resolutions (default 6,8,12; "
+                                         "tiny 6; empty: leave the box out)"),
 )
 
 
@@ -37,7 +39,8 @@ def from_args(args):
     report = run(resolutions_2d=_given(args.resolutions, [4, 8] if tiny else [4, 8, 16, 32]),
                  resolutions_3d=_given(args.resolutions_3d, [4] if tiny else [4, 8, 16]),
                  h_factors=args.h_factors or ([1.3] if tiny else [1.3, 1.6]), threads=args.threads,
-                 boundaries=((8, 16), (10, 20)) if tiny else ((16, 32, 64), (25, 50, 100)))
+                 boundaries=((8, 16), (10, 20)) if tiny else ((16, 32, 64), (25, 50, 100)),
+                 compression=_box(_given(args.box_resolutions, [6] if tiny else [6, 8, 12]), tiny))
     return geometry_cases.extend(report, tiny, args.resolutions)  # jittered cube, free disc
 
 
@@ -45,8 +48,14 @@ def _given(value, default):
     return default if value is None else value
 
 
+def _box(resolutions, tiny):
+    """The compressive-traction box's arguments (`solver.benchmarks.compression_box.report`),
+    None to leave it out."""
+    return dict(resolutions=tuple(resolutions), degrees=(2, 4) if tiny else (4, 6, 8)) if resolutions else None
+
+
 def run(resolutions_2d=(4, 8, 16, 32), resolutions_3d=(4, 8, 16), h_factors=(1.3, 1.6),
-        dims=(2, 3), threads=None, boundaries=None):
+        dims=(2, 3), threads=None, boundaries=None, compression=None):
     nthreads = set_threads(threads)
     cases = []
     for dim in dims:
@@ -88,6 +97,12 @@ def run(resolutions_2d=(4, 8, 16, 32), resolutions_3d=(4, 8, 16), h_factors=(1.3
 
         bmd, extra = report(*boundaries)
         md += "\n" + bmd
+    if compression is not None:  # keyword arguments of solver.benchmarks.compression_box.report
+        from solver.benchmarks.compression_box import report as box_report
+
+        bmd, box = box_report(**compression)
+        md += "\n" + bmd
+        extra = {**extra, **box}
     fig, ax = figure(len({c['dim'] for c in cases}) or 1, 2, w=5.0, h=3.8)
     dim_row = {d: i for i, d in enumerate(sorted({c["dim"] for c in cases}))}
     for c in cases:
