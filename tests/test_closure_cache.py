@@ -64,3 +64,62 @@ def test_empty_cache_dir_turns_the_cache_off(counted, monkeypatch):
     a = build_reference(*_body())
     b = build_reference(*_body())
     assert len(calls) == 2 and _same(a, b) and not list(folder.glob("*.npz"))
+
+
+def _captured_system(monkeypatch, X, V, dx, dim):
+    """The closure's system ``(C, b, tol, local_rows)`` for a body, solved as usual."""
+    cap = {}
+    solve = faces.least_norm
+
+    def grab(C, b, tol, **kw):
+        cap.update(C=C, b=b, tol=tol, **kw)
+        return solve(C, b, tol, **kw)
+
+    monkeypatch.setenv("SOLIDSPH_CACHE_DIR", "")
+    monkeypatch.setattr(faces, "least_norm", grab)
+    build_reference(X, V, dx, dim)
+    return cap["C"], cap["b"], cap["tol"], cap["local_rows"]
+
+
+@pytest.mark.parametrize("dim,n", [(2, 8), (3, 5)])
+def test_eliminating_the_pair_rows_gives_the_same_least_norm_solution(monkeypatch, dim, n):
+    """``least_norm`` with the pair rows solved first (this module's solve) against Craig's
+    method on the whole system (the solve before): the same solution to 1e-12, both within
+    the tolerance."""
+    C, b, tol, local = _captured_system(monkeypatch, *_body(dim, n))
+    assert 0 < local < C.shape[0]
+    x_new = faces.least_norm(C, b, tol, local_rows=local)
+    x_old = faces._craig(C, b, tol)
+    assert np.abs(C @ x_new - b).max() <= tol
+    assert np.abs(x_new - x_old).max() <= 1e-12 * np.abs(x_old).max()
+
+
+def test_local_solutions_are_orthonormal_and_exact():
+    """``x = p + N z`` meets the local rows for any ``z``; ``N`` orthonormal, ``p ⊥ N``."""
+    rng = np.random.default_rng(1)
+    # three groups: two coupled pairs (one rank-deficient) and an untouched column
+    C1 = np.zeros((4, 7))
+    C1[0, [0, 1]] = 1.0, 2.0
+    C1[1, [2, 3, 4]] = rng.standard_normal(3)
+    C1[2, [2, 3, 4]] = 2 * C1[1, [2, 3, 4]]  # dependent row
+    C1[3, [5]] = 3.0
+    b1 = np.array([1.0, 0.5, 1.0, -3.0])
+    p, N = faces._local_solutions(C1, b1, 7)
+    N = N.toarray()
+    assert N.shape == (7, 7 - 3)
+    assert np.allclose(N.T @ N, np.eye(4)) and np.allclose(N.T @ p, 0.0)
+    z = rng.standard_normal(4)
+    assert np.allclose(C1 @ (p + N @ z), b1)
+    assert np.allclose(p, np.linalg.pinv(C1) @ b1)
+
+
+def test_no_solution_stops_early(monkeypatch):
+    """A system without a solution (here: inconsistent rows) stops on the residual's growth
+    or NaN, not after `PATIENCE` iterations (the caller then keeps the pair vectors)."""
+    monkeypatch.setattr(faces, "PATIENCE", 10**9)
+    calls = []
+    dot = faces._dot
+    monkeypatch.setattr(faces, "_dot", lambda u, w: calls.append(1) or dot(u, w))
+    C = faces.sp.csr_matrix(np.array([[1.0, 1.0], [1.0, 1.0], [1.0, -1.0]]))
+    x = faces.least_norm(C, np.array([1.0, 2.0, 0.0]), 1e-14, maxiter=10**6)
+    assert len(calls) < 1000 and not np.abs(C @ x - [1.0, 2.0, 0.0]).max() <= 1e-14

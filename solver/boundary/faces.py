@@ -61,6 +61,8 @@ BAND = 4.0
 SOLVE_TOL = 1e-9
 #: CG iterations without the residual halving after which the solve stops (round-off floor)
 PATIENCE = 20000
+#: a CG residual this many times its start means the system has no solution: stop there
+DIVERGED = 1e4
 
 
 def on_lattice(X, dx, dim, tol=1e-6):
@@ -180,23 +182,27 @@ def _dot(u, w):
     return s
 
 
-def least_norm(C, b, tol, maxiter=200000):
-    """The least-norm solution of the consistent system ``C x = b`` (CG on ``C Cᵀ y = b``,
-    ``x = Cᵀ y``: Craig's method), to ``|C x − b|_∞ <= tol`` or until the residual has not
-    halved in `PATIENCE` iterations (the round-off floor)."""
+def _craig(C, b, tol, scale=None, maxiter=200000):
+    """The least-norm solution of the consistent ``C x = b`` by CG on ``C Cᵀ y = b``,
+    ``x = Cᵀ y`` (Craig's method), to ``|(C x − b) / scale|_∞ <= tol`` (``scale`` the rows'
+    weights, default 1) or until that residual has not halved in `PATIENCE` iterations (the
+    round-off floor)."""
     Ct = C.T.tocsr()
+    inv = np.ones(C.shape[0]) if scale is None else 1.0 / scale
     x = np.zeros(C.shape[1])
     r = b.copy()
     p = Ct @ r
     rr = _dot(r, r)
     best, since = np.inf, 0
+    first = np.abs(r * inv).max() if r.size else 0.0
     for _ in range(maxiter):
-        res = np.abs(r).max()
+        res = np.abs(r * inv).max() if r.size else 0.0
         if res <= tol:
             break
-        # at the round-off floor the residual stops falling: stop there (the caller checks it)
+        # at the round-off floor the residual stops falling: stop there (the caller checks it);
+        # a residual grown by DIVERGED means an inconsistent system (no closure exists)
         best, since = (res, 0) if res < 0.5 * best else (best, since + 1)
-        if since > PATIENCE:
+        if since > PATIENCE or not res <= DIVERGED * first:  # (a NaN stops it too)
             break
         alpha = rr / _dot(p, p)
         x += alpha * p
@@ -205,6 +211,101 @@ def least_norm(C, b, tol, maxiter=200000):
         p = Ct @ r + (rr_new / rr) * p
         rr = rr_new
     return x
+
+
+def _local_solutions(C1, b1, ncol):
+    """Every solution of the rows ``C1 x = b1`` that couple small disjoint groups of columns,
+    as ``x = p + N z``: ``p`` the least-norm solution (orthogonal to the null space, so
+    ``|x|² = |p|² + |z|²``) and ``N`` (ncol, nz) sparse with orthonormal columns spanning
+    the null space (the columns no row touches included, as unit vectors).
+
+    The groups are the connected components of the columns through the rows; each is solved
+    densely by an SVD (rank to 1e-10 of its largest singular value), groups of one shape
+    together. Rows without entries are left out (their right-hand side is the caller's to
+    check)."""
+    from scipy.sparse.csgraph import connected_components
+
+    C1 = sp.csr_matrix(C1)
+    C1.eliminate_zeros()
+    pattern = (abs(C1).T @ abs(C1)).tocsr()
+    pattern = pattern + sp.identity(ncol, format="csr")
+    ngroup, label = connected_components(pattern, directed=False)
+    rows = np.nonzero(np.diff(C1.indptr) > 0)[0]
+    row_label = label[C1.indices[C1.indptr[rows]]]
+    col_order = np.argsort(label, kind="stable")
+    col_count = np.bincount(label, minlength=ngroup)
+    col_start = np.concatenate([[0], np.cumsum(col_count)])
+    col_pos = np.empty(ncol, np.int64)
+    col_pos[col_order] = np.arange(ncol) - col_start[label[col_order]]
+    row_order = rows[np.argsort(row_label, kind="stable")]
+    row_count = np.bincount(row_label, minlength=ngroup)
+    row_start = np.concatenate([[0], np.cumsum(row_count)])
+    row_pos = np.empty(C1.shape[0], np.int64)
+    lab_sorted = label[C1.indices[C1.indptr[row_order]]]
+    row_pos[row_order] = np.arange(row_order.size) - row_start[lab_sorted]
+    coo = C1.tocoo()
+    p = np.zeros(ncol)
+    n_rows, n_cols, n_vals = [], [], []
+    nz = 0
+    shapes = np.stack([row_count, col_count], axis=1)
+    for m, n in np.unique(shapes, axis=0):
+        groups = np.nonzero((row_count == m) & (col_count == n))[0]
+        slot = np.full(ngroup, -1, np.int64)
+        slot[groups] = np.arange(groups.size)
+        cols = col_order[(col_start[groups][:, None] + np.arange(n)[None, :])]  # (G, n)
+        if m == 0:  # untouched columns: all free
+            V = np.broadcast_to(np.eye(n), (groups.size, n, n))
+            rank = np.zeros(groups.size, np.int64)
+        else:
+            A = np.zeros((groups.size, m, n))
+            bb = np.zeros((groups.size, m))
+            sel = slot[label[coo.col]] >= 0
+            g = slot[label[coo.col[sel]]]
+            A[g, row_pos[coo.row[sel]], col_pos[coo.col[sel]]] = coo.data[sel]
+            rr = row_order[(row_start[groups][:, None] + np.arange(m)[None, :])]
+            bb[np.arange(groups.size)[:, None], row_pos[rr]] = b1[rr]
+            U, S, Vt = np.linalg.svd(A, full_matrices=True)
+            k = min(m, n)
+            keep = S[:, :k] > 1e-10 * S[:, :1]
+            rank = keep.sum(axis=1)
+            coef = np.where(keep, np.einsum("gmk,gm->gk", U[:, :, :k], bb)
+                            / np.where(keep, S[:, :k], 1.0), 0.0)
+            p[cols] = np.einsum("gkn,gk->gn", Vt[:, :k, :], coef)
+            V = np.transpose(Vt, (0, 2, 1))  # columns: right singular vectors
+        free = np.arange(n)[None, :] >= rank[:, None]  # (G, n): null-space vectors
+        gi, j = np.nonzero(free)
+        zc = nz + np.arange(gi.size)
+        nz += gi.size
+        n_rows.append(cols[gi].ravel())
+        n_cols.append(np.repeat(zc, n))
+        n_vals.append(V[gi, :, j].ravel())
+    N = sp.csr_matrix((np.concatenate(n_vals), (np.concatenate(n_rows), np.concatenate(n_cols))),
+                      shape=(ncol, nz))
+    return p, N
+
+
+def least_norm(C, b, tol, local_rows=0, maxiter=200000):
+    """The least-norm solution of the consistent system ``C x = b`` to
+    ``|C x − b|_∞ <= tol`` (or the round-off floor; the caller checks the residual).
+
+    The first ``local_rows`` rows couple only small disjoint groups of columns (the
+    closure's pair rows (c1): a slot and its partner): they are solved exactly first,
+    ``x = p + N z`` (`_local_solutions`, ``N`` orthonormal, ``p ⊥ N``), so the least-norm
+    ``x`` is ``p + N z`` with ``z`` the least-norm solution of the other rows
+    ``(C₂ N) z = b₂ − C₂ p``, solved by Craig's method (`_craig`) with unit rows. The
+    same solution as Craig on the whole system, on a system with 8–15× fewer rows and far
+    better conditioned (the pair rows were most of the rows and of the iterations)."""
+    if local_rows == 0:
+        return _craig(C, b, tol, maxiter=maxiter)
+    C = sp.csr_matrix(C)
+    p, N = _local_solutions(C[:local_rows], b[:local_rows], C.shape[1])
+    C2 = (C[local_rows:] @ N).tocsr()
+    r2 = b[local_rows:] - C[local_rows:] @ p
+    norm = np.sqrt(np.asarray(C2.multiply(C2).sum(axis=1)).ravel())
+    w = np.divide(1.0, norm, out=np.zeros_like(norm), where=norm > 1e-12)
+    # the residual is measured in the original rows' units (w the rescaling)
+    z = _craig(sp.diags(w) @ C2, w * r2, tol, scale=np.where(w > 0, w, 1.0), maxiter=maxiter)
+    return p + N @ z
 
 
 def cache_dir():
@@ -351,6 +452,7 @@ def _close_free_faces(Xall, vol_all, indptr, nbr, n_real, src, T, Xab, Xba, h, d
                     target -= t * y0[m, j]
             rhs.append(target)
             r += 1
+    r1 = r  # the pair rows: each couples a slot with its partner only (least_norm's local rows)
     # (c2), (c3) of the band particles (their slots are all unknowns)
     scale = dx ** (dim - 1)
     for a in np.nonzero(band)[0]:
@@ -378,7 +480,7 @@ def _close_free_faces(Xall, vol_all, indptr, nbr, n_real, src, T, Xab, Xba, h, d
     # component along the plane's normal is then 0 = 0)
     norm = np.sqrt(np.asarray(C.multiply(C).sum(axis=1)).ravel())
     w = np.divide(1.0, norm, out=np.zeros_like(norm), where=norm > 0)
-    x = x0 + least_norm(sp.diags(w) @ C, w * res, 1e-15 * np.abs(w * rhs).max())
+    x = x0 + least_norm(sp.diags(w) @ C, w * res, 1e-15 * np.abs(w * rhs).max(), local_rows=r1)
     err = np.abs(C @ x - rhs).max()
     if not err <= SOLVE_TOL * max(np.abs(rhs).max(), scale):
         warnings.warn(f"free-face closure: constraints not met (residual {err:.3g}); the "
