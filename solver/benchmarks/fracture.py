@@ -18,6 +18,10 @@
   measured from one snapshot (`mach_case`) against ``asin(c_s / V)`` and ``asin(c_p / V)``;
   the states in the wedges against the exact piecewise-constant solution of the jump
   conditions (`solver.fracture.mach_solution`); the crack tip against ``V t``.
+* **Crack faces** (mode I at 6000 m/s, 1 MPa; `crack_face_case`, `face_measure`): the
+  faces' traction ``max |σ_yy|`` on their first two rows, the odd–even amplitude normal to
+  them and the symmetry error about the crack line, all over the pre-stress, where the
+  exact faces are traction-free (issue 13 item 3: within 3 % at ``Δx = 0.25 mm``).
 """
 
 from __future__ import annotations
@@ -354,6 +358,10 @@ def run(branching_resolutions=(100, 200), branching_loads=(1e6,), kw_resolutions
             V = SQRT2_CS if V == "sqrt2_cs" else float(V)
             log(f"fracture: prescribed_speed_crack resolution {res}, V = {V:g} m/s, mode {mode}")
             mach.append(mach_case(res, V, t_end=6e-6 if tiny else None, mode=mode))
+    faces = []
+    for res in mach_resolutions:
+        log(f"fracture: prescribed_speed_crack resolution {res}, mode I crack faces")
+        faces.append(crack_face_case(res))
     # tables
     br = [c for c in cases if c["case"] == "crack_branching"]
     md = (f"{nthreads} numba threads. Plane strain; `c_R` from the exact Rayleigh equation. "
@@ -420,6 +428,21 @@ def run(branching_resolutions=(100, 200), branching_loads=(1e6,), kw_resolutions
                  _fmt(m["v_error"], 2), _fmt(m["sigma_error"], 2), _fmt(m["v_spread"], 2),
                  m["n_min"], _fmt(m["wedge_cv"], 2), m["tip_x_mm"], m["tip_x_expected_mm"],
                  m["wall_s"]] for m in mach]) + "\n")
+    md += ("\n### Prescribed-speed crack, mode I at 6000 m/s, 1 MPa: the crack faces (`face_measure`: "
+           f"from the start's P circle to {TIP_WAKE} dx behind the tip; `|syy|`: max on the "
+           "face's first two rows over the pre-stress; `row 1`: their first row's mean; "
+           "`odd-even`: normal to the face; `wake`: max |syy| on the first two rows in the "
+           f"last {TIP_WAKE} dx; `symmetry`: max |sigma(y0+d) - sigma(y0-d)| over the pre-stress)"
+           "\n\n" + md_table(
+               ["dx mm", "|syy| upper", "|syy| lower", "row 1 upper", "row 1 lower",
+                "odd-even upper", "odd-even lower", "wake upper", "wake lower", "symmetry",
+                "sigma err", "v err", "wall s"],
+               [[f["dx_mm"] if "dx_mm" in f else 100.0 / f["resolution"]]
+                + [_fmt(f.get(k), 2) for k in ("traction_upper", "traction_lower",
+                                                "traction_row1_upper", "traction_row1_lower",
+                                                "odd_even_upper", "odd_even_lower", "wake_upper",
+                                                "wake_lower", "symmetry", "sigma_error",
+                                                "v_error")] + [f["wall_s"]] for f in faces]) + "\n")
     fig, ax = figure(1, 3, w=5.0, h=4.0)
     for c in br:
         lab = (f"{c['loading']}, dx {c['dx_mm']:.2g} mm, S {c['sigma_max'] / 1e6:.3g} MPa"
@@ -469,6 +492,113 @@ def run(branching_resolutions=(100, 200), branching_loads=(1e6,), kw_resolutions
         a2[0, 0].set_aspect("equal")
         figs["fracture_mach.png"] = f2
     strip = lambda c: {k: v for k, v in c.items() if k not in ("crackX", "mainX", "field")}  # noqa: E731
-    data = dict(cases=[strip(c) for c in cases], paths=paths, mach=[strip(m) for m in mach],
+    data = dict(cases=[strip(c) for c in cases], paths=paths, mach=[strip(m) for m in mach], faces=faces,
                 threads=nthreads)
     return Report("fracture", md, data, figs)
+
+
+
+#: spacings behind the tip the face measure leaves out: the cut's release rings along the
+#: face with a wavelength of about 8 Δx, decaying to 1 % of the pre-stress by 20 Δx behind
+#: the tip at every Δx measured (a wake of fixed length in spacings, so it shrinks with Δx)
+TIP_WAKE = 20
+
+
+def face_measure(sim, prestress, band=8, wake=TIP_WAKE, normal_rows=4):
+    """Crack-face quality of a mode I prescribed-speed crack (issue 13, item 3), one snapshot.
+
+    The window: the particles with ``x`` between the start's P circle (``c_p t + 2 Δx``)
+    and ``wake`` spacings behind the tip, where the exact solution beside the face is
+    uniform and traction-free (`solver.fracture.mach_solution`, region III). Each face is
+    found from the cut pairs: its first row is the row of the cut pairs' endpoints nearest
+    the crack line on that side. ``p``: the pre-stress (Pa); Cauchy stress
+    (`solver.observers.cauchy_stress`). Returns a dict (None before the window opens):
+
+    * ``traction_upper``, ``traction_lower``: ``max |σ_yy| / p`` on the face's first two rows;
+    * ``traction_row1_upper/lower``: the mean ``σ_yy / p`` of the first row;
+    * ``odd_even_upper/lower``: ``max |σ_k − 2σ_{k+1} + σ_{k+2}| / 4p`` of ``σ_yy`` over the
+      face's first ``normal_rows`` rows ``k``, column by column (a ``±A`` oscillation normal
+      to the face gives ``A``, a smooth profile ``O(Δx²)``; four rows keep the S front,
+      ``2.4 y`` behind the tip at 6000 m/s, out of the window);
+    * ``wake_upper/lower``: ``max |σ_yy| / p`` on the first two rows from ``wake`` to 2
+      spacings behind the tip (the release's ringing, left out of the above);
+    * ``symmetry``: ``max |σ(x, y₀ + d) − σ(x, y₀ − d)| / p`` over ``σ_xx``, ``σ_yy`` and the
+      mirrored particle pairs of the window within ``band`` spacings of the plate's
+      mid-line ``y₀`` (mode I is symmetric about it), and ``symmetry_vy``:
+      ``max |v_y(+) + v_y(−)|`` over ``max |v_y|`` there;
+    * ``rows_upper``, ``rows_lower``: the first face rows' distances from ``y₀`` in ``Δx``.
+    """
+    from solver.observers import cauchy_stress
+
+    pc = sim.fracture.prescribed
+    dx = sim.ref.dx
+    X = sim.X[:, :2]
+    y_mid = 0.5 * (X[:, 1].min() + X[:, 1].max())
+    tip = pc.start[0] + min(pc.speed * sim.t, pc.length)
+    x_lo = pc.start[0] + sim.cp * sim.t + 2 * dx
+    x_hi = tip - wake * dx
+    if x_hi <= x_lo:
+        return None
+    syy = cauchy_stress(sim)[:, 1, 1] / prestress
+    sxx = cauchy_stress(sim)[:, 0, 0] / prestress
+    cs = sim.cracks
+    k = np.nonzero(cs.cut)[0]
+    a, b = cs.owner[k], sim.ref.nbr[k]
+    a, b = a[b < sim.n], b[b < sim.n]
+    inwin = (X[a, 0] > x_lo) & (X[a, 0] < x_hi)
+    if not inwin.any():
+        return None
+    first = {"upper": (np.maximum(X[a, 1], X[b, 1])[inwin].min(), 1.0),
+             "lower": (np.minimum(X[a, 1], X[b, 1])[inwin].max(), -1.0)}
+    col = (X[:, 0] > x_lo) & (X[:, 0] < x_hi)
+    wake_col = (X[:, 0] >= x_hi) & (X[:, 0] < tip - 2 * dx)
+    ix = np.rint(X[:, 0] / dx).astype(np.int64)
+    out = dict(dx_mm=dx * 1e3, t_us=sim.t * 1e6, window_mm=(x_lo * 1e3, x_hi * 1e3),
+               rows_upper=(first["upper"][0] - y_mid) / dx,
+               rows_lower=(y_mid - first["lower"][0]) / dx)
+    for name, (y1, sgn) in first.items():
+        on_row = [np.abs(X[:, 1] - (y1 + sgn * r * dx)) < 0.25 * dx for r in range(band)]
+        rows = [dict(zip(ix[col & m], syy[col & m])) for m in on_row[:normal_rows]]
+        out[f"traction_{name}"] = float(max(np.abs(syy[col & (on_row[0] | on_row[1])])))
+        out[f"traction_row1_{name}"] = float(np.mean(syy[col & on_row[0]]))
+        w = wake_col & (on_row[0] | on_row[1])
+        out[f"wake_{name}"] = float(np.abs(syy[w]).max()) if w.any() else math.nan
+        cols = sorted(set(rows[0]).intersection(*rows[1:]))
+        s = np.array([[r[c] for r in rows] for c in cols])
+        out[f"odd_even_{name}"] = float(np.abs(s[:, :-2] - 2 * s[:, 1:-1] + s[:, 2:]).max() / 4)
+    # mirror pairs about the mid-line: (column, 2 (y − y₀)/Δx) and (column, −that)
+    near = np.nonzero(col & (np.abs(X[:, 1] - y_mid) < (band + 0.5) * dx))[0]
+    iy = np.rint(2 * (X[near, 1] - y_mid) / dx).astype(np.int64)
+    key = {(int(i), int(j)): p for p, i, j in zip(near, ix[near], iy)}
+    pairs = np.array([(p, key[(i, -j)]) for (i, j), p in key.items() if j > 0 and (i, -j) in key])
+    out["symmetry"] = out["symmetry_vy"] = math.nan
+    if pairs.size:
+        u, w = pairs[:, 0], pairs[:, 1]
+        out["symmetry"] = float(max(np.abs(sxx[u] - sxx[w]).max(), np.abs(syy[u] - syy[w]).max()))
+        vy = sim.v[:, 1]
+        out["symmetry_vy"] = float(np.abs(vy[u] + vy[w]).max() / max(np.abs(vy[near]).max(), 1e-300))
+    return out
+
+
+def crack_face_case(resolution, speed=6000.0, prestress=1e6, t_end=None):
+    """Run the mode I prescribed-speed crack (`presets/prescribed_speed_crack.py`) at
+    ``resolution`` (particles across 100 mm) and measure its faces (`face_measure`) and the
+    wedge states (`solver.observers.mach_states`: ``sigma_error`` over the pre-stress,
+    ``v_error``) at ``t_end`` (default ``0.07 m / V``, as `mach_case`)."""
+    from solver import presets
+    from solver.observers import mach_states
+    from solver.simulation import Simulation
+
+    pr = presets.load("prescribed_speed_crack")
+    t_end = t_end if t_end is not None else min(18e-6, 0.07 / speed)
+    P = pr.resolve({"resolution": resolution, "crack_speed": speed, "t_end": t_end, "mode": "I",
+                    "prestress": prestress})
+    sim = Simulation(pr.build(P))
+    t0 = time.perf_counter()
+    sim.run(t_end)
+    out = face_measure(sim, prestress) or {}
+    st = mach_states(sim, np.array([[0.0, 0.0], [0.0, prestress]]))
+    out.update(resolution=resolution, speed=speed, wall_s=time.perf_counter() - t0,
+               sigma_error=math.nan if st is None else st["sigma_error"],
+               v_error=math.nan if st is None else st["v_error"])
+    return out
