@@ -8,9 +8,11 @@ which the jump conditions fix (`solver.fracture.mach_solution`).
 Plate 100 x 50 mm (plane strain), linear elastic E = 32 GPa, nu = 0.2, rho = 2450 kg m-3
 (c_p = 3810, c_s = 2333, c_R = 2119 m s-1). The plate holds a uniform stress, sigma_yy =
 `prestress` (`mode=I`) or sigma_xy = `prestress` (`mode=II`), kept by the matching tractions
-on all four edges. From t = 0 the particles of the mid-height row crack, with the crack plane
-normal to y, when the front x = V t reaches them (no stress criterion: `fracture.sigma_max`
-is inf), up to 80 % of the width; their faces are made traction-free by the jump conditions.
+on all four edges. From t = 0 the pairs crossing the mid-height line are cut when the front
+x = V t reaches them (no stress criterion: `fracture.sigma_max` is inf), up to 80 % of the
+width. The plate has an even number of rows, so the line lies between two rows, one on each
+face, and the two faces are alike (mode I stays symmetric about the line to round-off; the
+faces are traction-free, released by the waves, `solver.fracture.crack.open_path`).
 Expected: with the defaults (mode II, V = 6000 m/s: supersonic; the tip at 75 mm at the end) S
 and P fronts at asin(c_s/V) = 22.9 and asin(c_p/V) = 39.4 deg from the crack line; region II
 between them, region III between the S front and the crack face, each at the exact state
@@ -58,8 +60,8 @@ PARAMETERS = standard_parameters(
 def _geometry(P):
     dx = WIDTH / P["resolution"]
     ny = max(5, round(HEIGHT / dx))
-    if ny % 2 == 0:
-        ny += 1  # odd: one row sits on the mid-height line
+    if ny % 2:
+        ny += 1  # even: the mid-height line (the crack) lies between two rows, one per face
     return dx, ny * dx
 
 

@@ -65,7 +65,10 @@ class PrescribedCrack:
     intersonic teaching case): particles within ``dx/2`` of the segment from ``start``
     along ``direction`` (length ``length``) are cracked, with reference crack normal
     ``normal``, when the front ``start + V (t − t_start) direction`` passes them. No
-    stress criterion is used for them; the jump conditions are.
+    stress criterion is used for them. In 2-D the pairs crossing the segment are cut as
+    the front passes and the faces are released by the waves (a line between two particle
+    rows gives two alike faces; `solver.fracture.crack.open_path`); in 3-D each particle
+    gets the jump state of a stress-driven crack.
     """
 
     start: Sequence[float]

@@ -24,6 +24,7 @@ from solver.fracture.cutting import (
     Corrections,
     PairGraph,
     cut_by_segment,
+    cut_by_segment_local,
     mate_slots,
     rebuild_all_pairs,
     rebuild_local,
@@ -151,9 +152,20 @@ def setup(sim) -> CrackState:
         if not (pc.speed > 0 and math.isfinite(pc.speed)):
             bad("fracture.prescribed.speed", pc.speed, "finite value > 0")
         idx = np.nonzero(on)[0]
-        # the line's particles crack when the front passes them (plane rule, no tracking)
         arrival = pc.t_start + np.maximum(s_along[idx], 0.0) / pc.speed
-        cs.path = (idx, arrival, nX)
+        # in 2-D each line particle's share of the line is the segment of half-length
+        # face_extent Δx round its foot on the line (overlapping: no pair bridges a gap)
+        foot = np.asarray(pc.start, float)[None, :] + s_along[idx, None] * d[None, :]
+        half = fr.face_extent * ref.dx * d
+        cs.path = (idx, arrival, nX, np.stack([foot - half, foot + half], axis=1))
+        if sim.dim == 2 and fr.fracture_energy > 0:
+            if not fr.cohesive:
+                bad("fracture.fracture_energy", fr.fracture_energy, "0 with a prescribed crack "
+                    "unless fracture.cohesive is True (its faces pay G_f by the cohesive rule)")
+            # G_f times the line's length, shared by the particles of each spacing of it
+            col = np.rint(s_along[idx] / ref.dx).astype(np.int64)
+            _, inv, count = np.unique(col, return_inverse=True, return_counts=True)
+            cs.path += (fr.fracture_energy * ref.dx / count[inv],)
     return cs
 
 
@@ -233,6 +245,41 @@ def insert_at(sim, indices, normals, forced=False, affected=None, track=None):
     return ncut
 
 
+def open_path(sim, now, affected):
+    """Open the prescribed crack where its front has passed: ``now`` (bool, over the path's
+    particles) marks the particles it reaches in this step. Returns the number of pairs cut.
+
+    2-D: the pairs that cross the line within each such particle's share of it (the segment
+    of half-length ``face_extent Δx`` round its foot) are cut, and the particle is flagged
+    (crack, normal, time); its state is not touched. No jump state: the faces are released
+    by the scheme's own waves, like any free surface. When the line lies between two rows
+    (the preset's plate) both faces are alike and a mode I crack stays symmetric to
+    round-off; the jump state at the particles of one row (the criterion's rule) put that
+    row on one face with a fixed ``σ_yy`` and an odd–even oscillation normal to the face
+    (issue 13 item 3; docs/method-decisions.md, "Crack faces"). With ``G_f > 0`` (cohesive
+    rule) each flagged particle owes its share of ``G_f`` times the line's length, paid by
+    `pay_cohesive_debts`. 3-D: the jump-state insertion through each particle's plane
+    (`insert_at`).
+    """
+    cs = sim.cracks
+    idx, _, nX, segs = cs.path[:4]
+    due = idx[now]
+    if sim.dim != 2:
+        normals = np.zeros((sim.n, 3))
+        normals[due] = nX
+        return insert_at(sim, due, normals, True, affected, track=False)
+    g = pair_graph(sim)
+    before = int(cs.cut.sum())
+    for a, seg in zip(due, segs[now]):
+        cut_by_segment_local(seg[0], seg[1], int(a), g, sim.n, cs.cut, affected, cs.visited)
+    cs.crack[due] = 1
+    cs.crack_normal[due] = nX
+    cs.crack_time[due] = sim.t
+    if len(cs.path) > 4:
+        cs.debt[due] += cs.path[4][now]
+    return int(cs.cut.sum()) - before
+
+
 def tip_segment(sim, a, N):
     """The crack of particle ``a`` (reference normal ``N``) as a tip extension, or None.
 
@@ -297,13 +344,10 @@ def fracture_step(sim):
     inserted = 0
     ncut = 0
     if cs.path is not None:
-        idx, arrival, nX = cs.path
-        due = idx[(arrival <= sim.t * (1 + 1e-12)) & (cs.crack[idx] == 0)]
-        if due.size:
-            normals = np.zeros((N, 3))
-            normals[due] = nX
-            ncut += insert_at(sim, due, normals, True, affected, track=False)
-            inserted += due.size
+        now = (cs.path[1] <= sim.t * (1 + 1e-12)) & (cs.crack[cs.path[0]] == 0)
+        if now.any():
+            ncut += open_path(sim, now, affected)
+            inserted += int(now.sum())
     thr = threshold(sim)
     if math.isfinite(thr):
         ref = sim.ref

@@ -1,0 +1,61 @@
+"""Crack faces as free surfaces (issue 13 item 3): the mode I prescribed-speed crack's two
+faces alike, traction-free, without an odd–even oscillation normal to them
+(`solver.benchmarks.fracture.face_measure`; docs/benchmarks.md, "Crack faces")."""
+
+import math
+
+import numpy as np
+import pytest
+
+from solver.benchmarks.fracture import crack_face_case, face_measure
+
+
+def _check(f):
+    assert f["rows_upper"] == pytest.approx(0.5) and f["rows_lower"] == pytest.approx(0.5)
+    # mirror images to round-off (before: 0.13 of the pre-stress, one face a row deeper)
+    assert f["symmetry"] < 1e-9 and f["symmetry_vy"] < 1e-9
+    for side in ("upper", "lower"):
+        assert f[f"traction_{side}"] < 0.03  # before: 0.13 on the upper face
+        assert f[f"odd_even_{side}"] < 0.02  # before: 0.107 on the upper face
+        assert abs(f[f"traction_row1_{side}"]) < 0.01
+
+
+def test_mode_one_crack_faces_are_alike_and_traction_free_coarse():
+    """dx = 1 mm: |syy| 1.45 %, odd-even 0.98 %, symmetric to 0 (before: 13.1 %, 10.7 %,
+    13.3 %); the wedge stress error 3.8 % (before 6.25 %)."""
+    f = crack_face_case(100)
+    _check(f)
+    assert f["sigma_error"] < 0.05 and f["v_error"] < 0.075
+
+
+def test_face_measure_sees_an_odd_even_oscillation_and_an_asymmetry():
+    """The measure can fail: the same run with a ±5 % odd–even pattern added to σ_yy of the
+    upper half's particles near the face is flagged (odd-even, symmetry)."""
+    from solver import presets
+    from solver.simulation import Simulation
+
+    pr = presets.load("prescribed_speed_crack")
+    P = pr.resolve({"resolution": 100, "crack_speed": 6000.0, "t_end": 0.07 / 6000.0, "mode": "I",
+                    "prestress": 1e6})
+    sim = Simulation(pr.build(P))
+    sim.run(P["t_end"])
+    clean = face_measure(sim, 1e6)
+    # a 5 % strain pattern (+, −, +, ...) on the upper face's rows, through F_yy
+    y0 = 0.5 * (sim.X[:, 1].min() + sim.X[:, 1].max())
+    k = np.rint((sim.X[:, 1] - y0) / sim.ref.dx - 0.5).astype(int)
+    up = (k >= 0) & (k < 6)
+    E_p = 32e9 * (1 - 0.2) / ((1 + 0.2) * (1 - 0.4))  # λ + 2μ
+    sim.F[up, 1, 1] += 0.05e6 / E_p * np.where(k[up] % 2 == 0, 1.0, -1.0)
+    bad = face_measure(sim, 1e6)
+    assert clean["odd_even_upper"] < 0.02 and bad["odd_even_upper"] > 0.04
+    assert bad["odd_even_lower"] == pytest.approx(clean["odd_even_lower"])
+    assert bad["symmetry"] > 0.04 and math.isfinite(bad["traction_upper"])
+
+
+@pytest.mark.slow
+def test_mode_one_crack_faces_are_traction_free_at_quarter_millimetre():
+    """Done-when of issue 13 item 3 at dx = 0.25 mm: |syy| 1.6 %, odd-even 0.9 %, symmetric
+    to 0 (before: 13.6 %, 10.8 %, 13.4 %); wedge stress error 3.1 % (before 3.5 %)."""
+    f = crack_face_case(400)
+    _check(f)
+    assert f["sigma_error"] < 0.035 and f["v_error"] < 0.044
