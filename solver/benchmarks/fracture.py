@@ -187,15 +187,19 @@ def kalthoff_case(resolution, t_end=80e-6, frames=41, cohesive=True):
 def _front_angle(sim, field, rows):
     """Angle (deg) to the crack line of the front where ``field`` peaks on each row
     (``rows``: heights in spacings above the crack), searched within ``4y`` behind the tip;
-    a line ``x = a − b y`` fitted through the peaks gives ``α = atan(1/b)``."""
+    a line ``x = a − b y`` fitted through the peaks gives ``α = atan(1/b)``; ``y`` is each
+    row's height above the crack line."""
     X = sim.X
     dx = sim.ref.dx
     pc = sim.fracture.prescribed
     y0 = pc.start[1]
     tip = min(pc.speed * sim.t, pc.length)
+    # row k: the k-th particle row above the crack line (a line between two rows puts the
+    # first half a spacing up, a line through a row the first a spacing up)
+    first = X[X[:, 1] > y0 + 1e-9 * dx, 1].min() - y0
     xs, ys = [], []
     for k in rows:
-        y = k * dx
+        y = first + (k - 1) * dx
         sel = (np.abs(X[:, 1] - (y0 + y)) < 0.25 * dx) & (X[:, 0] < tip) & (X[:, 0] > tip - 4 * y)
         if np.count_nonzero(sel) < 5:
             continue
