@@ -16,8 +16,9 @@ faces are traction-free, released by the waves, `solver.fracture.crack.open_path
 Expected: with the defaults (mode II, V = 6000 m/s: supersonic; the tip at 75 mm at the end) S
 and P fronts at asin(c_s/V) = 22.9 and asin(c_p/V) = 39.4 deg from the crack line; region II
 between them, region III between the S front and the crack face, each at the exact state
-(measured at dx = 1 / 0.5 / 0.25 mm: velocity within 4.9 / 3.2 / 2.1 %, stress within
-6.4 / 4.2 / 2.8 %). Piecewise-constant exact states exist for every supersonic V
+(measured at dx = 1 / 0.5 / 0.25 mm: velocity within 6.3 / 3.2 / 2.0 %, stress within
+7.0 / 3.4 / 2.5 %; mode I faces traction-free within 1.5-1.6 % of the pre-stress, mirror
+images: docs/benchmarks.md section 6). Piecewise-constant exact states exist for every supersonic V
 (mode I or II), for mode I at V = sqrt(2) c_s = 3299 m/s (intersonic, the S front alone), and
 not for other intersonic speeds (the two face conditions cannot both hold with one front).
 At V = 4041 m/s (cos alpha_s = c_p / 2 c_s) mode II gives the slides' state III.

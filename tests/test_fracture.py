@@ -441,7 +441,7 @@ def test_mach_solution_intersonic_exists_only_for_mode_I_at_sqrt2_cs():
 def test_prescribed_supersonic_crack_reaches_the_exact_wedge_states():
     """Mode II at 6000 m/s, dx = 1 mm: the mean states of the four wedges (II and III on each
     side) within 8 % (velocity) and 10 % (stress) of the jump conditions' exact states
-    (measured 4.9 % and 6.4 %; 2.1 % and 2.8 % at dx = 0.25 mm, docs/benchmarks.md §6)."""
+    (measured 6.3 % and 7.0 %; 2.0 % and 2.5 % at dx = 0.25 mm, docs/benchmarks.md §6)."""
     from solver import presets
     from solver.observers import mach_states
 
