@@ -59,3 +59,64 @@ def test_mode_one_crack_faces_are_traction_free_at_quarter_millimetre():
     f = crack_face_case(400)
     _check(f)
     assert f["sigma_error"] < 0.035 and f["v_error"] < 0.044
+
+
+def _line_plate(**fr):
+    """A 20 × 10 mm plate (dx = 1 mm, ten rows) under 1e-4 strain across a prescribed crack
+    along y = 5 mm, between rows 5 and 6."""
+    import math
+
+    from solver import materials as M
+    from solver.reference import box_particles
+    from solver.scene import Fracture, PrescribedCrack, Scene
+    from solver.simulation import Simulation
+
+    X, vol = box_particles([0, 0], [0.02, 0.01], 1e-3, 2)
+    F0 = np.broadcast_to(np.eye(3), (len(X), 3, 3)).copy()
+    F0[:, 1, 1] += 1e-4
+    mat = M.make_material("linear_elastic", density=2450.0, youngs_modulus=32e9, poisson_ratio=0.2)
+    pc = PrescribedCrack(start=(0.0, 0.005, 0), direction=(1, 0, 0), speed=6000.0, length=0.012,
+                         normal=(0, 1, 0))
+    return Simulation(Scene(X, vol, 1e-3, 2, mat, [], initial_F=F0,
+                            fracture=Fracture(sigma_max=math.inf, prescribed=pc, **fr)))
+
+
+def test_prescribed_line_between_rows_cuts_only_the_pairs_across_it_and_keeps_the_state():
+    sim = _line_plate()
+    F0, p0 = sim.F.copy(), sim.p.copy()
+    sim.t = 1.0  # past every arrival: open the whole line at once, no step taken
+    from solver.fracture.crack import fracture_step
+
+    fracture_step(sim)
+    X = sim.X
+    c = np.nonzero(sim.crack)[0]
+    assert set(np.round(X[c, 1] * 1e4).astype(int)) == {45, 55}  # both face rows flagged
+    assert np.all(X[c, 0] <= 0.012 + 0.5e-3)
+    assert np.array_equal(sim.F, F0) and np.array_equal(sim.p, p0)  # no jump state, no kick
+    assert np.all(sim.cracks.energies == 0.0)
+    cs = sim.cracks
+    a, b = cs.owner, sim.ref.nbr
+    real = b < sim.n
+    ya, yb = X[a[real], 1], X[b[real], 1]
+    xa, xb = X[a[real], 0], X[b[real], 0]
+    with np.errstate(divide="ignore", invalid="ignore"):
+        xc = xa + (0.005 - ya) / (yb - ya) * (xb - xa)  # where the pair crosses y = 5 mm
+    # the line particles' shares (x ± 0.75 dx, x = 0.5 … 11.5 mm) cover −0.25 … 12.25 mm
+    cross = ((ya - 0.005) * (yb - 0.005) < 0) & (xc >= -0.25e-3) & (xc <= 12.25e-3)
+    cut = cs.cut[real].astype(bool)
+    assert np.array_equal(cut, cross)
+
+
+def test_prescribed_crack_with_fracture_energy_needs_the_cohesive_rule_and_owes_its_share():
+    from solver.errors import SceneError
+
+    with pytest.raises(SceneError, match="fracture.fracture_energy"):
+        _line_plate(fracture_energy=10.0)
+    sim = _line_plate(fracture_energy=10.0, cohesive=True)
+    sim.t = 1.0
+    from solver.fracture.crack import fracture_step
+
+    fracture_step(sim)
+    c = np.nonzero(sim.crack)[0]
+    # G_f Δx per spacing of the line, half to each face's particle
+    assert sim.cracks.debt[c] == pytest.approx(np.full(c.size, 10.0 * 1e-3 / 2))

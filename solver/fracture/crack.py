@@ -163,7 +163,7 @@ def setup(sim) -> CrackState:
                 bad("fracture.fracture_energy", fr.fracture_energy, "0 with a prescribed crack "
                     "unless fracture.cohesive is True (its faces pay G_f by the cohesive rule)")
             # G_f times the line's length, shared by the particles of each spacing of it
-            col = np.rint(s_along[idx] / ref.dx).astype(np.int64)
+            col = np.rint(2.0 * s_along[idx] / ref.dx).astype(np.int64)  # half-spacing keys
             _, inv, count = np.unique(col, return_inverse=True, return_counts=True)
             cs.path += (fr.fracture_energy * ref.dx / count[inv],)
     return cs
