@@ -433,12 +433,12 @@ def run(branching_resolutions=(100, 200), branching_loads=(1e6,), kw_resolutions
                  m["n_min"], _fmt(m["wedge_cv"], 2), m["tip_x_mm"], m["tip_x_expected_mm"],
                  m["wall_s"]] for m in mach]) + "\n")
     md += ("\n### Prescribed-speed crack, mode I at 6000 m/s, 1 MPa: the crack faces (`face_measure`: "
-           f"from the start's P circle to {TIP_WAKE} dx behind the tip; `|syy|`: max on the "
-           "face's first two rows over the pre-stress; `row 1`: their first row's mean; "
+           f"from the start's P circle to {TIP_WAKE} dx behind the tip; `max syy`: max abs syy on "
+           "the face's first two rows over the pre-stress; `row 1`: their first row's mean; "
            "`odd-even`: normal to the face; `wake`: max |syy| on the first two rows in the "
            f"last {TIP_WAKE} dx; `symmetry`: max |sigma(y0+d) - sigma(y0-d)| over the pre-stress)"
            "\n\n" + md_table(
-               ["dx mm", "|syy| upper", "|syy| lower", "row 1 upper", "row 1 lower",
+               ["dx mm", "max syy upper", "max syy lower", "row 1 upper", "row 1 lower",
                 "odd-even upper", "odd-even lower", "wake upper", "wake lower", "symmetry",
                 "sigma err", "v err", "wall s"],
                [[f["dx_mm"] if "dx_mm" in f else 100.0 / f["resolution"]]

@@ -47,8 +47,12 @@ update):
    pays. Rebuilt stencils get an eigenvalue floor and small fragments ``L = 0`` (`_masked_L`,
    `rebuild_local`).
 
-Exact reference states for the prescribed-speed crack: `mach_solution` (the piecewise-constant
-solution of the jump conditions behind the Mach fronts).
+Prescribed-speed crack (`Fracture.prescribed`, 2-D): no jump state; as the front passes, the
+pairs crossing its line are cut and the particles beside it flagged
+(`solver.fracture.crack.open_path`), so a line between two particle rows gives two alike
+faces, released by the waves (issue 13 item 3). Exact reference states for it:
+`mach_solution` (the piecewise-constant solution of the jump conditions behind the Mach
+fronts).
 
 Mirror ghosts: pairs to ghosts are cut like any other, but a ghost's own stencil is its
 source's mirror image; a crack reaching a mirror plane is not mirrored (the presets keep
