@@ -8,14 +8,17 @@ which the jump conditions fix (`solver.fracture.mach_solution`).
 Plate 100 x 50 mm (plane strain), linear elastic E = 32 GPa, nu = 0.2, rho = 2450 kg m-3
 (c_p = 3810, c_s = 2333, c_R = 2119 m s-1). The plate holds a uniform stress, sigma_yy =
 `prestress` (`mode=I`) or sigma_xy = `prestress` (`mode=II`), kept by the matching tractions
-on all four edges. From t = 0 the particles of the mid-height row crack, with the crack plane
-normal to y, when the front x = V t reaches them (no stress criterion: `fracture.sigma_max`
-is inf), up to 80 % of the width; their faces are made traction-free by the jump conditions.
+on all four edges. From t = 0 the pairs crossing the mid-height line are cut when the front
+x = V t reaches them (no stress criterion: `fracture.sigma_max` is inf), up to 80 % of the
+width. The plate has an even number of rows, so the line lies between two rows, one on each
+face, and the two faces are alike (mode I stays symmetric about the line to round-off; the
+faces are traction-free, released by the waves, `solver.fracture.crack.open_path`).
 Expected: with the defaults (mode II, V = 6000 m/s: supersonic; the tip at 75 mm at the end) S
 and P fronts at asin(c_s/V) = 22.9 and asin(c_p/V) = 39.4 deg from the crack line; region II
 between them, region III between the S front and the crack face, each at the exact state
-(measured at dx = 1 / 0.5 / 0.25 mm: velocity within 4.9 / 3.2 / 2.1 %, stress within
-6.4 / 4.2 / 2.8 %). Piecewise-constant exact states exist for every supersonic V
+(measured at dx = 1 / 0.5 / 0.25 mm: velocity within 6.3 / 3.2 / 2.0 %, stress within
+7.0 / 3.4 / 2.5 %; mode I faces traction-free within 1.5-1.6 % of the pre-stress, mirror
+images: docs/benchmarks.md section 6). Piecewise-constant exact states exist for every supersonic V
 (mode I or II), for mode I at V = sqrt(2) c_s = 3299 m/s (intersonic, the S front alone), and
 not for other intersonic speeds (the two face conditions cannot both hold with one front).
 At V = 4041 m/s (cos alpha_s = c_p / 2 c_s) mode II gives the slides' state III.
@@ -58,8 +61,8 @@ PARAMETERS = standard_parameters(
 def _geometry(P):
     dx = WIDTH / P["resolution"]
     ny = max(5, round(HEIGHT / dx))
-    if ny % 2 == 0:
-        ny += 1  # odd: one row sits on the mid-height line
+    if ny % 2:
+        ny += 1  # even: the mid-height line (the crack) lies between two rows, one per face
     return dx, ny * dx
 
 
