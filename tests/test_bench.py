@@ -117,6 +117,10 @@ def test_work_precision_beside_a_sphinxsys_executable(tmp_path, capsys):
     for r in recs:
         assert r["ours"]["exit"] == 0 and r["sphinxsys"]["exit"] == 0
         assert r["ratio"] == pytest.approx(r["ours"]["wall_s"] / r["sphinxsys"]["wall_s"])
+        # CPU of the whole process (children included): ours runs Python and its kernels
+        assert 0.0 < r["ours"]["cpu_s"] <= 1.05 * r["ours"]["wall_s"] * 2
+        if r["sphinxsys"]["cpu_s"] > 0:  # a shell script may finish within one clock tick
+            assert r["cpu_ratio"] == pytest.approx(r["ours"]["cpu_s"] / r["sphinxsys"]["cpu_s"])
         assert r["sphinxsys"]["solver_s"] == 0.25 and r["sphinxsys"]["steps"] == 100
         assert r["sphinxsys"]["period_zero"] == pytest.approx(0.278, rel=0.02)  # read back
         assert len(r["ours"]["tip_y"]) >= 2 and r["ours"]["t"][-1] == pytest.approx(0.01)

@@ -27,6 +27,7 @@ import os
 import re
 import subprocess
 import sys
+import threading
 import time
 from pathlib import Path
 
@@ -61,14 +62,32 @@ def _pin(cpu):
 
 
 def timed_process(cmd, cwd, log_path, cpu=None, timeout=3600):
-    """Run ``cmd`` in ``cwd`` as a whole process; returns ``(exit status, wall seconds)``.
+    """Run ``cmd`` in ``cwd`` as a whole process; returns ``(exit status, wall s, CPU s)``.
 
-    Its output goes to ``log_path`` (the runs print progress; a pipe read here would cost)."""
+    CPU = user + system time of the process and the children it waited for (``wait4``'s
+    resource usage; NaN where the platform has no ``wait4``): on a shared machine the CPU
+    time is the figure the other users' load disturbs least. Its output goes to
+    ``log_path`` (the runs print progress; a pipe read here would cost)."""
     with open(log_path, "w") as f:
         t0 = time.perf_counter()
-        r = subprocess.run([str(c) for c in cmd], cwd=cwd, stdout=f, stderr=subprocess.STDOUT,
-                           env=one_thread_env(), preexec_fn=_pin(cpu), timeout=timeout)
-        return r.returncode, time.perf_counter() - t0
+        proc = subprocess.Popen([str(c) for c in cmd], cwd=cwd, stdout=f, stderr=subprocess.STDOUT,
+                                env=one_thread_env(), preexec_fn=_pin(cpu))
+        if not hasattr(os, "wait4"):
+            status = proc.wait(timeout=timeout)
+            return status, time.perf_counter() - t0, float("nan")
+        killer = threading.Timer(timeout, proc.kill)  # wait4 has no timeout of its own
+        killer.start()
+        try:
+            _, code, ru = os.wait4(proc.pid, 0)
+        except BaseException:
+            proc.kill()
+            proc.wait()
+            raise
+        finally:
+            killer.cancel()
+        wall = time.perf_counter() - t0
+        proc.returncode = os.waitstatus_to_exitcode(code)
+        return proc.returncode, wall, ru.ru_utime + ru.ru_stime
 
 
 def read_sphinxsys_tip(path):
@@ -95,8 +114,9 @@ def run_sphinxsys(exe, workdir, cpu=None):
     inp = exe.parent / "input"
     if inp.is_dir() and not (work / "input").exists():
         (work / "input").symlink_to(inp)  # its regression data, read at the end of a run
-    status, wall = timed_process([exe], work, work / "run.log", cpu)
-    out = {"code": "SPHinXsys", "material": SPHINXSYS_MATERIAL, "wall_s": wall, "exit": status,
+    status, wall, cpu_s = timed_process([exe], work, work / "run.log", cpu)
+    out = {"code": "SPHinXsys", "material": SPHINXSYS_MATERIAL, "wall_s": wall, "cpu_s": cpu_s,
+           "exit": status,
            "t": [], "tip_y": []}
     text = (work / "run.log").read_text(errors="replace")
     m = re.search(r"Total wall time for computation:\s*([0-9.eE+-]+)", text)
@@ -121,8 +141,9 @@ def run_ours_process(workdir, sets=(), cpu=None):
            "--out", nc, "--set", "clamp=sphinxsys"]
     for s in sets:
         cmd += ["--set", s]
-    status, wall = timed_process(cmd, work, work / "run.log", cpu)
-    out = {"code": "solidsph", "wall_s": wall, "exit": status, "t": [], "tip_y": [], "sets": list(sets)}
+    status, wall, cpu_s = timed_process(cmd, work, work / "run.log", cpu)
+    out = {"code": "solidsph", "wall_s": wall, "cpu_s": cpu_s, "exit": status, "t": [], "tip_y": [],
+           "sets": list(sets)}
     if status == 0 and nc.is_file():
         with open_result(nc) as ds:
             out["t"] = [float(v) for v in ds["time"][:]]
@@ -155,5 +176,7 @@ def side_by_side(exe, rounds, workdir, log, sets=(), cpu=0):
             rec[side] = r
         rec["order"] = list(order)
         rec["ratio"] = rec["ours"]["wall_s"] / rec["sphinxsys"]["wall_s"]
+        sx_cpu = rec["sphinxsys"]["cpu_s"]
+        rec["cpu_ratio"] = rec["ours"]["cpu_s"] / sx_cpu if sx_cpu > 0 else float("nan")
         out.append(rec)
     return out

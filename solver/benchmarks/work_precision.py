@@ -466,10 +466,13 @@ def _sphinxsys(data, exe, rounds, workdir, sets=()):
     for rec in recs:
         o, s = rec["ours"], rec["sphinxsys"]
         rows.append([str(rec["round"]), " then ".join(rec["order"]), o["wall_s"], s["wall_s"],
-                     s.get("solver_s"), rec["ratio"], o["period_zero"], s["period_zero"],
+                     s.get("solver_s"), rec["ratio"], o.get("cpu_s"), s.get("cpu_s"),
+                     rec.get("cpu_ratio"), o["period_zero"], s["period_zero"],
                      o["amp_kept"], s["amp_kept"], f"{o['exit']} / {s['exit']}"])
     ratios = [rec["ratio"] for rec in recs]
     data["sphinxsys_ratio_median"] = float(np.median(ratios)) if ratios else None
+    cpu_ratios = [rec["cpu_ratio"] for rec in recs if _isnum(rec.get("cpu_ratio"))]
+    data["sphinxsys_cpu_ratio_median"] = float(np.median(cpu_ratios)) if cpu_ratios else None
     pinned = "processor %s" % recs[0]["cpu"] if recs and recs[0]["cpu"] is not None else "unpinned"
     return ("## (b) Oscillating plate: SPHinXsys run here, alternating with ours\n\n"
             f"Whole processes timed from the outside, one thread each, {pinned}, the order "
@@ -478,12 +481,15 @@ def _sphinxsys(data, exe, rounds, workdir, sets=()):
             + f"with material `{ours_model}`; SPHinXsys: `{exe}` with its defaults (Saint "
             "Venant-Kirchhoff, `SaintVenantKirchhoffSolid`; its output files included in its "
             "time). 'SPHinXsys loop s' is its own 'Total wall time for computation'. Ratio = "
-            "ours / SPHinXsys wall time of the same round.\n\n"
+            "ours / SPHinXsys wall time of the same round; CPU = user + system time of each "
+            "whole process.\n\n"
             + md_table(["round", "order", "ours wall s", "SPHinXsys wall s", "SPHinXsys loop s",
-                        "ratio ours/SPHinXsys", "ours period s", "SPHinXsys period s",
+                        "ratio ours/SPHinXsys", "ours CPU s", "SPHinXsys CPU s",
+                        "CPU ratio", "ours period s", "SPHinXsys period s",
                         "ours amplitude kept", "SPHinXsys amplitude kept", "exit ours / SPHinXsys"],
                        rows)
-            + (f"\n\nMedian ratio ours/SPHinXsys: {fmt(np.median(ratios))} over {len(ratios)} round(s)."
+            + (f"\n\nMedian ratio ours/SPHinXsys: {fmt(np.median(ratios))} (wall), "
+               f"{fmt(np.median(cpu_ratios)) if cpu_ratios else '-'} (CPU) over {len(ratios)} round(s)."
                if ratios else ""))
 
 
