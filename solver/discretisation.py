@@ -16,10 +16,12 @@ from numba import njit
 from solver import materials as M
 from solver.rhs import (
     Constant,
+    NoRates,
     NoUpwind,
     Pairs,
     Plane2,
     Reconstruct,
+    Rates,
     ReconstructLimited,
     ReferenceNormal,
     Space3,
@@ -27,6 +29,7 @@ from solver.rhs import (
     StageFields,
     Upwind,
     angular_projection,
+    cofactor_rates,
     ghost_scalars,
     ghost_tensors,
     ghost_vectors,
@@ -87,6 +90,10 @@ class Discretisation:
         self.pairs = Pairs(ref.indptr, ref.nbr, ref.Xab, ref.Xba, ref.Cn, ref.Xall, ref.volume)
         self.fields = StageFields(self.v_ext, self.P_ext, self.G_ext, self.Hn_ext, self.phi)
         self.angular = bool(sim.scene.angular_projection) and st.kind == "upwind"
+        # without reconstruction the momentum pass reads no G: the gradient's sums are done
+        # in its pair loop (one sweep over the pairs instead of two; bit for bit the same)
+        self.fused = isinstance(self.recon, Constant)
+        self._no_rates = NoRates(sim._dummy3x3)
         self.fdiss = np.zeros((1, 3))
         # Angular-momentum projection (method.md §4). A free body: the whole internal force
         # is made torque-free about x̂ (its rate is then the exact external torque). With
@@ -129,19 +136,25 @@ class Discretisation:
             ghost_tensors(N, src, Sg, Tg, self.P_ext)
             if self.Hn_ext.shape[0] > 1:
                 ghost_tensors(N, src, Tg, Tg, self.Hn_ext)
-        gradient_pass(mat, self.space, self.pairs, self.v_ext, S["F"], H, self.G_ext, R["F"], dH, dJ)
-        if has_ghosts and not isinstance(self.recon, Constant):
-            ghost_tensors(N, src, Sg, Tg, self.G_ext)
-        if self.phi.shape[0] > 1:
-            limiter_pass(ref.indptr, ref.nbr, ref.Xall, self.v_ext, self.G_ext, self.phi)
+        if self.fused:
+            geo = Rates(R["F"])
+        else:
+            geo = self._no_rates
+            gradient_pass(self.space, self.pairs, self.v_ext, self.G_ext, R["F"])
             if has_ghosts:
-                ghost_scalars(N, src, self.phi)
+                ghost_tensors(N, src, Sg, Tg, self.G_ext)
+            if self.phi.shape[0] > 1:
+                limiter_pass(ref.indptr, ref.nbr, ref.Xall, self.v_ext, self.G_ext, self.phi)
+                if has_ghosts:
+                    ghost_scalars(N, src, self.phi)
         if sim._has_fext:
             fext = sim._external_forces(t)
         else:
             fext = self.fext
         momentum_pass(self.stab, self.recon, self.normal, self.space, self.pairs, self.fields,
-                      fext, self.force, self.fdiss)
+                      fext, self.force, self.fdiss, geo)
+        if dH.shape[0] > 1 or dJ.shape[0] > 1:
+            cofactor_rates(mat, S["F"], H, self.G_ext, dH, dJ)
         if self.sJ is not None:
             self.pressure_like(sim, S, self.sJ)
             if has_ghosts:

@@ -124,6 +124,21 @@ class ReferenceNormal(NamedTuple):
     unused: float
 
 
+class Rates(NamedTuple):
+    """`momentum_pass` fused with the gradient (scenes without reconstruction, whose
+    momentum pass reads no ``G``): ``G`` into the stage fields and ``dF = G`` into ``dF``
+    (N,3,3), as `gradient_pass` writes them."""
+
+    dF: np.ndarray
+
+
+class NoRates(NamedTuple):
+    """`momentum_pass` alone (``G`` comes from `gradient_pass`); ``dF`` a one-row dummy, never
+    read (same fields as `Rates` so the pruned branch still types)."""
+
+    dF: np.ndarray
+
+
 def _flag(*classes):
     """Make a compile-time predicate: True for records of the types ``classes``."""
 
@@ -145,6 +160,7 @@ is_reconstructed = _flag(Reconstruct, ReconstructLimited)
 is_limited = _flag(ReconstructLimited)
 is_spatial = _flag(SpatialNormal)
 is_3d = _flag(Space3)
+is_fused = _flag(Rates)
 
 
 # ----------------------------------------------------------------------------- kernels
@@ -210,55 +226,35 @@ def ghost_scalars(n_real, src, u):
         u[n_real + g] = u[src[g]]
 
 
-@njit(parallel=True, nogil=True, cache=True)
-def gradient_pass(mat, space, pairs, v_ext, F, H, G_ext, dF, dH, dJ):
-    """Velocity gradient ``G_a`` and the geometric rates ``dF = G``, ``dH = F⨯G``, ``dJ = H:G``.
+@njit(inline="always")
+def _store_gradient(a, g00, g01, g02, g10, g11, g12, g20, g21, g22, w, G_ext, dF):
+    """``G_a = w Σ_b (v_b − v_a) ⊗ X_ab`` (the sums ``g``, ``w = 1/Ω_a``) into ``G_ext[a]``
+    and ``dF_a = G_a`` (shared by `gradient_pass` and the fused `momentum_pass`)."""
+    G = G_ext[a]
+    G[0, 0] = g00 * w
+    G[0, 1] = g01 * w
+    G[0, 2] = g02 * w
+    G[1, 0] = g10 * w
+    G[1, 1] = g11 * w
+    G[1, 2] = g12 * w
+    G[2, 0] = g20 * w
+    G[2, 1] = g21 * w
+    G[2, 2] = g22 * w
+    for i in range(3):
+        for j in range(3):
+            dF[a, i, j] = G[i, j]
 
-    ``pairs``: `Pairs` (``indptr``, ``nbr``, ``Xab``, ``vol`` read). ``dH``/``dJ`` are
-    written only when the material carries ``H``/``J`` (their arrays are one-row dummies
-    otherwise). A material that carries ``J`` but not ``H`` gets ``dJ = cof(F) : G``.
-    """
-    indptr, nbr, Xab, vol = pairs.indptr, pairs.nbr, pairs.Xab, pairs.vol
-    n = indptr.shape[0] - 1
+
+@njit(parallel=True, nogil=True, cache=True)
+def cofactor_rates(mat, F, H, G_ext, dH, dJ):
+    """``dH = F⨯G`` and ``dJ = H:G`` per particle from the velocity gradient ``G_ext`` (or
+    ``dJ = cof(F):G`` when ``H`` is not carried); run after `gradient_pass` or the fused
+    `momentum_pass` when the material carries ``H`` or ``J`` (``dH``/``dJ`` one-row dummies
+    otherwise)."""
+    n = F.shape[0]
     carry_J = dJ.shape[0] == n
-    D3 = is_3d(space)
     for a in prange(n):
-        g00 = g01 = g02 = g10 = g11 = g12 = g20 = g21 = g22 = 0.0
-        va0 = v_ext[a, 0]
-        va1 = v_ext[a, 1]
-        va2 = v_ext[a, 2]
-        for k in range(indptr[a], indptr[a + 1]):
-            b = nbr[k]
-            d0 = v_ext[b, 0] - va0
-            d1 = v_ext[b, 1] - va1
-            x0 = Xab[k, 0]
-            x1 = Xab[k, 1]
-            g00 += d0 * x0
-            g01 += d0 * x1
-            g10 += d1 * x0
-            g11 += d1 * x1
-            if D3:
-                d2 = v_ext[b, 2] - va2
-                x2 = Xab[k, 2]
-                g02 += d0 * x2
-                g12 += d1 * x2
-                g20 += d2 * x0
-                g21 += d2 * x1
-                g22 += d2 * x2
-        w = 1.0 / vol[a]
         G = G_ext[a]
-        G[0, 0] = g00 * w
-        G[0, 1] = g01 * w
-        G[0, 2] = g02 * w
-        G[1, 0] = g10 * w
-        G[1, 1] = g11 * w
-        G[1, 2] = g12 * w
-        G[2, 0] = g20 * w
-        G[2, 1] = g21 * w
-        G[2, 2] = g22 * w
-        for i in range(3):
-            for j in range(3):
-                dF[a, i, j] = G[i, j]
         if carries_H(mat):
             Fa = F[a]
             for i in range(3):
@@ -293,6 +289,42 @@ def gradient_pass(mat, space, pairs, v_ext, F, H, G_ext, dF, dH, dJ):
             s += (Fa[0, 2] * Fa[1, 0] - Fa[0, 0] * Fa[1, 2]) * G[2, 1]
             s += (Fa[0, 0] * Fa[1, 1] - Fa[0, 1] * Fa[1, 0]) * G[2, 2]
             dJ[a] = s
+
+
+@njit(parallel=True, nogil=True, cache=True)
+def gradient_pass(space, pairs, v_ext, G_ext, dF):
+    """Velocity gradient ``G_a = Ω_a⁻¹ Σ_b (v_b − v_a) ⊗ X_ab`` into ``G_ext[:N]`` and the rate
+    ``dF = G`` (`cofactor_rates` adds ``dH``, ``dJ`` when carried).
+
+    ``pairs``: `Pairs` (``indptr``, ``nbr``, ``Xab``, ``vol`` read).
+    """
+    indptr, nbr, Xab, vol = pairs.indptr, pairs.nbr, pairs.Xab, pairs.vol
+    n = indptr.shape[0] - 1
+    D3 = is_3d(space)
+    for a in prange(n):
+        g00 = g01 = g02 = g10 = g11 = g12 = g20 = g21 = g22 = 0.0
+        va0 = v_ext[a, 0]
+        va1 = v_ext[a, 1]
+        va2 = v_ext[a, 2]
+        for k in range(indptr[a], indptr[a + 1]):
+            b = nbr[k]
+            d0 = v_ext[b, 0] - va0
+            d1 = v_ext[b, 1] - va1
+            x0 = Xab[k, 0]
+            x1 = Xab[k, 1]
+            g00 += d0 * x0
+            g01 += d0 * x1
+            g10 += d1 * x0
+            g11 += d1 * x1
+            if D3:
+                d2 = v_ext[b, 2] - va2
+                x2 = Xab[k, 2]
+                g02 += d0 * x2
+                g12 += d1 * x2
+                g20 += d2 * x0
+                g21 += d2 * x1
+                g22 += d2 * x2
+        _store_gradient(a, g00, g01, g02, g10, g11, g12, g20, g21, g22, 1.0 / vol[a], G_ext, dF)
 
 
 #: reconstructed increments ``|G_a d/2|_i`` at or below this fraction of the body's velocity
@@ -368,10 +400,14 @@ def limiter_pass(indptr, nbr, Xall, v_ext, G_ext, phi, tol=LIMITER_TOL):
 
 
 @njit(parallel=True, nogil=True, cache=True)
-def momentum_pass(stab, recon, normal, space, pairs, fields, fext, force, fdiss):
+def momentum_pass(stab, recon, normal, space, pairs, fields, fext, force, fdiss, geo):
     """Pair forces ``Σ_b (P_a X_ab − P_b X_ba) + Σ_b D_ab + fext_a`` into ``force`` (N).
 
-    ``pairs``: `Pairs`; ``fields``: `StageFields`.
+    ``pairs``: `Pairs`; ``fields``: `StageFields`. ``geo``: `NoRates`, or `Rates` to do
+    `gradient_pass`'s work in the same pair loop (``G_a`` into ``fields.G``, ``dF = G``),
+    with the same sums in the same order, so bit for bit the same: allowed only
+    when ``recon`` is `Constant` (the upwind jump then reads no ``G``). It saves a second
+    sweep over the pairs (``nbr``, ``Xab``, the neighbours' ``v``).
 
     ``Cn`` (M, 4): ``(N_ab, |C_ab|)`` per slot, made with the pair vectors.
     ``space`` is `Space3` or `Plane2`: in plane strain every out-of-plane term is zero and
@@ -385,6 +421,9 @@ def momentum_pass(stab, recon, normal, space, pairs, fields, fext, force, fdiss)
     n = indptr.shape[0] - 1
     keep_diss = fdiss.shape[0] == n
     D3 = is_3d(space)
+    fuse = is_fused(geo)
+    dF = geo.dF
+    vol = pairs.vol
     half_rs = 0.5 * stab.scale * stab.rho
     cs = stab.cs
     dcp = stab.cp - stab.cs
@@ -425,12 +464,42 @@ def momentum_pass(stab, recon, normal, space, pairs, fields, fext, force, fdiss)
         pa = 1.0
         if is_limited(recon):
             pa = phi[a]
+        # a's half of the pair-averaged cofactor H̄_ab, hoisted like P_a and G_a
+        ha00 = ha01 = ha02 = ha10 = ha11 = ha12 = ha20 = ha21 = ha22 = 0.0
+        if is_spatial(normal):
+            ha00 = Hn_ext[a, 0, 0]
+            ha01 = Hn_ext[a, 0, 1]
+            ha10 = Hn_ext[a, 1, 0]
+            ha11 = Hn_ext[a, 1, 1]
+            if D3:
+                ha02 = Hn_ext[a, 0, 2]
+                ha12 = Hn_ext[a, 1, 2]
+                ha20 = Hn_ext[a, 2, 0]
+                ha21 = Hn_ext[a, 2, 1]
+                ha22 = Hn_ext[a, 2, 2]
+        g00 = g01 = g02 = g10 = g11 = g12 = g20 = g21 = g22 = 0.0
         for k in range(indptr[a], indptr[a + 1]):
             b = nbr[k]
             xa0 = Xab[k, 0]
             xa1 = Xab[k, 1]
             xb0 = Xba[k, 0]
             xb1 = Xba[k, 1]
+            if fuse:
+                # gradient_pass's sums, term for term
+                u0 = v_ext[b, 0] - va0
+                u1 = v_ext[b, 1] - va1
+                g00 += u0 * xa0
+                g01 += u0 * xa1
+                g10 += u1 * xa0
+                g11 += u1 * xa1
+                if D3:
+                    u2 = v_ext[b, 2] - va2
+                    xg2 = Xab[k, 2]
+                    g02 += u0 * xg2
+                    g12 += u1 * xg2
+                    g20 += u2 * xa0
+                    g21 += u2 * xa1
+                    g22 += u2 * xg2
             if D3:
                 xa2 = Xab[k, 2]
                 xb2 = Xba[k, 2]
@@ -454,15 +523,15 @@ def momentum_pass(stab, recon, normal, space, pairs, fields, fext, force, fdiss)
                         n2 = Cn[k, 2]
                     if is_spatial(normal):
                         # n ∝ H̄_ab N_ab
-                        m0 = 0.5 * ((Hn_ext[a, 0, 0] + Hn_ext[b, 0, 0]) * n0 + (Hn_ext[a, 0, 1] + Hn_ext[b, 0, 1]) * n1)
-                        m1 = 0.5 * ((Hn_ext[a, 1, 0] + Hn_ext[b, 1, 0]) * n0 + (Hn_ext[a, 1, 1] + Hn_ext[b, 1, 1]) * n1)
+                        m0 = 0.5 * ((ha00 + Hn_ext[b, 0, 0]) * n0 + (ha01 + Hn_ext[b, 0, 1]) * n1)
+                        m1 = 0.5 * ((ha10 + Hn_ext[b, 1, 0]) * n0 + (ha11 + Hn_ext[b, 1, 1]) * n1)
                         m2 = 0.0
                         if D3:
-                            m0 += 0.5 * (Hn_ext[a, 0, 2] + Hn_ext[b, 0, 2]) * n2
-                            m1 += 0.5 * (Hn_ext[a, 1, 2] + Hn_ext[b, 1, 2]) * n2
-                            m2 = 0.5 * ((Hn_ext[a, 2, 0] + Hn_ext[b, 2, 0]) * n0
-                                        + (Hn_ext[a, 2, 1] + Hn_ext[b, 2, 1]) * n1
-                                        + (Hn_ext[a, 2, 2] + Hn_ext[b, 2, 2]) * n2)
+                            m0 += 0.5 * (ha02 + Hn_ext[b, 0, 2]) * n2
+                            m1 += 0.5 * (ha12 + Hn_ext[b, 1, 2]) * n2
+                            m2 = 0.5 * ((ha20 + Hn_ext[b, 2, 0]) * n0
+                                        + (ha21 + Hn_ext[b, 2, 1]) * n1
+                                        + (ha22 + Hn_ext[b, 2, 2]) * n2)
                         mn = np.sqrt(m0 * m0 + m1 * m1 + m2 * m2)
                         n0 = m0 / mn
                         n1 = m1 / mn
@@ -508,6 +577,8 @@ def momentum_pass(stab, recon, normal, space, pairs, fields, fext, force, fdiss)
         force[a, 0] = f0 + e0
         force[a, 1] = f1 + e1
         force[a, 2] = f2 + e2
+        if fuse:
+            _store_gradient(a, g00, g01, g02, g10, g11, g12, g20, g21, g22, 1.0 / vol[a], G_ext, dF)
         if keep_diss:
             fdiss[a, 0] = e0
             fdiss[a, 1] = e1

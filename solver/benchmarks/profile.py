@@ -40,7 +40,7 @@ OPTIONS = (
 WRAPPED = {
     "solver.discretisation": ("particle_pass", "gradient_pass", "momentum_pass", "limiter_pass",
                               "ghost_vectors", "ghost_tensors", "ghost_scalars",
-                              "angular_projection", "j_dissipation_pass", "assemble_rates"),
+                              "angular_projection", "j_dissipation_pass", "assemble_rates", "cofactor_rates"),
     "solver.integrator": ("scan", "_axpy", "_rk2_final"),
 }
 PAIR_KERNELS = ("gradient_pass", "momentum_pass", "limiter_pass")
