@@ -72,6 +72,16 @@ def crack_angle(sim):
 
 PROBES = {"crack_angle": crack_angle}
 
+#: expected final crack angle (`solver.presets.ExpectedRange`): "about 70 deg" in the
+#: reference, read here as 65-75 deg (this preset's tolerance for "about"); measured 71.5
+#: deg at resolution 100 and 200, 78.0-78.6 deg with fracture.cohesive=false (outside)
+EXPECTED = {
+    "crack_angle": {"range": (65.0, 75.0), "unit": "degree",
+                    "source": "../shared/reference/benchmarks.md section 9 (about 70 deg); "
+                              "docs/benchmarks.md section 6 (71.5 deg measured)"},
+}
+
+
 if __name__ == "__main__":
     from solver.cli import main
 

@@ -80,6 +80,18 @@ def cracked_to_edge(sim):
 
 PROBES = {"cracked_into_hole": cracked_into_hole, "cracked_to_edge": cracked_to_edge}
 
+#: expected at the end (`solver.presets.ExpectedRange`): the path reaches the hole and then
+#: the right edge (both flags 1)
+EXPECTED = {
+    "cracked_into_hole": {"range": (1.0, 1.0), "unit": "1",
+                          "source": "../shared/reference/benchmarks.md section 9 (Ambati et al. "
+                                    "2015: from the notch into the hole, then to the edge)"},
+    "cracked_to_edge": {"range": (1.0, 1.0), "unit": "1",
+                        "source": "../shared/reference/benchmarks.md section 9 (Ambati et al. "
+                                  "2015: from the notch into the hole, then to the edge)"},
+}
+
+
 if __name__ == "__main__":
     from solver.cli import main
 

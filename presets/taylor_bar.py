@@ -84,6 +84,19 @@ def wall_force(sim):
 PROBES = {"final_length": final_length, "impact_radius": impact_radius,
           "peak_plastic_strain": peak_plastic_strain, "wall_force": wall_force}
 
+#: expected final values at t_end = 80 us (`solver.presets.ExpectedRange`): the converged
+#: references' bands, quoted second-hand; at R0/dx = 4 / 6 this solver gives 21.67 / 21.91
+#: mm, 5.65 / 6.13 mm and 1.39 / 2.01 (tests' strict xfails), so the summary says "OUT"
+EXPECTED = {
+    "final_length": {"range": (21.4e-3, 21.5e-3), "unit": "m",
+                     "source": "../shared/reference/benchmarks.md section 7 [2nd]"},
+    "impact_radius": {"range": (7.0e-3, 7.1e-3), "unit": "m",
+                      "source": "../shared/reference/benchmarks.md section 7 [2nd]"},
+    "peak_plastic_strain": {"range": (2.9, 3.2), "unit": "1",
+                            "source": "../shared/reference/benchmarks.md section 7 [2nd]"},
+}
+
+
 if __name__ == "__main__":
     from solver.cli import main
 

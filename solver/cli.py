@@ -220,24 +220,37 @@ def _run(args):
               f"{session.energy.attributes()['energy_margin']:.3g}), {P['frames']} frames -> {out}"
               + (f" and {args.vtk}" if args.vtk else "")
               + f" (output {100 * session.output_wall / max(wall, 1e-9):.1f} % of the run)")
-        _print_probes(preset, sim)
+        _print_probes(preset, P, sim)
     return EXIT_OK
 
 
-def _print_probes(preset, sim):
-    """The probes' final values with their units, then what the preset expects (the
-    "Expected:" paragraph of its header: the presets state their expected ranges there)."""
+def _print_probes(preset, P, sim):
+    """The probes' final values with their units, each beside its expected range where the
+    preset declares one (its ``EXPECTED`` record, `solver.presets.ExpectedRange`) and whether
+    it lies in it, then the "Expected:" paragraph of its header (the prose around them).
+    A range is stated for the preset's default physical parameters: with any of those
+    changed the line says so instead of comparing."""
     import re
 
-    from solver.presets import probe_unit
+    from solver.presets import compare_expected, probe_unit
 
+    expected, values = preset.expected, {}
+    changed = preset.expected_changed(P) if expected else []
     for name, fn in dict(sim.scene.probes or {}).items():
         try:
-            v = f"{float(fn(sim)):.6g}"
+            values[name] = float(fn(sim))
+            v = f"{values[name]:.6g}"
         except Exception as e:  # noqa: BLE001 - a summary line must not end the command
             v = f"not available ({type(e).__name__})"
         unit = probe_unit(fn)
-        print(f"  {name} = {v}{'' if unit == '1' else ' ' + unit}")
+        line = f"  {name} = {v}{'' if unit == '1' else ' ' + unit}"
+        e = expected.get(name)
+        if e is not None:
+            at = f", {e.at}" if e.at else ""
+            verdict = (f"not compared: {', '.join(changed)} differ from the defaults the range "
+                       "is for" if changed else compare_expected({name: e}, values)[name])
+            line += f"   expected {e.text()} ({e.source}{at}): {verdict}"
+        print(line)
     m = re.search(r"^Expected:(.*?)(?:\n\s*\n|\n[A-Z][a-z]+:|\Z)", preset.doc or "", re.S | re.M)
     if m:
         print("  expected:", " ".join(m.group(1).split()))

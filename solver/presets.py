@@ -12,6 +12,7 @@ TOML files, ``--set`` or the browser are only ever validated data, never evaluat
 from __future__ import annotations
 
 import importlib.util
+import math
 import re
 import sys
 from dataclasses import dataclass
@@ -98,6 +99,129 @@ def probe_units(probes) -> dict[str, str]:
     return {name: probe_unit(fn) for name, fn in dict(probes or {}).items()}
 
 
+#: the standard parameters that are numerical, not physical: an expected range of a probe
+#: (`ExpectedRange`) is compared whatever their values (the range is a property of the
+#: physical problem, or says in ``at`` which resolution it was measured at)
+NUMERICAL_PARAMETERS = frozenset(
+    p.name for p in standard_parameters(resolution=8, resolution_help="", t_end=1.0)
+    if p.name != "t_end")
+
+
+@dataclass(frozen=True)
+class ExpectedRange:
+    """What a preset expects of one probe's final value: ``lo <= value <= hi`` (``unit``).
+
+    Declared as data in a preset's ``EXPECTED`` (probe name -> ``{"range": (lo, hi),
+    "unit": ..., "source": ..., "at": ...}``) and read by `expected_ranges`; nothing in it is
+    evaluated. ``source`` names where the range comes from (a section of
+    ``../shared/reference/benchmarks.md``, ``docs/benchmarks.md`` or the preset's
+    reference); ``at`` the conditions it was stated or measured at ("" when it holds at
+    any resolution). The range applies to the preset's default physical parameters
+    (every parameter but `NUMERICAL_PARAMETERS`): `Preset.expected_changed` names those that
+    differ, where a comparison would not mean anything.
+    """
+
+    probe: str
+    lo: float
+    hi: float
+    unit: str
+    source: str
+    at: str = ""
+
+    def contains(self, value) -> bool:
+        """``lo <= value <= hi``; NaN is never in range."""
+        v = float(value)
+        return self.lo <= v <= self.hi  # False for NaN
+
+    def text(self) -> str:
+        """``[lo, hi] unit``, with ``-inf`` / ``inf`` for an open side."""
+        u = "" if self.unit == "1" else " " + self.unit
+        return f"[{self.lo:.4g}, {self.hi:.4g}]{u}"
+
+    def attributes(self) -> dict:
+        """The result set's attributes of the probe variable."""
+        return {"expected_range": [self.lo, self.hi], "expected_source": self.source,
+                **({"expected_at": self.at} if self.at else {})}
+
+
+_EXPECTED_KEYS = {"range", "unit", "source", "at"}
+
+
+def expected_ranges(module, where="preset") -> dict[str, ExpectedRange]:
+    """A preset module's ``EXPECTED`` record as `ExpectedRange` s (``{}`` without one).
+
+    Checked as data: a dict of probe name -> dict with ``range`` (two numbers, lo <= hi,
+    neither NaN; an infinite side for a one-sided range), ``unit`` and ``source`` (strings,
+    ``source`` not empty) and an optional ``at`` (string); anything else is a
+    `ParameterError` naming the entry, the value and what is allowed.
+    """
+    raw = getattr(module, "EXPECTED", None)
+    if raw is None:
+        return {}
+
+    def bad(what, value, allowed):
+        raise ParameterError(f"{where}: EXPECTED{what} is {value!r}; allowed: {allowed}",
+                             name="EXPECTED", value=value, allowed=allowed)
+
+    if not isinstance(raw, dict):
+        bad("", raw, "a dict of probe name -> {'range': (lo, hi), 'unit': ..., 'source': ...}")
+    out = {}
+    for name, rec in raw.items():
+        if not isinstance(name, str) or not isinstance(rec, dict):
+            bad(f"[{name!r}]", rec, "a probe name mapped to a dict")
+        extra = set(rec) - _EXPECTED_KEYS
+        if extra or not {"range", "unit", "source"} <= set(rec):
+            bad(f"[{name!r}]", rec, "keys range, unit, source and optionally at")
+        rng = rec["range"]
+        ok = (isinstance(rng, (tuple, list)) and len(rng) == 2
+              and all(isinstance(v, (int, float)) and not isinstance(v, bool) for v in rng))
+        if not ok or not float(rng[0]) <= float(rng[1]):  # also refuses NaN
+            bad(f"[{name!r}]['range']", rng, "two numbers lo <= hi (inf for an open side)")
+        for key in ("unit", "source", "at"):
+            if not isinstance(rec.get(key, ""), str) or (key == "source" and not rec[key]):
+                bad(f"[{name!r}][{key!r}]", rec.get(key), "a (non-empty for source) string")
+        out[name] = ExpectedRange(name, float(rng[0]), float(rng[1]), rec["unit"],
+                                  rec["source"], rec.get("at", ""))
+    return out
+
+
+def check_expected_units(expected, probes, where="preset"):
+    """Each expected range's probe exists among ``probes`` and has the range's unit."""
+    units = probe_units(probes)
+    for name, e in expected.items():
+        if name not in units:
+            raise ParameterError(f"{where}: EXPECTED names probe {name!r}, which the scene does "
+                                 f"not have; allowed: one of {', '.join(units) or 'none'}",
+                                 name="EXPECTED", value=name, allowed=list(units))
+        if units[name] != e.unit:
+            raise ParameterError(f"{where}: EXPECTED[{name!r}] has unit {e.unit!r} but the probe "
+                                 f"is in {units[name]!r}", name="EXPECTED", value=e.unit,
+                                 allowed=[units[name]])
+
+
+def expected_attributes(preset, P) -> dict[str, dict]:
+    """Per probe with an expected range, the attributes of its result-set variable:
+    ``expected_range`` [lo, hi], ``expected_source``, ``expected_at`` (if stated) and
+    ``expected_applies`` ("yes", or "no: <parameters> differ from the defaults")."""
+    changed = preset.expected_changed(P) if preset.expected else []
+    applies = "yes" if not changed else f"no: {', '.join(changed)} differ from the defaults"
+    return {name: {**e.attributes(), "expected_applies": applies}
+            for name, e in preset.expected.items()}
+
+
+def compare_expected(expected, values) -> dict[str, str]:
+    """``name -> "in range" | "OUT of range" | "not available"`` for the probes with a range
+    (``values``: name -> final value; a NaN or missing one is "not available")."""
+    out = {}
+    for name, e in expected.items():
+        v = values.get(name)
+        if v is None or not math.isfinite(float(v)):
+            out[name] = "not available"
+        else:
+            out[name] = "in range" if e.contains(v) else "OUT of range"
+    return out
+
+
 def material_from(P, prefix="material"):
     """Material record from resolved parameters."""
     try:
@@ -166,6 +290,18 @@ class Preset:
     def doc(self) -> str:
         return (self.module.__doc__ or "").strip()
 
+    @property
+    def expected(self) -> dict[str, ExpectedRange]:
+        """The preset's expected probe ranges (its ``EXPECTED`` record, `expected_ranges`)."""
+        return expected_ranges(self.module, f"preset {self.name!r}")
+
+    def expected_changed(self, P) -> list[str]:
+        """The physical parameters of ``P`` that differ from the preset's defaults (the
+        expected ranges are stated for the defaults: with any of these changed, a range says
+        nothing about the run)."""
+        d = self.resolve({})
+        return [k for k in d if k not in NUMERICAL_PARAMETERS and P.get(k) != d[k]]
+
     def resolve(self, overrides=None):
         """Validated parameter values (every parameter), overrides applied."""
         return self.params.resolve(overrides or {})
@@ -177,6 +313,7 @@ class Preset:
         probes = getattr(self.module, "PROBES", None)
         if probes and not scene.probes:
             scene.probes = dict(probes)
+        check_expected_units(self.expected, scene.probes, f"preset {self.name!r}")
         return scene
 
 
@@ -209,4 +346,6 @@ def load(name_or_path: str) -> Preset:
         if not hasattr(module, attr):
             raise ParameterError(f"preset file {str(path)!r} defines no {attr}", name="PRESET",
                                  value=str(path))
-    return Preset(path.stem, path, module, ParamSet(module.PARAMETERS))
+    preset = Preset(path.stem, path, module, ParamSet(module.PARAMETERS))
+    preset.expected  # noqa: B018 - a malformed EXPECTED record is refused at load
+    return preset

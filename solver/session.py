@@ -690,7 +690,7 @@ class NetCDFOutput:
     def __init__(self, path, preset, P, sim, *, overwrite=False, complevel=1):
         import solver
         from solver.export.netcdf import ResultWriter
-        from solver.presets import probe_units
+        from solver.presets import expected_attributes, probe_units
 
         static = {"X": sim.X, "volume": sim.volume, "mass": sim.mass, "body": sim.body}
         self.path = Path(path)
@@ -699,7 +699,8 @@ class NetCDFOutput:
                                        static=static, dim=sim.dim, overwrite=overwrite,
                                        complevel=complevel, solver_version=solver.__version__,
                                        title=f"solidsph {preset.name}: {preset.description}",
-                                       probe_units=probe_units(sim.scene.probes))
+                                       probe_units=probe_units(sim.scene.probes),
+                                       probe_attributes=expected_attributes(preset, P))
         except (FileExistsError, OSError) as e:
             raise InputError(f"parameter '--out': value {str(self.path)!r} cannot be written "
                              f"({e}); allowed: a new, writable path ending in .nc, or add "

@@ -250,9 +250,12 @@ class ResultWriter:
     def __init__(self, path: str | os.PathLike, *, preset: str, parameters: Mapping[str, Any],
                  static: Mapping[str, Any], dim: int, fields: Iterable[str] | None = None,
                  overwrite: bool = False, title: str | None = None, complevel: int = 1,
-                 solver_version: str = "0.1.0", probe_units: Mapping[str, str] | None = None):
+                 solver_version: str = "0.1.0", probe_units: Mapping[str, str] | None = None,
+                 probe_attributes: Mapping[str, Mapping[str, Any]] | None = None):
         self.path = os.fspath(path)
         self.probe_units = dict(probe_units or {})  # probe name -> unit ("1" if absent)
+        # probe name -> further attributes of its variable (the expected range, its source)
+        self.probe_attributes = {k: dict(v) for k, v in (probe_attributes or {}).items()}
         if os.path.exists(self.path) and not overwrite:
             raise FileExistsError(
                 f"output file '{self.path}' already exists; use --overwrite to replace it")
@@ -381,6 +384,9 @@ class ResultWriter:
         var = self._ds.createVariable(name, dtype, dims, chunksizes=chunks,
                                       fill_value=fill, **kw)
         self._set_meta(var, u3, u2, long_name, per_thick)
+        if name.startswith(PROBE_PREFIX):
+            for key, value in self.probe_attributes.get(name[len(PROBE_PREFIX):], {}).items():
+                var.setncattr(key, value)
         if name == "crack":
             var.flag_values = np.array([0, 1], dtype=np.int8)
             var.flag_meanings = "intact cracked"
