@@ -327,6 +327,11 @@ class RunController:
         self._sim = None
         self.scene_info: SceneInfo | None = None
         self.probe_units: dict[str, str] = {}
+        #: probe name -> `solver.presets.ExpectedRange` of the scene now built, and the
+        #: result-set attributes they give (``expected_applies`` says whether the run's
+        #: initial physical parameters are the defaults the ranges are for)
+        self.expected: dict = {}
+        self.expected_attributes: dict[str, dict] = {}
         self.history = History()
         self._state = "building"
         self._message = ""
@@ -579,7 +584,8 @@ class RunController:
                              static=info["static"], dim=info["dim"],
                              solver_version=solver.__version__,
                              title=f"solidsph {info['preset']}: {info['description']}",
-                             probe_units=info["probe_units"])
+                             probe_units=info["probe_units"],
+                             probe_attributes=info.get("probe_attributes"))
             try:
                 for fr in frames:
                     w.append(fr)
@@ -898,9 +904,11 @@ class RunController:
         self._last_pub = -math.inf
         self._rate_window.clear()
         self._probes = dict(sim.scene.probes)
-        from solver.presets import probe_units
+        from solver.presets import expected_attributes, probe_units
 
         self.probe_units = probe_units(self._probes)  # name -> unit (UDUNITS)
+        self.expected = preset.expected
+        self.expected_attributes = expected_attributes(preset, P)
         self._last_angle: dict[str, float] = {}
         self._last_tip = collections.deque([(0.0, 0.0)], maxlen=self.TIP_WINDOW)
         fields = list(BASE_FIELDS)
@@ -1085,6 +1093,7 @@ class RunController:
         info = {"preset": self._preset.name, "description": self._preset.description,
                 "P0": dict(self._P0), "static": self._static, "dim": sim.dim,
                 "probe_units": dict(self.probe_units),
+                "probe_attributes": dict(self.expected_attributes),
                 "state": self._state, "message": self._message or s.get("message", ""),
                 "edits": list(self._edits), "run_note": note,
                 "energy": self._cert.attributes(), "energy_status": self._cert.status()}

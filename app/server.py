@@ -538,6 +538,11 @@ class _Page:
             for i, p in enumerate(names):
                 fp.line("t_plot", f"plot_probe_{p}", source=self.source, legend_label=p,
                         line_width=2, color=C[(i + 6) % 10])
+            from app.expected import add_expected_bands  # the expected ranges (owner: F)
+
+            add_expected_bands(fp, names, self.c.expected, _scale, unit,
+                               [C[(i + 6) % 10] for i in range(len(names))],
+                               self.c.expected_attributes)
             _legend_below(fp)
             figs.append(fp)
         if "crack" in fields:

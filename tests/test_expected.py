@@ -152,3 +152,28 @@ def test_cli_summary_does_not_compare_when_physical_parameters_changed(tmp_path)
     got = [m.group(7) for m in map(LINE.match, r.stdout.splitlines()) if m]
     assert got == ["not compared: prestress differ from the defaults the range is for"] * 2, \
         r.stdout
+
+
+def test_workbench_draws_the_band_in_the_display_unit_with_a_legend_entry():
+    from bokeh.plotting import figure
+
+    from app.expected import add_expected_bands
+
+    pr = presets.load("taylor_bar")
+    fig = figure()
+    names = ["final_length", "impact_radius", "wall_force"]
+    for p in names:
+        fig.line("t", f"plot_probe_{p}", source={"t": [], **{f"plot_probe_{q}": [] for q in names}},
+                 legend_label=p)
+    attrs = presets.expected_attributes(pr, pr.resolve({"material.yield_stress": 5e8}))
+    boxes = add_expected_bands(fig, names, pr.expected, 1e3, "mm", ["red", "green", "blue"],
+                               attrs)
+    assert [b.name for b in boxes] == ["expected_final_length", "expected_impact_radius"]
+    assert (boxes[0].bottom, boxes[0].top) == pytest.approx((21.4, 21.5))  # mm
+    labels = [it.label["value"] for it in fig.legend[0].items]
+    assert labels[3] == ("final_length: expected [21.4, 21.5] mm (benchmarks.md section 7 "
+                         "[2nd], for the default parameters)")
+    assert boxes[0].hatch_pattern == "/"  # the yield stress differs: hatched
+    boxes = add_expected_bands(figure(), names, pr.expected, 1e3, "mm", ["red", "green", "blue"],
+                               presets.expected_attributes(pr, pr.resolve()))
+    assert boxes[0].hatch_pattern is None
