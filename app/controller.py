@@ -211,7 +211,8 @@ class History:
     (the jumps of ``K + W_e`` at live material edits), ``numerical_dissipation``
     ``E_0 + W_ext + W_edit − K − W_e − W_p − D_frac`` with ``E_0 = K + W_e`` at ``t = 0``
     (what the scheme dissipated, J; J m-1 in 2-D), ``c_p`` (m s-1); with fracture ``crack_length`` (m; m² in 3-D),
-    ``crack_tip_distance`` (m), ``tip_speed`` (its rate between two samples, m s-1) and the
+    ``crack_tip_distance`` (m, sub-spacing) and ``tip_speed`` (m s-1; both
+    `solver.observers.crack_tip_motion`: a line through the last insertions), the
     Rayleigh speed ``c_R`` (m s-1; NaN without fracture); ``probe_<name>`` for the preset's
     probes, angles (unit rad or degree) unwrapped (no jump of a whole turn between samples).
     `generation` changes when the run is rebuilt (consumers then start over).
@@ -910,7 +911,6 @@ class RunController:
         self.expected = preset.expected
         self.expected_attributes = expected_attributes(preset, P)
         self._last_angle: dict[str, float] = {}
-        self._last_tip = collections.deque([(0.0, 0.0)], maxlen=self.TIP_WINDOW)
         fields = list(BASE_FIELDS)
         extra = (["plastic_strain"] if getattr(sim, "plastic", False) else []) + \
             (["crack"] if getattr(sim, "crack", None) is not None else [])
@@ -1208,14 +1208,11 @@ class RunController:
             if getattr(sim, "fracture", None) is not None:
                 from solver.fracture.analytic import rayleigh_speed
 
-                d = O.crack_tip(sim)[1]
-                # the tip moves by whole spacings: its speed as a secant over the last
-                # `TIP_WINDOW` samples (not a spike per particle cracked)
-                t_prev, d_prev = self._last_tip[0]
+                # sub-spacing tip distance and a speed fitted through the last
+                # `O.TIP_WINDOW` insertions (the particle tip steps by whole spacings)
+                d, v = O.crack_tip_motion(sim)
                 row.update(crack_length=O.crack_length(sim), crack_tip_distance=d,
-                           tip_speed=(d - d_prev) / (sim.t - t_prev) if sim.t > t_prev else 0.0,
-                           c_R=rayleigh_speed(sim.cp, sim.cs))
-                self._last_tip.append((sim.t, d))
+                           tip_speed=v, c_R=rayleigh_speed(sim.cp, sim.cs))
             for name, fn in self._probes.items():
                 try:
                     row[f"probe_{name}"] = self._unwrapped(name, float(fn(sim)))
@@ -1225,9 +1222,6 @@ class RunController:
         self._last_hist_wall = time.perf_counter()
         while self._next_hist <= sim.t + self._tol:
             self._next_hist += self._hist_dt
-
-    #: samples over which the crack-tip speed is taken (a secant)
-    TIP_WINDOW = 8
 
     #: the period of an angle probe, by unit
     TURN = {"rad": 2 * math.pi, "degree": 360.0}

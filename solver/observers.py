@@ -16,7 +16,9 @@ Per particle: `cauchy_stress` (N,3,3), `pressure`, `von_mises` (both at once, fu
 Fracture (scenes with `solver.scene.Fracture`): `crack_length`, `fracture_dissipation`,
 `crack_origin`, `main_crack`, `crack_tip` (position and distance from the origin),
 `crack_branches` (arms on rings round the origin), `crack_angle`; `tip_speed` turns a series
-of tip distances into speeds; `mach_states` compares a prescribed-speed crack's wedges with
+of tip distances into speeds (of `crack_tip`'s whole-spacing staircase: smoothed over its
+window, still stepping); `crack_front` and `crack_tip_motion` give a sub-spacing tip
+distance and a smooth speed from the insertion times; `mach_states` compares a prescribed-speed crack's wedges with
 the exact piecewise-constant states.
 """
 
@@ -406,6 +408,86 @@ def tip_speed(times, distances, window=5):
         if hi - lo >= 2 and d[hi - 1] > 0:
             out[i] = np.polyfit(t[lo:hi], d[lo:hi], 1)[0]
     return out
+
+
+#: front advances (insertion events that moved the tip) over which `crack_tip_motion`
+#: fits the tip speed: about 12 spacings of growth (2 µs of the prescribed crack at
+#: 6000 m s-1 and dx = 1 mm). Measured there (tests/test_crack_tip.py): 8 events leave an rms error of 2.2 % of V (the insertion
+#: times are whole steps, dt = 0.6 dx / V), 12 events 0.7 %, 16 events 0.6 %; 12 is the
+#: shortest window near the floor, and short against a branching plate's tens of µs
+TIP_WINDOW = 12
+
+
+def crack_front(sim):
+    """The main crack's front history: ``(times (k,), distances (k,))``, the insertion times
+    (s) and distances from `crack_origin` (m, reference configuration) of the `main_crack`
+    particles that moved the tip, each farther than every particle cracked before it.
+
+    The tip distance of `crack_tip` is the running maximum of these: a staircase in whole
+    spacings. These events are its corners; `crack_tip_motion` fits a line through them.
+    Particles cracked in the same step count as one event (the farthest).
+    """
+    idx = main_crack(sim)
+    if idx.size == 0:
+        return np.zeros(0), np.zeros(0)
+    t = np.asarray(sim.crack_time[idx], float)
+    d = np.linalg.norm(sim.X[idx] - crack_origin(sim), axis=1)
+    ok = np.isfinite(t)
+    t, d = t[ok], d[ok]
+    order = np.lexsort((-d, t))  # by time, the farthest first within a step
+    t, d = t[order], d[order]
+    best = np.maximum.accumulate(d)
+    new = np.ones(t.size, bool)
+    new[1:] = d[1:] > best[:-1]  # the tip moved
+    return t[new], d[new]
+
+
+def crack_tip_motion(sim, window=TIP_WINDOW):
+    """Sub-spacing crack-tip distance (m) and speed (m s-1) at ``sim.t``.
+
+    The tip of `crack_tip` moves in whole spacings (its distance ``D`` steps at each
+    insertion), so a difference of ``D`` is a train of spikes. Here the speed is the
+    least-squares slope ``b`` of the last ``window`` front events (`crack_front`:
+    ``(t_k, D_k)``, the corners of the staircase), and the distance is that line at
+    ``sim.t``, kept within ``[D_last, D_last + s]`` (``s``: the median advance per event,
+    at least ``Δx``: the tip has not reached the next particle, or it would have cracked):
+
+    ``D(t) = clip(D_last + b (t − t_last), D_last, D_last + s)``.
+
+    An arrested crack must read as slowing down although its last events still lie on a
+    line: ``b`` is bounded by ``(D_last + s − D_first) / (t − t_first)`` over the window,
+    which falls as ``1 / t`` once no event comes. Fewer than 2 events: ``(D_last or 0, 0)``.
+
+    Parameters
+    ----------
+    sim : Simulation
+        With a `solver.scene.Fracture`.
+    window : int
+        Front events in the fit (default `TIP_WINDOW`); the window is in events, not time,
+        so that it spans about ``window`` spacings of growth at any speed.
+
+    Returns
+    -------
+    (float, float)
+        Distance from `crack_origin` (m) and speed (m s-1).
+    """
+    t, d = crack_front(sim)
+    if t.size == 0:
+        return 0.0, 0.0
+    if t.size < 2:
+        return float(d[-1]), 0.0
+    tw, dw = t[-window:], d[-window:]
+    step = max(float(sim.ref.dx), float(np.median(np.diff(d))))
+    if tw[-1] > tw[0]:
+        b = float(np.polyfit(tw - tw[0], dw, 1)[0])
+    else:
+        b = 0.0
+    now = max(float(sim.t), float(tw[-1]))
+    if now > tw[0]:
+        b = min(b, (dw[-1] + step - dw[0]) / (now - tw[0]))
+    b = max(b, 0.0)
+    dist = min(max(dw[-1] + b * (now - tw[-1]), dw[-1]), dw[-1] + step)
+    return float(dist), b
 
 
 def frame(sim, fields=None) -> dict:
