@@ -237,6 +237,8 @@ class Viewer:
                     self.controller.refresh()  # a new frame with the field (also when paused)
         if "camera" in kw:
             self._camera_to(kw["camera"])
+        elif "mirror" in kw:  # fitted again: the images enlarge (or no longer enlarge) the view
+            self._camera_to(self.settings.get("camera") or self._default_camera())
         self._dirty.set()
 
     def colorbar(self) -> dict[str, Any]:
@@ -262,7 +264,7 @@ class Viewer:
         info = self.controller.scene_info
         if info is None:
             return None
-        lo, hi = info.lo.astype(float), info.hi.astype(float)
+        lo, hi = self._view_box(info)
         c = 0.5 * (lo + hi)
         ext = np.maximum(hi - lo, 2 * info.dx)
         d, up = CAMERAS[name]
@@ -276,6 +278,20 @@ class Viewer:
         half = self.FIT_MARGIN * 0.5 * max(h, w / aspect)
         dist = half / np.tan(0.5 * fov) + 0.5 * depth
         return c + d * dist, c, np.asarray(up, float)
+
+    def _view_box(self, info):
+        """``(lo, hi)`` (3,) of what the view shows: the body's box, and with the mirror
+        setting on the box of its images too (the 8 corners reflected across every
+        combination of the symmetry planes, `mirror_images`), so a quarter model mirrored
+        into a whole one is fitted whole."""
+        lo, hi = info.lo.astype(float), info.hi.astype(float)
+        planes = getattr(self, "_planes", None)
+        if not (self.settings.get("mirror") and planes):
+            return lo, hi
+        corners = np.array([[(hi if k >> j & 1 else lo)[j] for j in range(3)]
+                            for k in range(8)])
+        every = np.vstack([corners] + mirror_images(corners, planes))
+        return every.min(axis=0), every.max(axis=0)
 
     def _camera_to(self, name, clients=None):
         pose = self._camera_pose(name)
