@@ -19,7 +19,7 @@ def _free_port():
 
 
 def test_fit_to_view_includes_the_mirror_images(tmp_path):
-    c = RunController("taylor_bar", {"resolution": 2}, export_dir=tmp_path / "e").ready(120)
+    c = RunController("taylor_bar", {"resolution": 4}, export_dir=tmp_path / "e").ready(120)
     v = Viewer(c, port=_free_port())
     v._stop.set()  # drawn by the test alone
     v._thread.join(10)
@@ -43,7 +43,7 @@ def test_fit_to_view_includes_the_mirror_images(tmp_path):
         across = max(2 * info.hi[1], 2 * info.hi[0] / v.ASPECT)
         fit = v.FIT_MARGIN * 0.5 * across / np.tan(0.5 * v.FOV)
         assert np.linalg.norm(pos - look) == pytest.approx(half_depth + fit, rel=1e-6)  # float32 images
-        assert fit > 1.5 * (np.linalg.norm(pos0 - look0) - half_depth)
+        assert fit > 1.6 * (np.linalg.norm(pos0 - look0) - half_depth)  # about 2x the quarter
         v.set(mirror=False)
         pos1, look1, _ = v._camera_pose("top")
         assert np.allclose(look1, look0) and np.allclose(pos1, pos0)
