@@ -846,7 +846,11 @@ class _Page:
             with zipfile.ZipFile(zpath, "w", zipfile.ZIP_DEFLATED) as z:
                 for p in paths:
                     z.write(p, arcname=f"{base}/{Path(p).name}")
-            return {"recording": str(zpath), "frames": len(paths)}
+            from app.video import write_video  # the same frames as an MP4 (owner: F)
+
+            mp4, why = write_video(paths, d.with_suffix(".mp4"))
+            return {"recording": str(zpath), "frames": len(paths),
+                    **({"video": str(mp4)} if mp4 else {"video_note": why})}
 
         self._in_background("recording", record)
 
@@ -1016,6 +1020,7 @@ class _Page:
         root = self.c.export_dir.resolve()
         rows = []
         for key, label in (("png", "view (PNG)"), ("recording", "replay as PNGs (.zip)"),
+                           ("video", "replay as video (.mp4)"),
                            ("netcdf", "netCDF result set"),
                            ("vtk_zip", "ParaView series (.zip)"),
                            ("pvd", "ParaView collection (.pvd) on the server")):
@@ -1033,7 +1038,8 @@ class _Page:
             rows.append(f"<li>{label}: {link}<code class='wb-path-{key}'>{html.escape(str(p))}</code></li>")
         what = "saved" if "png" in r else f"{r['frames']} frames exported"
         if "recording" in r:
-            what = f"{r['frames']} frames recorded"
+            what = f"{r['frames']} frames recorded" + (f" ({html.escape(r['video_note'])})"
+                                                       if r.get("video_note") else "")
         self.export_out.object = f"<div>{what}:<ul>{''.join(rows)}</ul></div>"
 
 
