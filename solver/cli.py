@@ -94,6 +94,11 @@ def cmd_show(args):
     print()
     for line in pr.params.describe():
         print(line)
+    if pr.expected:  # what `solidsph run` compares the probes' final values with
+        print()
+        print("expected final probe values (for the default physical parameters):")
+        for e in pr.expected.values():
+            print(f"  {e.probe} in {e.text()}  ({e.source}{', ' + e.at if e.at else ''})")
     return EXIT_OK
 
 

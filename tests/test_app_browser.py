@@ -18,6 +18,7 @@ import os
 import shutil
 import socket
 import time
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -251,6 +252,13 @@ def test_workbench_in_chromium(workbench, tmp_path, capsys, monkeypatch):
                 names = sorted(z.namelist())
             k_max = min(workbench.controller.status()["timeline_frames"], 5)
             assert len(names) == k_max and names[0].endswith("-0000.png")
+            from app.video import video_unavailable  # and the same frames as an MP4
+
+            if video_unavailable():  # imageio-ffmpeg not installed here: said on the page
+                assert "no video" in _text(page, ".wb-export")
+            else:
+                mp4 = Path(_text(page, ".wb-path-video"))
+                assert mp4.suffix == ".mp4" and mp4.stat().st_size > 1000
             page.get_by_text("● live").first.click()
 
             # ---- a second tab sees the same run (and the pending edit)

@@ -177,3 +177,13 @@ def test_workbench_draws_the_band_in_the_display_unit_with_a_legend_entry():
     boxes = add_expected_bands(figure(), names, pr.expected, 1e3, "mm", ["red", "green", "blue"],
                                presets.expected_attributes(pr, pr.resolve()))
     assert boxes[0].hatch_pattern is None
+
+
+def test_show_lists_the_expected_ranges(tmp_path):
+    r = _solidsph("show", "kalthoff_winkler", cwd=tmp_path)
+    assert r.returncode == 0, r.stderr
+    assert "expected final probe values (for the default physical parameters):" in r.stdout
+    assert "  crack_angle in [65, 75] degree  (../shared/reference/benchmarks.md section 9" \
+        in r.stdout
+    r = _solidsph("show", "twisting_column", cwd=tmp_path)
+    assert "expected final probe values" not in r.stdout
