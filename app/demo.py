@@ -2,37 +2,49 @@
 
 A preset's own defaults are those of its benchmark (``solidsph run``); in the workbench a
 default run should last long enough for a live edit to matter and short enough to watch:
-20 s to 2 minutes on 2 cores. The values below were chosen from measured rates
-(``NUMBA_NUM_THREADS=2``, a shared 2-core machine, compiled kernels: each preset built,
-stepped for 4-5 s of wall-clock time, and its run estimated as ``t_end / mean Δt`` steps at
-the measured seconds per step). Where the
-resolution alone cannot bring a run into that range (the oscillating plate's 1 s is about
-80 000 steps at any resolution the plate can take) the demo also shortens ``t_end``; a run
-can always go on with *continue to*. Presets not listed run at their own defaults, which
-already take 20 s to 2 minutes there.
+20 s to 2 minutes on 2 cores. `DEMO` says how the values were chosen (process CPU time of
+a one-thread run, the run's length on a quiet core); `estimate` measures the solver alone
+(``--full``: the whole run), `workbench_run` the run through the controller as the page
+makes it. Presets not listed run at their own defaults, which already take that long. A
+run can always go on with *continue to*.
 """
 
 from __future__ import annotations
 
-#: preset -> overrides of its default run in the workbench. The comments give the estimated
-#: wall time of the whole run (t_end / Δt steps at the measured s per step, compiled
-#: kernels) on the shared 2-core machine of 2026-12-15, a lighter and a heavier loaded pass
-#: (the load of other users changed the step cost up to 5x between the passes);
-#: ``NUMBA_NUM_THREADS=2 python -m app.demo [PRESET ...]`` measures them again
+#: preset -> overrides of its default run in the workbench. Chosen 2026-12-15 from the
+#: process CPU time of the whole run with one thread (``NUMBA_NUM_THREADS=1 python -m
+#: app.demo --full``: the solver alone; ``--workbench``: through the run controller), which
+#: is what the run takes of wall-clock time on a quiet core: the six engineers' load on the
+#: shared 2-core machine stretched the wall time 1-7x and had made the earlier choices (by
+#: wall time) two to twenty times too short. Aimed at 40-70 s of CPU, so that a 2-thread
+#: run (up to about 1.7x faster on the large sets) stays above 20 s and a loaded one below
+#: 2 minutes. The workbench costs more than the solver alone: each of its 200 timeline
+#: frames costs about 4 steps and the fracture presets' history samples find the crack tip
+#: (measured: prescribed crack at 440, 550 steps, 96 s against about 40 s; Kalthoff-Winkler
+#: at 190, 102 s against 59 s), so the values were chosen with ``CPU(solver) x (1 + 800 /
+#: steps)`` near 50-60 s. The comments give the solver alone's CPU seconds at the former
+#: value; docs/benchmarks.md section 8 has the table, measured and estimated.
+#: Where the physics fixes t_end (the fracture cases, the Taylor bars) the resolution rises;
+#: elsewhere a longer t_end where the longer run shows more (the low-dispersion cube's
+#: waves over three periods, the patch test's), else the resolution.
 DEMO: dict[str, dict] = {
-    "bending_column": {"resolution": 6},  # default 4: 11 s; 6: 11 s (1882 steps)
-    "coining": {"resolution": 110},  # default 40: 3 s; 80: 12 s; 110: 19 s
-    "low_dispersion_cube": {"resolution": 22},  # default 8: 3 s; 14: 4 s; 22: 48 s
-    "notched_plate_hole": {"resolution": 45},  # default 65: 127 s; 50: 108 s; 45: 63 s
-    "oscillating_plate": {"resolution": 4, "t_end": 0.12},  # 10, 1 s: 1400 s; 4, 0.15 s: 120 s
-    "patch_test": {"resolution": 10, "t_end": 0.2},  # 6, 1 ms: 4 steps; 12, 0.2 s: 25-130 s
-    "prescribed_speed_crack": {"resolution": 200},  # default 100: 4 s; 200: 25-35 s
-    "spinning_cube": {"resolution": 10},  # default 8: 19 s; 10: 31-52 s
+    "beam_impact_mixed_mode": {"resolution": 48},  # default 38: 21.8 s
+    "bending_column": {"resolution": 8},  # 6: 12.3 s
+    "coining": {"resolution": 120},  # 110: 19.8 s
+    "crack_branching": {"resolution": 240},  # default 200: 17.6 s
+    "kalthoff_winkler": {"resolution": 160},  # default 100: 8.6 s; 190: 102 s workbench
+    "low_dispersion_cube": {"resolution": 20, "t_end": 0.0948},  # 22, one period: 17.8 s
+    "mesh_body": {"resolution": 10},  # default 8: 13.0 s
+    "notched_plate_hole": {"resolution": 85},  # 45: 5.9 s
+    "patch_test": {"resolution": 10, "t_end": 1.2},  # t_end 0.2: 7.5 s
+    "plate_hole_notch_position": {"resolution": 140},  # default 80: 6.4 s
+    "prescribed_speed_crack": {"resolution": 360},  # 200: 3.8 s; 440: 96 s workbench
+    "spinning_cube": {"resolution": 16},  # 10: 7.8 s
+    "swinging_cube": {"resolution": 14},  # default 8: 4.5 s
+    "twisting_column": {"resolution": 9},  # default 6: 9.7 s
 }
-#: at their own defaults (not listed): beam_impact_mixed_mode 41-50 s, crack_branching
-#: 54-58 s, kalthoff_winkler 30 s, plate_hole_notch_position 31-158 s, swinging_cube 40-58 s,
-#: taylor_bar 62-67 s, taylor_bar_slides 65-72 s, twisting_column 22 s (resolution 7: 124 s
-#: in the heavier pass, so its default 6 stays)
+#: at their own defaults (not listed): oscillating_plate (resolution 10, 1 s; the former
+#: demo 4 / 0.12 s took 0.5 s), taylor_bar 27.0 s, taylor_bar_slides 31.7 s
 
 
 def demo_overrides(preset: str, overrides=None) -> dict:
@@ -41,10 +53,17 @@ def demo_overrides(preset: str, overrides=None) -> dict:
     return {**DEMO.get(preset, {}), **dict(overrides or {})}
 
 
-def estimate(name: str, overrides=None, budget: float = 5.0) -> dict:
+def estimate(name: str, overrides=None, budget: float = 5.0, full: bool = False) -> dict:
     """The wall time of ``name``'s whole run at ``overrides`` (default: its demo values),
     estimated as above: built, two steps to compile, stepped for ``budget`` wall-clock
-    seconds, then ``t_end / mean Δt`` steps at the measured seconds per step."""
+    seconds, then ``t_end / mean Δt`` steps at the measured seconds per step.
+
+    ``full``: step the whole run to ``t_end`` instead (``budget`` ignored). Either way the
+    process CPU time of the stepping is measured as well (``cpu_s``, and ``cpu_estimate_s``
+    for the whole run): with ``NUMBA_NUM_THREADS=1`` a run's CPU time is what it would take
+    of wall-clock time alone on a quiet core, which a machine shared with other users (whose
+    load stretches the wall time) does not give.
+    """
     import time
 
     from solver import presets, session
@@ -55,21 +74,52 @@ def estimate(name: str, overrides=None, budget: float = 5.0) -> dict:
     sim = session.build_simulation(pr, P, over)
     sim.step()
     sim.step()
-    t0, n, ts = time.perf_counter(), 0, sim.t
-    while time.perf_counter() - t0 < budget and sim.t < P["t_end"]:
+    t0, c0, n, ts = time.perf_counter(), time.process_time(), 0, sim.t
+    while (full or time.perf_counter() - t0 < budget) and sim.t < P["t_end"]:
         sim.step()
         n += 1
-    wall = time.perf_counter() - t0
-    steps = P["t_end"] * n / (sim.t - ts)
-    return {"preset": name, "overrides": over, "particles": sim.n,
-            "s_per_step": wall / n, "steps": round(steps), "estimate_s": steps * wall / n}
+    wall, cpu = time.perf_counter() - t0, time.process_time() - c0
+    steps = (P["t_end"] - ts) * n / (sim.t - ts) + 2  # the two compiling steps counted too
+    return {"preset": name, "overrides": over, "particles": sim.n, "stepped": n + 2,
+            "s_per_step": wall / n, "steps": round(steps), "estimate_s": steps * wall / n,
+            "cpu_s": cpu, "cpu_estimate_s": steps * cpu / n}
 
 
-if __name__ == "__main__":  # NUMBA_NUM_THREADS=2 python -m app.demo [PRESET ...]
+def workbench_run(name: str, overrides=None, timeout: float = 1800.0) -> dict:
+    """``name``'s whole demo run as the workbench makes it: a `app.controller.RunController`
+    (no page, no 3-D view) built at ``overrides`` (default: the demo values), two steps to
+    compile, then Run to ``t_end``. Measured: wall and process CPU time of the run (the
+    worker's stepping with its history samples and timeline frames; with
+    ``NUMBA_NUM_THREADS=1`` the CPU time is the run's length on a quiet core)."""
+    import tempfile
+    import time
+
+    from app.controller import RunController
+
+    over = demo_overrides(name) if overrides is None else dict(overrides)
+    with tempfile.TemporaryDirectory() as tmp:
+        c = RunController(name, over, export_dir=tmp).ready(600)
+        try:
+            c.step(2).result(600)  # compiled (or loaded from numba's cache) before timing
+            w0, c0 = time.perf_counter(), time.process_time()
+            c.run().result(60)
+            s = c.wait_for(lambda s: s["state"] in ("finished", "failed"), timeout, poll=0.2)
+            wall, cpu = time.perf_counter() - w0, time.process_time() - c0
+        finally:
+            c.close()
+    return {"preset": name, "overrides": over, "state": s["state"], "t": s.get("t"),
+            "steps": s.get("step"), "wall_s": wall, "cpu_s": cpu}
+
+
+if __name__ == "__main__":  # NUMBA_NUM_THREADS=1 python -m app.demo [--full|--workbench] [PRESET ...]
     import json
     import sys
 
     from solver import presets
 
-    for name in sys.argv[1:] or sorted(presets.available()):
-        print(json.dumps(estimate(name)), flush=True)
+    args = sys.argv[1:]
+    full, wb = "--full" in args, "--workbench" in args
+    names = [a for a in args if a not in ("--full", "--workbench")]
+    for name in names or sorted(presets.available()):
+        r = workbench_run(name) if wb else estimate(name, full=full)
+        print(json.dumps(r), flush=True)
