@@ -24,25 +24,31 @@ from __future__ import annotations
 #: at 190, 102 s against 59 s), so the values were chosen with ``CPU(solver) x (1 + 800 /
 #: steps)`` near 50-60 s. The comments give the solver alone's CPU seconds at the former
 #: value; docs/benchmarks.md section 8 has the table, measured and estimated.
-#: Where the physics fixes t_end (the fracture cases, the Taylor bars) the resolution rises;
-#: elsewhere a longer t_end where the longer run shows more (the low-dispersion cube's
-#: waves over three periods, the patch test's), else the resolution.
+#: Where the physics fixes t_end (the fracture cases) the resolution rises.
 DEMO: dict[str, dict] = {
     "beam_impact_mixed_mode": {"resolution": 48},  # default 38: 21.8 s
-    "bending_column": {"resolution": 8},  # 6: 12.3 s
+    "bending_column": {"resolution": 6},  # 6: 12.3 s (see below)
     "coining": {"resolution": 120},  # 110: 19.8 s
-    "crack_branching": {"resolution": 240},  # default 200: 17.6 s
+    "crack_branching": {"resolution": 240},  # default 200: 17.6 s; 280: 99 s workbench
     "kalthoff_winkler": {"resolution": 160},  # default 100: 8.6 s; 190: 102 s workbench
-    "low_dispersion_cube": {"resolution": 20, "t_end": 0.0948},  # 22, one period: 17.8 s
-    "mesh_body": {"resolution": 10},  # default 8: 13.0 s
+    "low_dispersion_cube": {"resolution": 22, "t_end": 0.0632},  # one period: 17.8 s
     "notched_plate_hole": {"resolution": 85},  # 45: 5.9 s
     "patch_test": {"resolution": 10, "t_end": 1.2},  # t_end 0.2: 7.5 s
     "plate_hole_notch_position": {"resolution": 140},  # default 80: 6.4 s
     "prescribed_speed_crack": {"resolution": 360},  # 200: 3.8 s; 440: 96 s workbench
-    "spinning_cube": {"resolution": 16},  # 10: 7.8 s
-    "swinging_cube": {"resolution": 14},  # default 8: 4.5 s
-    "twisting_column": {"resolution": 9},  # default 6: 9.7 s
+    "spinning_cube": {"resolution": 10},  # 10: 7.8 s (see below)
+    "twisting_column": {"t_end": 1.2},  # 0.3 s: 9.7 s
 }
+#: The 3-D bodies with free faces keep their resolution: the twisting column at 9 across
+#: did not finish building in 10 minutes on the loaded machine (twice; not profiled: the
+#: set-up includes the free-face closure's solve, solver/boundary/faces.py, which grows
+#: steeply with the particle count and is cached on disk only once solved); a longer
+#: t_end is used only where long runs are known
+#: to be stable (the twisting column: 4 and 5 across run 5 s with the ballistic energy never
+#: rising, presets/twisting_column.py; the patch test; the periodic cube's two periods).
+#: Below the band (solver alone, one thread): bending_column 12.3 s, spinning_cube 7.8 s,
+#: swinging_cube 4.5 s and mesh_body 13.0 s at their values; a longer t_end for them is
+#: untested.
 #: at their own defaults (not listed): oscillating_plate (resolution 10, 1 s; the former
 #: demo 4 / 0.12 s took 0.5 s), taylor_bar 27.0 s, taylor_bar_slides 31.7 s
 
