@@ -37,7 +37,7 @@ DEMO: dict[str, dict] = {
     "plate_hole_notch_position": {"resolution": 140},  # default 80: 6.4 s
     "prescribed_speed_crack": {"resolution": 360},  # 200: 3.8 s; 440: 96 s workbench
     "spinning_cube": {"resolution": 10},  # 10: 7.8 s (see below)
-    "twisting_column": {"t_end": 1.2},  # 0.3 s: 9.7 s
+    "twisting_column": {"t_end": 1.2},  # 0.3 s: 9.7 s; 1.2 s: 34.6 s
 }
 #: The 3-D bodies with free faces keep their resolution: the twisting column at 9 across
 #: did not finish building in 10 minutes on the loaded machine (twice; not profiled: the
