@@ -1038,8 +1038,9 @@ class _Page:
             rows.append(f"<li>{label}: {link}<code class='wb-path-{key}'>{html.escape(str(p))}</code></li>")
         what = "saved" if "png" in r else f"{r['frames']} frames exported"
         if "recording" in r:
-            what = f"{r['frames']} frames recorded" + (f" ({html.escape(r['video_note'])})"
-                                                       if r.get("video_note") else "")
+            note = r.get("video_note")
+            what = f"{r['frames']} frames recorded" + (
+                f" (<span class='wb-video-note'>{html.escape(note)}</span>)" if note else "")
         self.export_out.object = f"<div>{what}:<ul>{''.join(rows)}</ul></div>"
 
 

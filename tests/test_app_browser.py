@@ -255,7 +255,7 @@ def test_workbench_in_chromium(workbench, tmp_path, capsys, monkeypatch):
             from app.video import video_unavailable  # and the same frames as an MP4
 
             if video_unavailable():  # imageio-ffmpeg not installed here: said on the page
-                assert "no video" in _text(page, ".wb-export")
+                assert _text(page, ".wb-video-note").startswith("no video:")
             else:
                 mp4 = Path(_text(page, ".wb-path-video"))
                 assert mp4.suffix == ".mp4" and mp4.stat().st_size > 1000
