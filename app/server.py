@@ -550,6 +550,11 @@ class _Page:
             for i, p in enumerate(names):
                 fp.line("t_plot", f"plot_probe_{p}", source=self.source, legend_label=p,
                         line_width=2, color=C[(i + 6) % 10])
+            from app.expected import add_expected_bands  # the expected ranges (owner: F)
+
+            add_expected_bands(fp, names, self.c.expected, _scale, unit,
+                               [C[(i + 6) % 10] for i in range(len(names))],
+                               self.c.expected_attributes)
             _legend_below(fp)
             figs.append(fp)
         if "crack" in fields:
@@ -853,7 +858,11 @@ class _Page:
             with zipfile.ZipFile(zpath, "w", zipfile.ZIP_DEFLATED) as z:
                 for p in paths:
                     z.write(p, arcname=f"{base}/{Path(p).name}")
-            return {"recording": str(zpath), "frames": len(paths)}
+            from app.video import write_video  # the same frames as an MP4 (owner: F)
+
+            mp4, why = write_video(paths, d.with_suffix(".mp4"))
+            return {"recording": str(zpath), "frames": len(paths),
+                    **({"video": str(mp4)} if mp4 else {"video_note": why})}
 
         self._in_background("recording", record)
 
@@ -1023,6 +1032,7 @@ class _Page:
         root = self.c.export_dir.resolve()
         rows = []
         for key, label in (("png", "view (PNG)"), ("recording", "replay as PNGs (.zip)"),
+                           ("video", "replay as video (.mp4)"),
                            ("netcdf", "netCDF result set"),
                            ("vtk_zip", "ParaView series (.zip)"),
                            ("pvd", "ParaView collection (.pvd) on the server")):
@@ -1040,7 +1050,9 @@ class _Page:
             rows.append(f"<li>{label}: {link}<code class='wb-path-{key}'>{html.escape(str(p))}</code></li>")
         what = "saved" if "png" in r else f"{r['frames']} frames exported"
         if "recording" in r:
-            what = f"{r['frames']} frames recorded"
+            note = r.get("video_note")
+            what = f"{r['frames']} frames recorded" + (
+                f" (<span class='wb-video-note'>{html.escape(note)}</span>)" if note else "")
         self.export_out.object = f"<div>{what}:<ul>{''.join(rows)}</ul></div>"
 
 
