@@ -122,13 +122,14 @@ PROBES = {"mach_angle_exact": mach_angle_exact, "mach_angle_p_exact": mach_angle
 MAY_BE_NAN = ("mach_v_error", "mach_sigma_error", "mach_angle_p_exact")
 
 #: expected final wedge errors (`solver.presets.ExpectedRange`): measured at dx = 1 mm
-#: (the default resolution 100) as 4.9 % (velocity) and 6.4 % (stress), 3.2 / 4.2 % at
-#: dx = 0.5 mm; the ranges round those up to 5 / 6.5 %: a coarser run falls outside
+#: (the default resolution 100) as 6.2 % (velocity) and 7.0 % (stress), 3.2 / 3.4 % at
+#: dx = 0.5 mm (the plate with the crack line between two rows, docs/benchmarks.md 6.1);
+#: the ranges round those up to 6.5 / 7.5 %: a coarser run falls outside
 EXPECTED = {
-    "mach_v_error": {"range": (0.0, 0.05), "unit": "1", "at": "resolution 100 or finer",
-                     "source": "docs/benchmarks.md section 6 (4.9 % measured at dx = 1 mm)"},
-    "mach_sigma_error": {"range": (0.0, 0.065), "unit": "1", "at": "resolution 100 or finer",
-                         "source": "docs/benchmarks.md section 6 (6.4 % measured at dx = 1 mm)"},
+    "mach_v_error": {"range": (0.0, 0.065), "unit": "1", "at": "resolution 100 or finer",
+                     "source": "docs/benchmarks.md section 6 (6.2 % measured at dx = 1 mm)"},
+    "mach_sigma_error": {"range": (0.0, 0.075), "unit": "1", "at": "resolution 100 or finer",
+                         "source": "docs/benchmarks.md section 6 (7.0 % measured at dx = 1 mm)"},
 }
 
 

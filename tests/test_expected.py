@@ -2,8 +2,9 @@
 (`solver.presets.ExpectedRange`), the CLI summary's verdicts and the result set's attributes.
 
 The range check must be able to fail: the prescribed-speed crack's wedge-error ranges are
-those measured at its default resolution (100, dx = 1 mm: 4.9 / 6.4 %, rounded up to 5 /
-6.5 %); at resolution 80 the errors are larger (7.5 / 11.6 %, measured 2026-12-15) and the
+those measured at its default resolution (100, dx = 1 mm: 6.2 / 7.0 % with the crack line
+between two rows, rounded up to 6.5 / 7.5 %); at resolution 80 the errors are larger
+(7.4 / 12.0 %, measured 2026-12-15) and the
 summary must say "OUT of range".
 """
 
@@ -133,13 +134,13 @@ def test_cli_summary_puts_each_probe_beside_its_range_and_says_when_it_is_out(tm
         v, lo, hi, verdict = float(m.group(2)), float(m.group(4)), float(m.group(5)), m.group(7)
         assert verdict == ("in range" if lo <= v <= hi else "OUT of range"), m.group(0)
         assert "docs/benchmarks.md section 6" in m.group(6)
-    # at resolution 80 the velocity error (7.5 %) is outside the 5 % of resolution 100
+    # at resolution 80 the velocity error (7.4 %) is outside the 6.5 % of resolution 100
     assert lines["mach_v_error"].group(7) == "OUT of range", r.stdout
-    assert float(lines["mach_v_error"].group(2)) > 0.05
+    assert float(lines["mach_v_error"].group(2)) > 0.065
     with xr.open_dataset(out) as ds:
         a = ds["probe_mach_v_error"].attrs
-        assert list(a["expected_range"]) == [0.0, 0.05]
-        assert a["expected_applies"] == "yes" and "4.9 %" in a["expected_source"]
+        assert list(a["expected_range"]) == [0.0, 0.065]
+        assert a["expected_applies"] == "yes" and "6.2 %" in a["expected_source"]
         assert a["expected_at"] == "resolution 100 or finer"
         assert "expected_range" not in ds["probe_mach_angle_exact"].attrs
 
