@@ -699,10 +699,28 @@ def test_ctrl_c_during_start_up_is_exit_130_without_traceback(tmp_path):
                           "resolution=60"], cwd=tmp_path, env=ENV, stdout=subprocess.PIPE,
                          stderr=subprocess.PIPE, text=True,
                          preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_DFL))
-    time.sleep(1.0)
+    # a condition, not a time: Python has installed its SIGINT handler (the bit for signal 2
+    # in /proc's SigCgt mask; before that SIGINT kills the interpreter, exit -2, which a
+    # loaded machine once showed after a fixed 1 s), then half a second more to pass the
+    # interpreter's own start-up and reach `solver.__main__`'s guard
+    deadline = time.monotonic() + 60.0
+    while not _catches_sigint(p.pid) and p.poll() is None and time.monotonic() < deadline:
+        time.sleep(0.02)
+    time.sleep(0.5)
     p.send_signal(signal.SIGINT)
     _, err = p.communicate(timeout=120)
     assert p.returncode == 130 and "Traceback" not in err and "interrupted" in err, err
+
+
+def _catches_sigint(pid) -> bool:
+    """Whether process ``pid`` has a handler for SIGINT (Linux: /proc/PID/status SigCgt)."""
+    try:
+        for line in Path(f"/proc/{pid}/status").read_text().splitlines():
+            if line.startswith("SigCgt:"):
+                return bool(int(line.split()[1], 16) >> (signal.SIGINT - 1) & 1)
+    except OSError:
+        pass
+    return False
 
 
 # ----------------------------------------------------------------------------- I
