@@ -27,7 +27,7 @@ from __future__ import annotations
 #: Where the physics fixes t_end (the fracture cases) the resolution rises.
 DEMO: dict[str, dict] = {
     "beam_impact_mixed_mode": {"resolution": 48},  # default 38: 21.8 s
-    "bending_column": {"resolution": 6},  # 6: 12.3 s (see below)
+    "bending_column": {"resolution": 8},  # 6: 12.3 s; 8: 39.9 s (see below)
     "coining": {"resolution": 120},  # 110: 19.8 s
     "crack_branching": {"resolution": 240},  # default 200: 17.6 s; 280: 99 s workbench
     "kalthoff_winkler": {"resolution": 160},  # default 100: 8.6 s; 190: 102 s workbench
@@ -36,20 +36,23 @@ DEMO: dict[str, dict] = {
     "patch_test": {"resolution": 10, "t_end": 1.2},  # t_end 0.2: 7.5 s
     "plate_hole_notch_position": {"resolution": 140},  # default 80: 6.4 s
     "prescribed_speed_crack": {"resolution": 360},  # 200: 3.8 s; 440: 96 s workbench
-    "spinning_cube": {"resolution": 10},  # 10: 7.8 s (see below)
+    "spinning_cube": {"resolution": 14},  # 10: 7.8 s; 14: 32.5 s (see below)
+    "swinging_cube": {"resolution": 12},  # default 8: 4.5 s; 12: 24.5 s
+    "mesh_body": {"t_end": 0.04},  # 0.02 s: 13.0 s; 0.04 s: ~26 s
     "twisting_column": {"t_end": 1.2},  # 0.3 s: 9.7 s; 1.2 s: 34.6 s
 }
-#: The 3-D bodies with free faces keep their resolution: the twisting column at 9 across
-#: did not finish building in 10 minutes on the loaded machine (twice; not profiled: the
-#: set-up includes the free-face closure's solve, solver/boundary/faces.py, which grows
-#: steeply with the particle count and is cached on disk only once solved); a longer
-#: t_end is used only where long runs are known
-#: to be stable (the twisting column: 4 and 5 across run 5 s with the ballistic energy never
-#: rising, presets/twisting_column.py; the patch test; the periodic cube's two periods).
-#: Below the band (solver alone, one thread): bending_column 12.3 s, spinning_cube 7.8 s,
-#: swinging_cube 4.5 s and mesh_body 13.0 s at their values; a longer t_end for them is
-#: untested.
-#: at their own defaults (not listed): oscillating_plate (resolution 10, 1 s; the former
+#: The 3-D bodies: with the closure's faster set-up solve (pair rows eliminated first,
+#: solver/boundary/faces.py::least_norm) spinning_cube 14, swinging_cube 12 and
+#: bending_column 8 build in 0.1-17 s CPU without the closure cache (once; cached after);
+#: mesh_body at 10 took 96 s to build, so it keeps resolution 8 and runs twice as long (the
+#: torus spins freely: its energy certificate passes at 0.04 s, margin 1.6e-4). Each of the
+#: four passes its energy certificate at these values (`solidsph run P --set ...`, margins
+#: 0.0067, 0.0094, 0.0041, 1.6e-4). The twisting column at 9 across did not finish building
+#: in 10 minutes on the loaded machine before that solve (not re-measured): it keeps its
+#: default 6 across and runs 1.2 s (4 and 5 across run 5 s with the ballistic energy never rising,
+#: presets/twisting_column.py). Figures: the solver alone, one thread, process CPU time
+#: (`estimate`, 8 s of stepping extrapolated), measured 2026-12-15 while a CI replica ran.
+#: At their own defaults (not listed): oscillating_plate (resolution 10, 1 s; the former
 #: demo 4 / 0.12 s took 0.5 s), taylor_bar 27.0 s, taylor_bar_slides 31.7 s
 
 
