@@ -112,7 +112,10 @@ def stream_benchmark(particles: int = 100_000, seconds: float = 20.0, rate: floa
         res = max(3, round((particles / 6) ** (1 / 3)))
     else:
         res = max(2, round(particles ** (1 / 3)))
-    overrides = {"resolution": res, "t_end": 100.0}
+    # the free-face closure off: its set-up solve at 1e5 particles of a 3-D column took longer
+    # than the whole bench (over 9 min, 2026-12-15), and what is measured here (frames
+    # streamed beside the stepping) does not depend on it (same kernels, same data per frame)
+    overrides = {"resolution": res, "t_end": 100.0, "free_face_closure": False}
     say = print if verbose else (lambda *a, **k: None)
     say(f"[1/3] headless steps of {preset} at resolution {res} ...", flush=True)
     h1, n = _headless_rate(pr, overrides, seconds / 2)

@@ -21,7 +21,7 @@ LABELS = {
     "angular_projection": "angular-momentum projection", "stabilisation.kind": "stabilisation",
     "stabilisation.reconstruction": "linear reconstruction", "stabilisation.limiter": "limiter",
     "stabilisation.j_dissipation": "J dissipation", "stabilisation.scale": "upwind scale",
-    "ramp_time": "ramp time t₀",
+    "ramp_time": "ramp time t₀", "free_face_closure": "free-face closure (SBP)",
 }
 
 #: SI unit -> readable form (no prefix)

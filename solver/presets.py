@@ -50,6 +50,10 @@ def standard_parameters(*, resolution, resolution_help, t_end, frames=21, cfl=0.
               lo=0.0, hi=10.0),
         Param("angular_projection", angular_projection, "bool", "",
               "global angular-momentum projection at every stage"),
+        Param("free_face_closure", True, "bool", "",
+              "summation-by-parts closure of free faces on lattice bodies without fracture "
+              "(second order in stress up to the face); its one-off set-up solve grows "
+              "steeply with a 3-D body's size (cached on disk): off for very large bodies"),
         Param("integrator", "rk2", "choice", "", "TVD Runge-Kutta 2 or forward Euler (tests only)",
               choices=("rk2", "euler")),
     ]
@@ -269,6 +273,7 @@ def scene_options(P):
             scale=P["stabilisation.scale"]),
         angular_projection=P["angular_projection"],
         integrator=P["integrator"],
+        close_faces=P["free_face_closure"],
     )
 
 

@@ -146,3 +146,18 @@ def test_patch_test_is_in_equilibrium(res, dim):
     F0[0, 1] += P["shear_xy"]
     scale = np.abs(first_piola_py(sim.material, F0)).max() * dt / (sim.material.rho * sim.ref.dx)
     assert np.abs(sim.v).max() / scale < 1e-9
+
+
+def test_free_face_closure_is_a_parameter_that_switches_it_off():
+    """``free_face_closure=false`` builds the body with the kernel's pair vectors (no CFL
+    scaling, no closure solve: the escape for very large 3-D bodies, whose one-off closure
+    set-up grows steeply); the default closes the free faces (a stiffer operator at edges,
+    so ``dt_scale`` < 1)."""
+    from solver import presets
+    from solver.simulation import Simulation
+
+    pr = presets.load("spinning_cube")
+    on = Simulation(pr.build(pr.resolve({"resolution": 4})))
+    off = Simulation(pr.build(pr.resolve({"resolution": 4, "free_face_closure": False})))
+    assert on.ref.dt_scale < 0.9 and off.ref.dt_scale == 1.0, (on.ref.dt_scale, off.ref.dt_scale)
+    assert not np.allclose(on.ref.volume, off.ref.volume)
