@@ -45,8 +45,9 @@ def is_loopback(host: str) -> bool:
 
 
 def new_token() -> str:
-    """A fresh random token (128 bits, URL-safe)."""
-    return secrets.token_urlsafe(16)
+    """A fresh random token (128 bits, hexadecimal: URL-safe, and never starting with "-", which
+    a command line such as ``--token -x...`` would take for an option)."""
+    return secrets.token_hex(16)
 
 
 def _split_host(value: str) -> tuple[str, int | None]:

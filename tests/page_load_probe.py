@@ -224,7 +224,7 @@ def concurrent_loads(wb, n: int, timeout: float = 120.0) -> dict:
     t0 = time.perf_counter()
     token = wb.access.token if wb.access is not None else None
     p = subprocess.run([sys.executable, "-m", "tests.page_load_probe", "--clients", str(n),
-                        "--port", str(wb.port)] + (["--token", token] if token else []),
+                        "--port", str(wb.port)] + ([f"--token={token}"] if token else []),
                        capture_output=True, text=True, timeout=timeout + 60)
     t1 = time.perf_counter()
     time.sleep(0.1)

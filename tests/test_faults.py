@@ -831,3 +831,14 @@ def test_paraview_output_failing_is_exit_4_with_the_result_set_closed(tmp_path, 
         assert ds.attrs["status"] == f"failed: cannot write '{vtk}': No space left on device"
         assert ds.sizes["time"] == 3  # the netCDF frame went first; nothing after
     assert (vtk / "twisting_column.pvd").exists()
+
+
+def test_generated_tokens_never_look_like_an_option():
+    """A generated token is pasted after ``--token`` (and given to the page-load probe's
+    command line): one starting with "-" was taken for an option there (a CI replica failed
+    on a token_urlsafe token beginning with "-", about 1 in 64)."""
+    from app.access import new_token
+
+    tokens = {new_token() for _ in range(2000)}
+    assert len(tokens) == 2000 and not any(t.startswith("-") for t in tokens)
+    assert all(len(t) == 32 and int(t, 16) >= 0 for t in tokens)
