@@ -43,12 +43,54 @@ from solver.rhs import (
 
 
 @njit(nogil=True, cache=True)
-def assemble_rates(force, vol, v, dp, dx):
-    """``dp = force / Ω`` and ``dx = v`` (the momentum and position rates)."""
+def assemble_rates(force, vol, v, dp, dx, ridx, rcomp):
+    """``dp = force / Ω`` and ``dx = v`` (the momentum and position rates), after the
+    constraint of the entries ``(ridx, rcomp)`` (E,) took their internal force ``R``
+    (N): its power ``−Σ v_c R_c`` (W) is returned and ``R`` zeroed (what
+    `solver.boundary.velocity.velocity_reaction` does, in the same order: one compiled call
+    instead of two). ``force`` (N,3) N, ``vol`` (N,) m³, ``v`` (N+G,3) m/s; ``dp`` (N,3),
+    ``dx`` (N,3) the rates' views."""
+    power = 0.0
+    for e in range(ridx.shape[0]):
+        power -= v[ridx[e], rcomp[e]] * force[ridx[e], rcomp[e]]
+    for e in range(ridx.shape[0]):
+        force[ridx[e], rcomp[e]] = 0.0
     for a in range(dp.shape[0]):
         for c in range(3):
             dp[a, c] = force[a, c] / vol[a]
             dx[a, c] = v[a, c]
+    return power
+
+
+def signed_permutation(M):
+    """``(perm, ok)`` for matrices ``M`` (G,3,3): ``perm[g, i]`` the column of row ``i``'s one
+    nonzero entry, and whether every row of every matrix has exactly one nonzero entry and it
+    is ±1 (the reflections of mirror planes normal to an axis, and their products)."""
+    M = np.asarray(M)
+    nz = M != 0.0
+    ok = bool(np.all(nz.sum(axis=2) == 1) and np.all(np.abs(M[nz]) == 1.0))
+    return np.ascontiguousarray(np.argmax(nz, axis=2).astype(np.int64)), ok
+
+
+@njit(nogil=True, cache=True)
+def ghost_tensors_permuted(n_real, src, S, T, pS, pT, A):
+    """Ghost rows of a tensor array, ``A_g = S_g A_src T_gᵀ``, for signed permutations ``S``,
+    ``T`` (G,3,3) with the columns ``pS``, ``pT`` (G,3) of their nonzero entries
+    (`signed_permutation`): ``A_g,ij = 0 + (S_g,ik A_src,km) T_g,jm`` with ``k = pS_g,i``,
+    ``m = pT_g,j``, the one nonzero term of `solver.rhs.ghost_tensors`'s 81-term sum.
+
+    Bit for bit that sum for finite ``A``: its other terms are ±0, which leave a nonzero term
+    unchanged and make a zero one +0 (the sum starts at +0), and so does ``0 +`` here. One
+    product instead of 81 per entry: on the swinging cube (2232 ghosts) the three tensor
+    copies of a stage took 15 % of its step. Serial, as the ghost copies in `solver.rhs`.
+    """
+    for g in range(src.shape[0]):
+        s = src[g]
+        for i in range(3):
+            k = pS[g, i]
+            for j in range(3):
+                m = pT[g, j]
+                A[n_real + g, i, j] = 0.0 + S[g, i, k] * A[s, k, m] * T[g, j, m]
 
 
 class Discretisation:
@@ -95,6 +137,11 @@ class Discretisation:
         self.fused = isinstance(self.recon, Constant)
         self._no_rates = NoRates(sim._dummy3x3)
         self.fdiss = np.zeros((1, 3))
+        # mirror ghosts of planes normal to an axis: the tensor copies need one product per
+        # entry (`ghost_tensors_permuted`), else the general `ghost_tensors`
+        pS, okS = signed_permutation(ref.ghost_S)
+        pT, okT = signed_permutation(ref.ghost_T)
+        self._perm = (pS, pT) if (okS and okT and ref.ghost_src.shape[0] > 0) else None
         # Angular-momentum projection (method.md §4). A free body: the whole internal force
         # is made torque-free about x̂ (its rate is then the exact external torque). With
         # prescribed velocities the supports exert an unknown torque through the internal
@@ -133,9 +180,9 @@ class Discretisation:
                       self.P_ext, self.Hn_ext)
         if has_ghosts:
             ghost_vectors(N, src, Sg, self.v_ext)
-            ghost_tensors(N, src, Sg, Tg, self.P_ext)
+            self._ghost_tensors(N, src, Sg, Tg, self.P_ext, 0)
             if self.Hn_ext.shape[0] > 1:
-                ghost_tensors(N, src, Tg, Tg, self.Hn_ext)
+                self._ghost_tensors(N, src, Tg, Tg, self.Hn_ext, 1)
         if self.fused:
             geo = Rates(R["F"])
         else:
@@ -143,7 +190,7 @@ class Discretisation:
             gradient_pass(self.space, self.pairs, self.v_ext, self.G_ext, R["F"])
             self._boundary_gradients(sim, S, t, R, dH, dJ)
             if has_ghosts:
-                ghost_tensors(N, src, Sg, Tg, self.G_ext)
+                self._ghost_tensors(N, src, Sg, Tg, self.G_ext, 0)
             if self.phi.shape[0] > 1:
                 limiter_pass(ref.indptr, ref.nbr, ref.Xall, self.v_ext, self.G_ext, self.phi)
                 if has_ghosts:
@@ -173,11 +220,26 @@ class Discretisation:
         power = 0.0
         if sim._has_fext:
             power = float(np.einsum("ij,ij->", self.v_ext[:N], fext))
-        # constraints take their reactions from the internal force (velocity, walls)
-        for b in sim._reactors:
+        # constraints take their reactions from the internal force (velocity, walls); the
+        # last one's strong entries inside assemble_rates (`Simulation._stage_hooks`)
+        for b in sim._reactors_head:
             power += b.reactions(sim, S, t)
-        assemble_rates(self.force, ref.volume, self.v_ext, R["p"], R["x"])
+        last = sim._reaction_kind
+        fp = last.face_reactions(sim, S, t) if last is not None else 0.0
+        ridx, rcomp = sim._reaction_idx
+        vr = assemble_rates(self.force, ref.volume, self.v_ext, R["p"], R["x"], ridx, rcomp)
+        if last is not None:
+            power += fp + vr  # as its `reactions` sums them
         return power
+
+    def _ghost_tensors(self, N, src, S, T, A, which):
+        """``A_g = S_g A_src T_gᵀ`` for the ghost rows (``which``: 0 for ``(S, T)`` = the
+        ghosts' ``(S, T)``, 1 for ``(T, T)``), by `ghost_tensors_permuted` where it may."""
+        if self._perm is None:
+            ghost_tensors(N, src, S, T, A)
+        else:
+            pS, pT = self._perm
+            ghost_tensors_permuted(N, src, S, T, pT if which else pS, pT, A)
 
     def _boundary_gradients(self, sim, S, t, R, dH, dJ):
         """Boundary terms of the velocity gradient (Dirichlet faces' penalty) added to ``G``

@@ -12,10 +12,19 @@ step is ``Δt = cfl · h / max_a(c_p / λ_min,a)`` (``λ_min`` the smallest prin
     the state buffer and two scratch buffers of its size;
 ``rhs(U, t, dU, x_hat=None) -> power``
     ``dU/dt`` into ``dU``; the external power (W);
-``impose(U, t) -> work``
-    the constraints after a stage; their work (J);
+``impose(U, t, strong=True) -> work``
+    the constraints after a stage; their work (J); with ``strong=False`` all but the
+    strong entries below, which the stage sweep has written already;
+``strong_entries(t) -> (idx, val)``
+    the entries of ``U`` that constraints set to fixed values after a stage at time ``t``
+    (flat indices (E,) int64, values (E,)); their work is accounted by the system, not
+    here. The stage sweeps write them (one compiled call per stage instead of a sweep and
+    a hook: each call from Python costs microseconds, and a small scene's step is a few
+    hundred microseconds);
 ``midpoint_positions(U0, U, dt)``
     positions at the step's midpoint for the stage-2 right-hand side, or None.
+
+``rhs`` reads ``U`` and never writes it (the first sweep saves ``U^n`` after it).
 """
 
 from __future__ import annotations
@@ -51,12 +60,23 @@ class Callback:
             self.times = np.sort(np.asarray(self.times, float))
 
 
-@njit(parallel=True, nogil=True, cache=True)
-def scan(F, J, carry_J, dim):
-    """Per-step scan: ``(min J, its particle, min stretch)``; J is det F unless carried.
+@njit(inline="always")
+def _stretch2(Fa):
+    """Smallest principal stretch (<= 1) of the in-plane 2x2 block of ``C = FᵀF`` (plane
+    strain, ``F33 = 1``; closed form, no trigonometry)."""
+    c00 = Fa[0, 0] ** 2 + Fa[1, 0] ** 2
+    c11 = Fa[0, 1] ** 2 + Fa[1, 1] ** 2
+    c01 = Fa[0, 0] * Fa[0, 1] + Fa[1, 0] * Fa[1, 1]
+    m = 0.5 * (c00 + c11)
+    r = np.sqrt(0.25 * (c00 - c11) ** 2 + c01 * c01)
+    return min(np.sqrt(max(m - r, 0.0)), 1.0)
 
-    In plane strain the stretches are those of the in-plane 2x2 block of ``C = FᵀF`` and
-    ``F33 = 1`` (closed form, no trigonometry).
+
+@njit(parallel=True, nogil=True, cache=True)
+def scan_parallel(F, J, carry_J, dim):
+    """`scan` over threads (large scenes): ``(min J, its particle, min stretch)``.
+
+    ``F`` (N,3,3), ``J`` (N,) or a one-entry dummy unless ``carry_J``; ``dim`` 2 or 3.
     """
     n = F.shape[0]
     jv = np.empty(n)
@@ -64,47 +84,98 @@ def scan(F, J, carry_J, dim):
     for a in prange(n):
         Fa = F[a]
         jv[a] = J[a] if carry_J else det3(Fa)
-        if dim == 2:
-            c00 = Fa[0, 0] ** 2 + Fa[1, 0] ** 2
-            c11 = Fa[0, 1] ** 2 + Fa[1, 1] ** 2
-            c01 = Fa[0, 0] * Fa[0, 1] + Fa[1, 0] * Fa[1, 1]
-            m = 0.5 * (c00 + c11)
-            r = np.sqrt(0.25 * (c00 - c11) ** 2 + c01 * c01)
-            sv[a] = min(np.sqrt(max(m - r, 0.0)), 1.0)
-        else:
-            sv[a] = min_stretch(Fa)
+        sv[a] = _stretch2(Fa) if dim == 2 else min_stretch(Fa)
     k = np.argmin(jv)
     return jv[k], k, sv.min()
 
 
 @njit(nogil=True, cache=True)
-def _axpy(U, dU, dt):
-    """``U += dt dU`` in place (no temporary)."""
+def scan(U, F, J, carry_J, dim):
+    """Per-step scan of a small scene: ``(all U finite, min J, its particle, min stretch)``.
+
+    ``J_a`` is ``det F_a`` unless carried; ``λ_min,a`` the smallest principal stretch of
+    ``F_a`` (at most 1; in plane strain of the in-plane block, `_stretch2`). ``U`` the flat
+    state (size,), ``F`` (N,3,3), ``J`` (N,) or a one-entry dummy. One serial sweep without
+    temporaries: the parallel `scan_parallel` costs about 9 µs per call on the 2-D plate
+    (1300 particles, one thread: the parallel region's start and two allocations), and the
+    finiteness test here replaces ``np.all(np.isfinite(U))`` (4 µs and a temporary).
+
+    The results are `scan_parallel`'s bit for bit: a minimum does not depend on the order;
+    the first minimising particle, as ``np.argmin``, and a NaN ``J`` wins there as in
+    ``np.argmin``; a NaN stretch is passed over, as the parallel ``min`` reduction does
+    (``+inf`` when every one is NaN). In 2-D the stretch's ``f(y) = min(sqrt(max(y, 0)), 1)``
+    of ``y = m − r`` is monotone (a correctly rounded square root is), so the minimum of
+    ``f(y_a)`` is ``f(min y_a)``: one square root per particle instead of two.
+    """
+    bad = False
     for i in range(U.shape[0]):
-        U[i] += dt * dU[i]
+        bad |= (U[i] - U[i]) != 0.0  # NaN for NaN and ±inf (no fast-math here)
+    jmin = np.inf
+    k = 0
+    for a in range(F.shape[0]):
+        j = J[a] if carry_J else det3(F[a])
+        if j < jmin or (j != j and jmin == jmin):
+            jmin = j
+            k = a
+    smin = np.inf
+    if dim == 2:
+        ymin = np.inf
+        seen = 0
+        for a in range(F.shape[0]):
+            Fa = F[a]
+            c00 = Fa[0, 0] ** 2 + Fa[1, 0] ** 2
+            c11 = Fa[0, 1] ** 2 + Fa[1, 1] ** 2
+            c01 = Fa[0, 0] * Fa[0, 1] + Fa[1, 0] * Fa[1, 1]
+            y = 0.5 * (c00 + c11) - np.sqrt(0.25 * (c00 - c11) ** 2 + c01 * c01)
+            if y < ymin:
+                ymin = y
+            seen += y == y
+        if seen:
+            smin = min(np.sqrt(max(ymin, 0.0)), 1.0)
+    else:
+        for a in range(F.shape[0]):
+            s = min_stretch(F[a])
+            if s < smin:
+                smin = s
+    return not bad, jmin, k, smin
 
 
 @njit(nogil=True, cache=True)
-def _rk2_final(U, U0, dU, dt):
-    """``U = ½ (U0 + U + dt dU)``: the second stage and the TVD-RK2 average in one sweep."""
+def _axpy(U, dU, dt, U0, idx, val):
+    """The first stage: ``U0 = U``, ``U += dt dU`` in place (no temporary), then the strong
+    entries ``U[idx] = val`` (flat indices (E,), values (E,))."""
+    for i in range(U.shape[0]):
+        U0[i] = U[i]
+        U[i] += dt * dU[i]
+    for e in range(idx.shape[0]):
+        U[idx[e]] = val[e]
+
+
+@njit(nogil=True, cache=True)
+def _rk2_final(U, U0, dU, dt, idx, val):
+    """``U = ½ (U0 + U + dt dU)``: the second stage and the TVD-RK2 average in one sweep,
+    then the strong entries ``U[idx] = val``."""
     for i in range(U.shape[0]):
         U[i] = 0.5 * (U0[i] + U[i] + dt * dU[i])
+    for e in range(idx.shape[0]):
+        U[idx[e]] = val[e]
 
 
 def rk2_step(sys, dt) -> float:
     """One TVD-RK2 step of size ``dt`` in place; returns the work done on the system (J):
     the trapezoidal external power and the constraints' work (a stage-1 correction reaches
-    ``U^{n+1}`` with weight ½)."""
+    ``U^{n+1}`` with weight ½). Both stages impose at ``t + dt``: the strong entries are
+    taken once and written by the stage sweeps."""
     U, U0, dU = sys.U, sys._U0, sys._dU
     t = sys.t
-    U0[:] = U
     w1 = sys.rhs(U, t, dU)
-    _axpy(U, dU, dt)  # U*
-    work1 = sys.impose(U, t + dt)
+    idx, val = sys.strong_entries(t + dt)
+    _axpy(U, dU, dt, U0, idx, val)  # U0 = U^n; U* with its strong entries
+    work1 = sys.impose(U, t + dt, False)
     x_hat = sys.midpoint_positions(U0, U, dt)
     w2 = sys.rhs(U, t + dt, dU, x_hat)
-    _rk2_final(U, U0, dU, dt)  # ½ (U^n + U* + dt dU*) = ½ (U^n + U**)
-    return 0.5 * dt * (w1 + w2) + 0.5 * work1 + sys.impose(U, t + dt)
+    _rk2_final(U, U0, dU, dt, idx, val)  # ½ (U^n + U* + dt dU*) = ½ (U^n + U**)
+    return 0.5 * dt * (w1 + w2) + 0.5 * work1 + sys.impose(U, t + dt, False)
 
 
 def euler_step(sys, dt) -> float:
@@ -123,22 +194,34 @@ def run(sim, t_end, callbacks: Sequence[Callback] = ()):
 
     Steps are shortened (evenly) to land on every callback time. Stops early when a
     callback returns ``False`` or ``sim.stop_requested`` is set. Returns the final time.
+
+    The schedule costs little per step (a small scene's step is a few hundred µs): the
+    callback times are read as Python floats (numpy scalars made every step's arithmetic
+    slower, with the same values) and the clock is read only when a callback has a wall
+    interval.
     """
     import time as _time
 
+    perf = _time.perf_counter
     callbacks = list(callbacks)
     tol = 1e-9 * max(abs(t_end), 1e-30)
+    # per callback: the callback, its times as floats (or None), every N steps (0: none)
+    sched = [(cb, None if cb.times is None else [float(x) for x in cb.times], cb.every_steps or 0)
+             for cb in callbacks]
+    walled = any(cb.wall_interval is not None for cb in callbacks)
 
     def fire():
         stop = False
-        now = _time.perf_counter()
-        for cb in callbacks:
+        now = perf() if walled else 0.0
+        for cb, times, every in sched:
             due = False
-            if cb.times is not None:
-                while cb._next < len(cb.times) and cb.times[cb._next] <= sim.t + tol:
-                    cb._next += 1
+            if times is not None:
+                k = cb._next
+                while k < len(times) and times[k] <= sim.t + tol:
+                    k += 1
                     due = True
-            if cb.every_steps and sim.step_count % cb.every_steps == 0:
+                cb._next = k
+            if every and sim.step_count % every == 0:
                 due = True
             if cb.wall_interval is not None and now - cb._last_wall >= cb.wall_interval:
                 due = True
@@ -148,14 +231,17 @@ def run(sim, t_end, callbacks: Sequence[Callback] = ()):
                     stop = True
         return stop
 
+    def landing():
+        target = t_end
+        for cb, times, _ in sched:
+            if times is not None and cb._next < len(times):
+                target = min(target, times[cb._next])
+        return target
+
     if fire():
         return sim.t
     while sim.t < t_end - tol and not sim.stop_requested:
-        target = t_end
-        for cb in callbacks:
-            if cb.times is not None and cb._next < len(cb.times):
-                target = min(target, cb.times[cb._next])
-        step_towards(sim, target, tol)
+        step_towards(sim, landing(), tol)
         if fire():
             break
     return sim.t

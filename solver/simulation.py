@@ -16,6 +16,7 @@ from __future__ import annotations
 
 import os
 import time as _time
+from contextlib import contextmanager
 
 import numba
 import numpy as np
@@ -160,6 +161,11 @@ class Simulation:
         # dummies for fields the material does not read
         self._dummy3x3 = np.zeros((1, 3, 3))
         self._dummy1 = np.ones(1)
+        self._Jv = self._views.get("J", self._dummy1)  # J for the per-step scan
+        # small scenes scan serially, without temporaries, with the finiteness test fused
+        # in (`solver.integrator.scan`); large ones over threads
+        self._small = ref.n_pairs < SMALL_SCENE_PAIRS
+        self._threads_held = False  # `run` holds the step's thread count for the whole run
         # internal variables (plasticity): frozen in the stages, committed once per step
         self.plastic = M.is_plastic(mat)
         if self.plastic:
@@ -180,8 +186,9 @@ class Simulation:
         # the kinds that do something in each per-stage hook (small scenes: every call counts)
         self._imposers = _overriding(self.boundaries, "impose")
         self._reactors = _overriding(self.boundaries, "reactions")
-        self._graders = _overriding(self.boundaries, "gradient")
+        self._graders = [b for b in _overriding(self.boundaries, "gradient") if b.has_gradient]
         self._advancers = _overriding(self.boundaries, "advance")
+        self._stage_hooks()
         # ---- the discretisation: feature records and the right-hand side's work arrays
         self.disc = Discretisation(self)
         self.cp, self.cs = self.disc.cp, self.disc.cs
@@ -223,6 +230,28 @@ class Simulation:
         self._scan_cache = None
         for b in self.boundaries:
             b.initial(self)
+
+    def _stage_hooks(self, fuse=True):
+        """Split the constraints for the stage sweeps (small scenes: every call from Python
+        costs about a microsecond, a step of the 2-D plate a few hundred).
+
+        A leading imposer with ``strong_entries`` (the prescribed velocities, imposed first)
+        has its strong entries written by the integrator's stage sweeps
+        (`strong_entries`); the rest impose in their hooks. A last reactor with
+        ``reaction_entries`` (the prescribed velocities when no wall follows them) has the
+        internal force of its strong entries taken inside `assemble_rates`
+        (`solver.discretisation`), its faces' part in ``face_reactions``. ``fuse=False``
+        calls every hook instead (the same results bit for bit; tests compare the two).
+        """
+        imp = self._imposers
+        self._strong_kind = imp[0] if fuse and imp and hasattr(imp[0], "strong_entries") else None
+        self._imposers_rest = imp[1:] if self._strong_kind is not None else list(imp)
+        self._no_entries = (np.zeros(0, np.int64), np.zeros(0))
+        react = self._reactors
+        last = react[-1] if fuse and react and hasattr(react[-1], "reaction_entries") else None
+        self._reaction_kind = last
+        self._reactors_head = react[:-1] if last is not None else list(react)
+        self._reaction_idx = last.reaction_entries() if last is not None else (np.zeros(0, np.int64),) * 2
 
     # ------------------------------------------------------------------ layout
     def _views_of(self, buf):
@@ -344,12 +373,24 @@ class Simulation:
         walls = [w for b in self.boundaries for w in getattr(b, "walls", ())]
         return walls[i].reaction.copy()
 
-    def impose(self, U, t):
-        """The constraints after a stage (every kind's ``impose``); their work (J)."""
+    def impose(self, U, t, strong=True):
+        """The constraints after a stage (every kind's ``impose``); their work (J). With
+        ``strong=False`` the strong entries (`strong_entries`) are left out: the integrator's
+        stage sweep has written them."""
         work = 0.0
-        for b in self._imposers:
+        for b in (self._imposers if strong else self._imposers_rest):
             work += b.impose(self, U, t)
         return work
+
+    def strong_entries(self, t):
+        """``(idx, val)``: the entries of the state buffer that the constraints set to fixed
+        values after a stage at time ``t`` (flat indices (E,) int64, values (E,)); the
+        prescribed velocities' strong entries (their work is counted in their ``advance``),
+        empty arrays when there are none."""
+        kind = self._strong_kind
+        if kind is None:
+            return self._no_entries
+        return kind.strong_entries(self, t)
 
     def midpoint_positions(self, U0, U, dt):
         """Positions at the step's midpoint about which the angular projection acts in stage 2."""
@@ -379,8 +420,10 @@ class Simulation:
         ``dt_scale`` (<= 1: the free-face closure's stiffer boundary operator)."""
         if self._scan_cache is not None and self._scan_cache[0] == self.step_count:
             smin = self._scan_cache[1]
+        elif self._small:
+            smin = I.scan(self.U, self.F, self._Jv, self.carry_J, self.dim)[3]
         else:
-            smin = I.scan(self.F, self._views.get("J", self._dummy1), self.carry_J, self.dim)[2]
+            smin = I.scan_parallel(self.F, self._Jv, self.carry_J, self.dim)[2]
         smin = max(smin, 1e-12)
         return self.scene.cfl * self.ref.h * smin / self.cp * self.ref.dt_scale
 
@@ -388,8 +431,9 @@ class Simulation:
         """Advance one step of size ``dt`` (default: the CFL step). Returns ``dt``."""
         t0 = _time.perf_counter()
         # numba's thread count is per calling thread (the workbench steps in a worker):
-        # set for this step and given back, so the caller's count is untouched
-        prev = numba.get_num_threads() if self.threads is not None else None
+        # set for this step and given back, so the caller's count is untouched (`run` sets
+        # it once for all its steps)
+        prev = numba.get_num_threads() if self.threads is not None and not self._threads_held else None
         if prev is not None and prev != self.threads:
             numba.set_num_threads(self.threads)
         try:
@@ -422,7 +466,11 @@ class Simulation:
 
     def check(self):
         """Raise `NumericalFailure` on NaN/inf, ``J <= 0`` or a collapsing time step."""
-        if not np.all(np.isfinite(self.U)):
+        if self._small:
+            finite, jmin, k, smin = I.scan(self.U, self.F, self._Jv, self.carry_J, self.dim)
+        else:
+            finite = bool(np.all(np.isfinite(self.U)))
+        if not finite:
             for name, arr in self._views.items():
                 bad = ~np.isfinite(arr.reshape(self.n, -1)).all(axis=1)
                 if bad.any():
@@ -430,7 +478,8 @@ class Simulation:
                     raise NumericalFailure(
                         f"non-finite {name} at particle {a} (X = {self.X[a].tolist()}) at t = {self.t:.6g} s, "
                         f"step {self.step_count}", name, a, self.t, self.step_count)
-        jmin, k, smin = I.scan(self.F, self._views.get("J", self._dummy1), self.carry_J, self.dim)
+        if not self._small:
+            jmin, k, smin = I.scan_parallel(self.F, self._Jv, self.carry_J, self.dim)
         self._scan_cache = (self.step_count, smin)  # reused by the next stable_dt()
         if jmin <= 0.0:
             raise NumericalFailure(
@@ -443,8 +492,29 @@ class Simulation:
                 "dt", None, self.t, self.step_count)
 
     def run(self, t_end, callbacks=()):
-        """Advance to ``t_end`` (s) with ``callbacks`` (`solver.integrator.run`)."""
-        return I.run(self, t_end, callbacks)
+        """Advance to ``t_end`` (s) with ``callbacks`` (`solver.integrator.run`), the step's
+        thread count set once for the whole run (and given back after it)."""
+        with self.holding_threads():
+            return I.run(self, t_end, callbacks)
+
+    @contextmanager
+    def holding_threads(self):
+        """Set the steps' thread count (`threads`) for the calling thread once, for every
+        step inside (each `step` then skips setting it and giving it back: about 2 µs of a
+        step); the caller's count is restored after. Callbacks inside run at that count."""
+        if self.threads is None or self._threads_held:
+            yield
+            return
+        prev = numba.get_num_threads()
+        if prev != self.threads:
+            numba.set_num_threads(self.threads)
+        self._threads_held = True
+        try:
+            yield
+        finally:
+            self._threads_held = False
+            if prev != self.threads:
+                numba.set_num_threads(prev)
 
     def step_towards(self, target, tol=None):
         """One step towards ``target`` (s), landing on it (`solver.integrator.step_towards`)."""

@@ -50,6 +50,16 @@ class StateLayout:
     def names(self):
         return [f for f, _ in self.fields]
 
+    def offset(self, name) -> int:
+        """Index of field ``name``'s first entry in the flat buffer (its entry ``(a, c)``
+        of a vector field is at ``offset + 3 a + c``); KeyError for an absent field."""
+        off = 0
+        for f, shape in self.fields:
+            if f == name:
+                return off
+            off += self.n * int(np.prod(shape))
+        raise KeyError(name)
+
     def views(self, buf, out=None):
         """Named views of a flat buffer laid out like the state (dict name -> array)."""
         out = {} if out is None else out

@@ -105,6 +105,9 @@ class Boundary:
     RECORDS: tuple = ()
     order = 50  # hook order among kinds: loads are summed and constraints applied in it
     has_loads = False
+    #: False where a kind's ``gradient`` hook has nothing to add in this scene (set in
+    #: ``setup``): the hook is then not called at all (a stage's calls from Python count)
+    has_gradient = True
     exerts_torque = False  # the angular-momentum projection is off where a kind does
     #: record fields a live edit may change (the rest is fixed at set-up)
     LIVE_FIELDS = ("value", "velocity", "time")

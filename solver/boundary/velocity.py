@@ -275,10 +275,16 @@ class Velocities(Boundary):
             behind = np.where(fi >= 0, row_of[np.maximum(fi, 0)], -1)
             self.frow = np.ascontiguousarray(np.stack([row_of[fo], behind], axis=1))
             self.dG = np.zeros((self.rows.size, 3, 3))
+        self.has_gradient = self.faces is not None  # the penalty is the faces' only
         ent = [(i, c, k) for k, (idx, comps) in enumerate(self.sets) for i in idx for c in comps
                if not weak[i, c]]
         arr = np.array(ent, np.int64).reshape(-1, 3)
         self.pidx, self.pcomp, self.pbc = (np.ascontiguousarray(arr[:, j]) for j in range(3))
+        # the strong entries as flat indices into the state buffer (momenta) and into the
+        # (conditions, 3) value table, for the integrator's stage sweeps (`strong_entries`)
+        self._flat = sim.layout.offset("p") + 3 * self.pidx + self.pcomp
+        self._flat_val = 3 * self.pbc + self.pcomp
+        self._val = np.zeros(self.pidx.size)
 
     def prescribe(self, mask):
         for idx, comps in self.sets:
@@ -304,6 +310,16 @@ class Velocities(Boundary):
                             self._values(t, sim.material.rho))
         return 0.0
 
+    def strong_entries(self, sim, t):
+        """``(idx, val)``: the strong entries as flat indices into the state buffer and the
+        momenta ``ρ0 v̄(t)`` they take (what `impose` writes, the same values bit for bit),
+        for the integrator to write in its stage sweeps. No work is counted here (`advance`)."""
+        if not self.pidx.size:
+            return self._flat, self._val
+        vals = self._values(t, sim.material.rho)
+        np.take(vals.reshape(-1), self._flat_val, out=self._val)
+        return self._flat, self._val
+
     def gradient(self, sim, S, t, G, dF, dH, dJ):
         # the Dirichlet faces' penalty: the strain rate sees the prescribed face velocity
         if self.faces is None:
@@ -317,14 +333,24 @@ class Velocities(Boundary):
     def reactions(self, sim, S, t) -> float:
         # the constraint takes the internal force of its entries: power −v̄ · R, integrated
         # with the stages' weights like the rest of the right-hand side
-        power = 0.0
-        if self.faces is not None:
-            # the Dirichlet faces' traction t*: its power t*·v̄ is the face's work (added
-            # first, so that a strong entry behind a face takes it with its reaction)
-            fo, fi, fvec, fc, fbc = self.faces
-            power += dirichlet_traction(fo, fi, fvec, fc, fbc, self.fz, self._values(t),
+        return self.face_reactions(sim, S, t) + velocity_reaction(sim._force, sim._v_ext,
+                                                                  self.pidx, self.pcomp)
+
+    def face_reactions(self, sim, S, t) -> float:
+        """The Dirichlet faces' part of `reactions` (0.0 without faces): their traction
+        ``t*`` into ``sim._force`` and its power ``t*·v̄`` (W), the face's work. It comes
+        first, so that a strong entry behind a face takes it with its reaction."""
+        if self.faces is None:
+            return 0.0
+        fo, fi, fvec, fc, fbc = self.faces
+        return 0.0 + dirichlet_traction(fo, fi, fvec, fc, fbc, self.fz, self._values(t),
                                         sim._v_ext, sim.disc.P_ext, sim._force)
-        return power + velocity_reaction(sim._force, sim._v_ext, self.pidx, self.pcomp)
+
+    def reaction_entries(self):
+        """``(pidx, pcomp)``: the strong entries whose whole internal force the constraint
+        takes (`velocity_reaction`), for `solver.discretisation.assemble_rates` to take
+        when no other constraint's reaction follows (the rest is `face_reactions`)."""
+        return self.pidx, self.pcomp
 
     def advance(self, sim, t, dt):
         # The prescribed entries change only by imposition (their force is zeroed), so the
