@@ -9,12 +9,12 @@ import pytest
 
 from solver import integrator as I
 from solver import presets
+from solver.boundary import TimeFunction
 from solver.discretisation import ghost_tensors_permuted, signed_permutation
 from solver.materials import make_material
 from solver.reference import box_particles
 from solver.rhs import ghost_tensors
 from solver.scene import RigidWall, Scene, Velocity
-from solver.boundary import TimeFunction
 from solver.simulation import Callback, Simulation
 
 
