@@ -72,25 +72,40 @@ def signed_permutation(M):
     return np.ascontiguousarray(np.argmax(nz, axis=2).astype(np.int64)), ok
 
 
-@njit(nogil=True, cache=True)
-def ghost_tensors_permuted(n_real, src, S, T, pS, pT, A):
-    """Ghost rows of a tensor array, ``A_g = S_g A_src T_gᵀ``, for signed permutations ``S``,
-    ``T`` (G,3,3) with the columns ``pS``, ``pT`` (G,3) of their nonzero entries
-    (`signed_permutation`): ``A_g,ij = 0 + (S_g,ik A_src,km) T_g,jm`` with ``k = pS_g,i``,
-    ``m = pT_g,j``, the one nonzero term of `solver.rhs.ghost_tensors`'s 81-term sum.
+def ghost_tensor_map(src, S, T, pS, pT):
+    """``(idx, sgn)`` (G*9,) for `ghost_tensors_permuted`: entry ``e = 9 g + 3 i + j`` of the
+    ghost rows is ``sgn[e] A.flat[idx[e]]`` with ``idx = 9 src_g + 3 k + m``, ``k = pS_g,i``,
+    ``m = pT_g,j`` and ``sgn = S_g,ik T_g,jm`` (±1), for signed permutations ``S``, ``T``
+    (G,3,3) with the columns ``pS``, ``pT`` (G,3) of their nonzero entries (`signed_permutation`)."""
+    g = np.arange(src.shape[0])[:, None, None]
+    i = np.arange(3)[None, :, None]
+    j = np.arange(3)[None, None, :]
+    k = pS[:, :, None]
+    m = pT[:, None, :]
+    idx = 9 * src[:, None, None] + 3 * k + m
+    sgn = S[g, i, k] * T[g, j, m]
+    return (np.ascontiguousarray(idx.reshape(-1).astype(np.int64)),
+            np.ascontiguousarray(sgn.reshape(-1).astype(np.float64)))
 
-    Bit for bit that sum for finite ``A``: its other terms are ±0, which leave a nonzero term
-    unchanged and make a zero one +0 (the sum starts at +0), and so does ``0 +`` here. One
-    product instead of 81 per entry: on the swinging cube (2232 ghosts) the three tensor
-    copies of a stage took 15 % of its step. Serial, as the ghost copies in `solver.rhs`.
+
+@njit(nogil=True, cache=True)
+def ghost_tensors_permuted(n_real, idx, sgn, A):
+    """Ghost rows of a tensor array, ``A_g = S_g A_src T_gᵀ``, where ``S``, ``T`` are signed
+    permutations: ``A_g,ij = 0 + sgn A_src,km``, the one nonzero term of
+    `solver.rhs.ghost_tensors`'s 81-term sum, through the flat map ``(idx, sgn)`` (G*9,) of
+    `ghost_tensor_map`; ``A`` (N+G,3,3), C-contiguous.
+
+    Bit for bit that sum for finite ``A``: ``(S_ik A_km) T_jm = sgn A_km`` exactly (``±1``
+    factors), the other 80 terms are ±0, which leave a nonzero term unchanged and make a zero
+    one +0 (the sum starts at +0), and so does ``0 +`` here. One gather and product per entry
+    instead of 81 products: on the swinging cube (2232 ghosts) the three tensor copies of a
+    stage took 15 % of its step. Serial, as the ghost copies in `solver.rhs`; in ghost order,
+    as there (a ghost's source is read after the ghosts before it are written).
     """
-    for g in range(src.shape[0]):
-        s = src[g]
-        for i in range(3):
-            k = pS[g, i]
-            for j in range(3):
-                m = pT[g, j]
-                A[n_real + g, i, j] = 0.0 + S[g, i, k] * A[s, k, m] * T[g, j, m]
+    Af = A.reshape(-1)
+    base = 9 * n_real
+    for e in range(idx.shape[0]):
+        Af[base + e] = 0.0 + sgn[e] * Af[idx[e]]
 
 
 class Discretisation:
@@ -141,7 +156,10 @@ class Discretisation:
         # entry (`ghost_tensors_permuted`), else the general `ghost_tensors`
         pS, okS = signed_permutation(ref.ghost_S)
         pT, okT = signed_permutation(ref.ghost_T)
-        self._perm = (pS, pT) if (okS and okT and ref.ghost_src.shape[0] > 0) else None
+        self._perm = None
+        if okS and okT and ref.ghost_src.shape[0] > 0:
+            src, Sg, Tg = ref.ghost_src, ref.ghost_S, ref.ghost_T
+            self._perm = (ghost_tensor_map(src, Sg, Tg, pS, pT), ghost_tensor_map(src, Tg, Tg, pT, pT))
         # Angular-momentum projection (method.md §4). A free body: the whole internal force
         # is made torque-free about x̂ (its rate is then the exact external torque). With
         # prescribed velocities the supports exert an unknown torque through the internal
@@ -238,8 +256,7 @@ class Discretisation:
         if self._perm is None:
             ghost_tensors(N, src, S, T, A)
         else:
-            pS, pT = self._perm
-            ghost_tensors_permuted(N, src, S, T, pT if which else pS, pT, A)
+            ghost_tensors_permuted(N, *self._perm[which], A)
 
     def _boundary_gradients(self, sim, S, t, R, dH, dJ):
         """Boundary terms of the velocity gradient (Dirichlet faces' penalty) added to ``G``

@@ -10,7 +10,7 @@ import pytest
 from solver import integrator as I
 from solver import presets
 from solver.boundary import TimeFunction
-from solver.discretisation import ghost_tensors_permuted, signed_permutation
+from solver.discretisation import ghost_tensor_map, ghost_tensors_permuted, signed_permutation
 from solver.materials import make_material
 from solver.reference import box_particles
 from solver.rhs import ghost_tensors
@@ -69,8 +69,9 @@ def test_permuted_ghost_copy_is_the_general_one():
     for SS, TT, pp in ((S, T, pS), (T, T, pT)):
         ref, got = A.copy(), A.copy()
         ghost_tensors(n, src, SS, TT, ref)
-        ghost_tensors_permuted(n, src, SS, TT, pp, pT, got)
+        ghost_tensors_permuted(n, *ghost_tensor_map(src, SS, TT, pp, pT), got)
         assert _same(ref, got)
+        assert not _same(ref[n:], A[n:])  # the ghost rows were written
     # an oblique mirror is no signed permutation: the general copy stays in use
     m = np.array([1.0, 1.0, 0.0]) / np.sqrt(2.0)
     assert not signed_permutation((np.eye(3) - 2 * np.outer(m, m))[None])[1]
