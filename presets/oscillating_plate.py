@@ -14,15 +14,19 @@ column (x = L - dx/2) rather than a particle at mid-thickness.
 Material: Saint Venant-Kirchhoff by default, geometrically nonlinear like SPHinXsys's
 `test_2d_oscillating_beam` (the linear model is exactly linear in the p-F form: no geometric
 nonlinearity at any amplitude).
-Expected: measured at dx = H/10, sphinxsys clamp, 1 s, Saint Venant-Kirchhoff: period 0.269 s
-(+5.9 % on the thin-plate small-amplitude 0.254 s; SPHinXsys 0.278 s, whose clamp holds only a
-frame around its insert), first tip peak 0.1106 m (SPHinXsys 0.1130 m), amplitude kept 0.993
-over 3 periods (0.7 % lost; the linear model kept 0.996); the same to four digits at CFL 0.3,
-0.5, 0.6 and 0.7 (`solidsph bench work-precision --plate-cfls 0.3,0.5,0.6,0.7,0.8`).
-CFL: default 0.5, from the largest energy-stable CFL of this preset (the ballistic energy
-rising above its start within 0.03-0.1 s marks the unstable ones): between 0.6 and 0.7 at
-H/4, 0.7 and 0.8 at H/6 and H/20, 0.8 and 0.9 at H/10 (0.9 fails at step 52); 0.5 keeps a
-margin of at least 17 % over the whole resolution range and takes 0.6 of the steps of 0.3.
+Expected: measured at dx = H/10, sphinxsys clamp, 1 s, Saint Venant-Kirchhoff, CFL 0.6
+(2026-12-24): period 0.2637 s from the zero crossings (+3.8 % on the thin-plate small-amplitude
+0.254 s; SPHinXsys 0.278 s, whose clamp holds only a frame around its insert), first tip peak
+0.1088 m (SPHinXsys 0.1130 m), amplitude kept 0.9961 over 3 periods, 52 905 steps; CFL 0.5
+gave the same period to 9 digits and amplitude to 5 in 63 450 steps.
+CFL: default 0.6, from the largest energy-stable CFL of this preset (the ballistic energy
+B - W checked after every step; unstable = B above B(0) by more than 1e-5 within 0.03-0.1 s).
+In `c_p dt / (h lambda_min)` (the CFL times the free-face closure's dt_scale, 0.745 at H/4,
+0.835 at H/6 and H/10, 1 at H/20 where the closure's solve stops at its round-off floor and
+the kernel's pair vectors are kept) the edge lies between 0.55 and 0.5875 at H/4, 0.6625 and
+0.70 at H/6 and H/10, 0.70 and 0.7375 at H/20; as the CFL number: 0.74-0.79, 0.79-0.84,
+0.79-0.84, 0.70-0.74. 0.6 keeps a margin of at least 14 % (H/20; 19 % at H/4) and takes 0.83
+of the steps of 0.5 at the same period and amplitude (docs/benchmarks.md, "Plate time step").
 Reference: ../shared/reference/benchmarks.md section 6; tip series of the peers in
 ../shared/reference/data/oscillating_plate_tip_*.csv.
 """
@@ -40,7 +44,7 @@ KL = 1.875
 
 PARAMETERS = standard_parameters(
     resolution=10, resolution_help="particles across the plate thickness H = 0.02 m (H / dx)",
-    t_end=1.0, frames=201, cfl=0.5, resolution_lo=4, resolution_hi=80, angular_projection=False,
+    t_end=1.0, frames=201, cfl=0.6, resolution_lo=4, resolution_hi=80, angular_projection=False,
 ) + material_parameters(model="saint_venant_kirchhoff", density=1000.0, youngs_modulus=2e6,
                         poisson_ratio=0.3975) + [
     Param("clamp", "pysph", "choice", "", "held region: L/4 behind x = 0 (pysph) or 0.06 m (sphinxsys)",

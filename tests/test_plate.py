@@ -1,6 +1,8 @@
 """The oscillating plate's defaults: a geometrically nonlinear material (like SPHinXsys's
 Saint Venant-Kirchhoff) and a CFL number that is energy-stable over its resolution range."""
 
+import pytest
+
 from solver import observers as O
 from solver import presets
 from solver.simulation import Callback, Simulation
@@ -24,14 +26,42 @@ def test_default_material_is_geometrically_nonlinear():
     assert abs(tips[0] / tips[1] - 10.0) > 1e-3, tips
 
 
-def test_default_cfl_is_energy_stable_at_the_coarsest_resolution():
-    # the margin is smallest at H/4 (stable to between 0.6 and 0.7; the default is 0.5): the
-    # ballistic energy never rises above its start by more than the stability suite's 1e-5
-    # (the clamp does no work). Measured max rise: 2.9e-7 (cfl 0.3), 4.3e-6 (0.5, at step 2,
-    # RK2's start-up transient), 8.1e-6 (0.6); at 0.7 it reaches 1.5 (B0 x 2.5) by t = 0.05 s
-    pr, P, sim = _plate(resolution=4)
-    assert P["cfl"] == 0.5
+def _energy_excess(sim, t_end):
+    """The largest ``B(t) / B(0) - 1`` after any step up to ``t_end`` (the clamp holds its
+    particles at rest: it does no work, so ``B`` may not rise above its start)."""
     B0 = O.ballistic_energy(sim)
     B = []
-    sim.run(0.05, [Callback(lambda s: B.append(O.ballistic_energy(s)), every_steps=1)])
-    assert len(B) > 500 and max(B) <= B0 * (1 + 1e-5), (max(B) / B0 - 1)
+    sim.run(t_end, [Callback(lambda s: B.append(O.ballistic_energy(s)), every_steps=1)])
+    return max(B) / B0 - 1.0, len(B)
+
+
+def test_default_cfl_is_energy_stable_at_the_coarsest_resolution():
+    # H/4: the closure's dt_scale is 0.745, so the default 0.6 is c_p dt / (h lambda_min) =
+    # 0.447 against an edge between 0.55 and 0.5875 (measured with B - W after every step,
+    # docs/benchmarks.md "Plate time step"). Measured max excess over B(0): 2.6e-6 (at the
+    # start: RK2's start-up transient), below the stability suite's 1e-5
+    pr, P, sim = _plate(resolution=4)
+    assert P["cfl"] == 0.6
+    excess, steps = _energy_excess(sim, 0.05)
+    assert steps > 500 and excess <= 1e-5, excess
+
+
+def test_energy_edge_at_the_coarsest_resolution():
+    # the check can fail: just past the measured edge (c_p dt / (h lambda_min) = 0.5875, the
+    # closure's dt_scale set to 1) B reaches 6.8 B(0) by 0.03 s; at 0.55 it stays below B(0)
+    from solver.benchmarks.stability import plate_cfl_edge
+
+    lo, hi, runs = plate_cfl_edge(4, 0.55, 0.5875, 0.03, iters=0, dt_scale=1.0)
+    assert (lo, hi) == (0.55, 0.5875), runs
+    assert runs[0]["max_energy_excess"] <= 1e-5 and runs[1]["max_energy_excess"] > 1.0, runs
+
+
+@pytest.mark.slow
+def test_default_cfl_is_energy_stable_at_the_tightest_resolution():
+    # H/20 has the smallest margin (the closure's solve stops at its round-off floor there,
+    # so dt_scale = 1): edge between CFL 0.70 and 0.7375, default 0.6. About 2000 steps of
+    # 5000 particles (~15 s one thread). Measured max excess 1e-8-scale (see the docs table)
+    pr, P, sim = _plate(resolution=20)
+    assert P["cfl"] == 0.6
+    excess, steps = _energy_excess(sim, 0.03)
+    assert steps > 1000 and excess <= 1e-5, excess

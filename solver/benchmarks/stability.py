@@ -210,6 +210,48 @@ def bisect_cfl(preset, overrides, t_end, lo=0.05, hi=2.0, iters=6):
     return a, tried
 
 
+
+def plate_cfl_edge(resolution, lo, hi, t_end, iters=4, dt_scale=None, overrides=None):
+    """Energy-stability edge of the oscillating plate in ``c_p Δt / (h λ_min)`` by bisection.
+
+    The step is ``Δt = θ h λ_min / c_p`` with ``θ = cfl · dt_scale`` (`Simulation.stable_dt`):
+    the run is at ``cfl = θ`` with the reference's ``dt_scale`` set to 1 when ``dt_scale`` is
+    1.0 (``None``: the closure's own, so ``θ = cfl · dt_scale`` and the bounds are CFL
+    numbers). Stable: no `NumericalFailure` and ``B(t) − W(t) ≤ B(0) + BOUND_TOL B(0)``
+    after every step to ``t_end`` (s). Unlike `bisect_cfl` a per-step rise is allowed: the
+    plate's RK2 start-up transient raises ``B`` by 1e-7–5e-6 of ``B(0)`` in its first steps at
+    every CFL (0.3 included), while an unstable step raises it by O(1) within 0.03–0.1 s.
+
+    Returns ``(stable, unstable, runs)``: the bracket (``θ`` or CFL) and one record per run
+    (``theta``, ``dt_scale``, ``steps``, ``max_energy_excess``, ``B_end_over_B0``, ``ok``).
+    Reference: docs/benchmarks.md, "Plate time step" (issue 16, item 1).
+    """
+    def trial(x):
+        built, why = _build_or_fail("oscillating_plate",
+                                    dict(overrides or {}, resolution=resolution, cfl=x))
+        if built is None:
+            return False, dict(cfl=x, theta=None, failure=why, ok=False, stable=False)
+        sim = built[0]
+        if dt_scale is not None:
+            sim.ref.dt_scale = float(dt_scale)
+        rec = run_case(sim, t_end, frames=4)
+        stable = bool(rec["ok"] and rec["energy_ok"] and rec["B_end_over_B0"] < 1.0)
+        return stable, dict(cfl=x, theta=x * sim.ref.dt_scale, dt_scale=sim.ref.dt_scale,
+                            steps=rec["steps"], max_energy_excess=rec["max_energy_excess"],
+                            B_end_over_B0=rec["B_end_over_B0"], ok=rec["ok"], stable=stable)
+
+    runs = []
+    for x in (lo, hi):
+        runs.append(trial(x)[1])
+    if not (runs[0]["stable"] and not runs[1]["stable"]):
+        return None, None, runs
+    for _ in range(iters):
+        m = round(0.5 * (lo + hi), 6)
+        ok, r = trial(m)
+        runs.append(r)
+        lo, hi = (m, hi) if ok else (lo, m)
+    return lo, hi, runs
+
 HELP = "stability stress tests: near incompressibility, jitter, long runs, fast spin, tension"
 OPTIONS = ()
 
