@@ -17,16 +17,18 @@ nonlinearity at any amplitude).
 Expected: measured at dx = H/10, sphinxsys clamp, 1 s, Saint Venant-Kirchhoff, CFL 0.6
 (2026-12-24): period 0.2637 s from the zero crossings (+3.8 % on the thin-plate small-amplitude
 0.254 s; SPHinXsys 0.278 s, whose clamp holds only a frame around its insert), first tip peak
-0.1088 m (SPHinXsys 0.1130 m), amplitude kept 0.9961 over 3 periods, 52 905 steps; CFL 0.5
-gave the same period to 9 digits and amplitude to 5 in 63 450 steps.
+0.1088 m (SPHinXsys 0.1130 m), amplitude kept 0.9961 over 3 periods, 52 805 steps (`solidsph run`); CFL 0.5
+gave the same period to 8 digits and amplitude to 5 in 63 342 steps.
 CFL: default 0.6, from the largest energy-stable CFL of this preset (the ballistic energy
 B - W checked after every step; unstable = B above B(0) by more than 1e-5 within 0.03-0.1 s).
 In `c_p dt / (h lambda_min)` (the CFL times the free-face closure's dt_scale, 0.745 at H/4,
 0.835 at H/6 and H/10, 1 at H/20 where the closure's solve stops at its round-off floor and
 the kernel's pair vectors are kept) the edge lies between 0.55 and 0.5875 at H/4, 0.6625 and
-0.70 at H/6 and H/10, 0.70 and 0.7375 at H/20; as the CFL number: 0.74-0.79, 0.79-0.84,
-0.79-0.84, 0.70-0.74. 0.6 keeps a margin of at least 14 % (H/20; 19 % at H/4) and takes 0.83
-of the steps of 0.5 at the same period and amplitude (docs/benchmarks.md, "Plate time step").
+0.70 at H/6 and H/10, 0.70 and 0.7375 at H/20, 0.65 and 0.70 at H/40 (not closed either); as
+the CFL number: 0.74-0.79, 0.79-0.84, 0.79-0.84, 0.70-0.74, 0.65-0.70. 0.6 keeps a margin of
+8-14 % at H/40 (stable there over 0.05 s, 8905 steps), 14-19 % at H/20, 19 % at H/4; H/80 is
+not measured. It takes 0.83 of the steps of 0.5 at the same period and amplitude
+(docs/benchmarks.md, "Plate time step").
 Reference: ../shared/reference/benchmarks.md section 6; tip series of the peers in
 ../shared/reference/data/oscillating_plate_tip_*.csv.
 """
