@@ -354,7 +354,7 @@ class Reference:
 
 
 def build_reference(X, volume, dx, dim, h_factor=1.3, planes=(), close_faces=True,
-                    consistent=None, interior=None):
+                    consistent=None, interior=None, surface_area=None):
     """Build the frozen `Reference` for real particles ``X`` (N,3) with volumes ``volume``.
 
     ``close_faces``: on a lattice body, the pair vectors and volumes within a few ``h`` of
@@ -366,7 +366,14 @@ def build_reference(X, volume, dx, dim, h_factor=1.3, planes=(), close_faces=Tru
     (`consistent_pair_vectors`) — ``None`` (default) does it when the particles are not on
     one lattice of spacing ``dx`` (`solver.boundary.faces.on_lattice`), so lattice scenes
     are left to the closure; ``True``/``False`` force it. ``interior`` (N,) bool overrides
-    `interior_particles` (the particles where the divergence is made exact)."""
+    `interior_particles` (the particles where the divergence is made exact).
+
+    ``surface_area`` (N, 3): the outward area vectors ``A_a = N_a dS_a`` of the particles
+    that lie on the body's free surface (zero elsewhere), for an irregular set whose
+    surface is known (the free disc's outer ring on its circle; `consistent_pair_vectors`
+    then closes the divergence at the surface too: ``Σ_b C_ab = −A_a``). It implies
+    ``consistent`` and needs ``Σ_a X_a ⊗ A_a = (Σ_a Ω_a) I`` (the discrete divergence
+    theorem; else the constraints have no solution and a ValueError says so)."""
     X = np.ascontiguousarray(X, dtype=np.float64)
     volume = np.ascontiguousarray(volume, dtype=np.float64)
     h = h_factor * dx
@@ -390,6 +397,11 @@ def build_reference(X, volume, dx, dim, h_factor=1.3, planes=(), close_faces=Tru
     from solver.boundary.faces import close_free_faces, on_lattice, upwind_stiffness
 
     dt_scale = 1.0
+    if surface_area is not None:
+        surface_area = np.asarray(surface_area, float)
+        if surface_area.shape != X.shape:
+            raise ValueError(f"surface_area has shape {surface_area.shape}; expected {X.shape}")
+        consistent = True
     if consistent is None:
         consistent = not on_lattice(X, dx, dim)
     if consistent and nbr.size:
@@ -398,7 +410,11 @@ def build_reference(X, volume, dx, dim, h_factor=1.3, planes=(), close_faces=Tru
             interior = interior_particles(Xall, indptr, nbr, float(h), int(dim))
         Xab, Xba, info = consistent_pair_vectors(Xall, vol_all, indptr, nbr, Xab, Xba, N,
                                                  int(dim), np.asarray(interior, bool), src, T,
-                                                 **CONSISTENT_OPTIONS)
+                                                 area=surface_area, **CONSISTENT_OPTIONS)
+        if surface_area is not None and not info["residual_after"] <= 1e-8:
+            raise ValueError("surface_area: the consistent pair vectors' constraints are not "
+                             f"met (defect {info['residual_after']:.3g}); the area vectors "
+                             "must satisfy Σ_a X_a ⊗ A_a = (Σ_a Ω_a) I")
         vol_all = info["volume"]
         volume = vol_all[:N].copy()
     elif close_faces:
@@ -505,8 +521,32 @@ def _solve_spd(A, r):
     return splu(A.tocsc(), permc_spec="MMD_AT_PLUS_A").solve(r)
 
 
+def _least_norm_redundant(A, B, w, r, steps=8):
+    """``ε = W Bᵀ y`` with ``(B W Bᵀ) y = r`` when the rows of ``B`` are dependent (with a
+    surface, the sums of (G), (D), (Z) over the body are tied by the divergence theorem, so
+    ``A = B W Bᵀ`` is singular): the regularised ``(A + δ I) y = r`` refined on the residual
+    (proximal-point iterations; each converges to the least-norm solution of the consistent
+    system, the residual falling by about ``δ / λ_min`` per step), ``δ`` 1e-10 of ``A``'s
+    largest diagonal entry."""
+    import scipy.sparse as sp
+    from scipy.sparse.linalg import splu
+
+    delta = 1e-10 * float(A.diagonal().max())
+    lu = splu((A + delta * sp.identity(A.shape[0], format="csc")).tocsc(),
+              permc_spec="MMD_AT_PLUS_A")
+    sol = np.zeros(B.shape[1])
+    scale = max(float(np.abs(r).max()), 1e-300)
+    for _ in range(steps):
+        res = r - B @ sol
+        if np.abs(res).max() <= 1e-13 * scale:
+            break
+        sol += w * (B.T @ lu.solve(res))
+    return sol
+
+
 def consistent_pair_vectors(Xall, vol_all, indptr, nbr, Xab, Xba, N, dim, interior, src, T,
-                            quadratic=(True, False), volumes=True, volume_weight=1.0):
+                            quadratic=(True, False), volumes=True, volume_weight=1.0,
+                            area=None, surface_quadratic=True):
     """Consistent pair vectors and volumes for an irregular particle set: the gradient exact
     for quadratic fields and the momentum divergence exact for linear ones on the interior,
     with the pair structure that conserves momentum and energy.
@@ -578,6 +618,14 @@ def consistent_pair_vectors(Xall, vol_all, indptr, nbr, Xab, Xba, N, dim, interi
     Qd = Q[:, :d, :d]
     pidx = np.maximum(part, 0)
     ia = np.flatnonzero(interior)
+    if area is not None:
+        # a free surface with known area vectors: (Z), (D) hold at every particle, (Z) with
+        # the face term; (G2) also on the surface particles with ``surface_quadratic``
+        area = np.asarray(area, float)
+        ig = np.arange(N) if surface_quadratic else ia
+        ia = np.arange(N)
+    else:
+        ig = ia
     first = [dX[:, j] for j in range(d)]
     second = [dX[:, j] * dX[:, l] for j in range(d) for l in range(j, d)]
     q_grad, q_div = (quadratic, quadratic) if isinstance(quadratic, bool) else quadratic
@@ -586,8 +634,9 @@ def consistent_pair_vectors(Xall, vol_all, indptr, nbr, Xab, Xba, N, dim, interi
     # families: (particles, features, direct coefficient, partner coefficient, target(a, f, i))
     # (the volume unknowns u_a = δΩ_a / Δx enter the diagonal rows of (G) and (D))
     fams = [(np.arange(N), first, 1.0, 0.0, lambda a, f, i: vol[a] * eye[f, i] * ell**(d - 1), -1.0),
-            (ia, second if q_grad else [], 1.0, 0.0, None, 0.0),
-            (ia, [np.ones(M)], 1.0, -1.0, None, 0.0),
+            (ig, second if q_grad else [], 1.0, 0.0, None, 0.0),
+            (ia, [np.ones(M)], 1.0, -1.0,
+             None if area is None else (lambda a, f, i: -area[a, i]), 0.0),
             (ia, first, 0.0, 1.0, lambda a, f, i: -vol[a] * eye[f, i] * ell**(d - 1), 1.0),
             (ia, second if q_div else [], 0.0, 1.0, None, 0.0)]
     n_eps = slots.size * d
@@ -624,7 +673,9 @@ def consistent_pair_vectors(Xall, vol_all, indptr, nbr, Xab, Xba, N, dim, interi
                     vals.append(np.full(parts.size, cv))
         rblocks.append(block.reshape(-1))
         nrow += block.size
-    if n_vol:  # the total volume is kept: Σ_a δΩ_a = 0
+    if n_vol and area is None:  # the total volume is kept: Σ_a δΩ_a = 0
+        # (with a surface it is implied: summing (G) − (D) over the body, Σ_a Ω'_a d =
+        # Σ_a X_a · A_a, the discrete divergence theorem)
         rows.append(np.full(N, nrow))
         cols.append(n_eps + np.arange(N))
         vals.append(np.ones(N))
@@ -636,8 +687,11 @@ def consistent_pair_vectors(Xall, vol_all, indptr, nbr, Xab, Xba, N, dim, interi
     w = np.repeat(np.linalg.norm((Xab - Xba)[slots], axis=1), d)
     w = np.concatenate([w, np.full(n_vol, volume_weight * ell**(d - 1))])
     A = (B.multiply(w[None, :]).tocsr() @ B.T).tocsc()
-    y = _solve_spd(A, r)
-    sol = w * (B.T @ y)
+    if area is None:
+        y = _solve_spd(A, r)
+        sol = w * (B.T @ y)
+    else:
+        sol = _least_norm_redundant(A, B, w, r)
     eps = np.zeros((M, 3))
     eps[slots, :d] = sol[:n_eps].reshape(-1, d)
     vol_new = vol_all.copy()
@@ -648,6 +702,8 @@ def consistent_pair_vectors(Xall, vol_all, indptr, nbr, Xab, Xba, N, dim, interi
     Xba2 = Xba + np.einsum("kij,kj->ki", Q, eps[pidx]) * has[:, None]
     z, D = consistency_residuals(Xall, vol_all, indptr, nbr, Xab, Xba, N, dim)
     z2, D2 = consistency_residuals(Xall, vol_new, indptr, nbr, Xab2, Xba2, N, dim)
+    if area is not None:  # the defect of (Z) is against −A_a
+        z, z2 = z + area, z2 + area
     area = vol_all[:N] ** ((dim - 1) / dim)
 
     def defect(z, D):

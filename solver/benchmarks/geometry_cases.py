@@ -111,6 +111,8 @@ def disc_exact(X, t, p=DISC):
     rs = np.where(r > 0, r, 1.0)
     er = np.zeros((len(X), 3))
     er[:, 0], er[:, 1] = X[:, 0] / rs, X[:, 1] / rs
+    # at the centre σ_rr = σ_θθ (the stress is isotropic in the plane): any e_r will do
+    er[r == 0, 0] = 1.0
     et = np.stack([-er[:, 1], er[:, 0], np.zeros(len(X))], axis=1)
     J0, J1 = j0(k * r), j1(k * r)
     J1_r = np.where(r > 0, J1 / rs, 0.5 * k)  # J1(kr)/r -> k/2 at the centre
@@ -139,6 +141,8 @@ def disc_particles(radius, n, layout="rings"):
         r = np.hypot(X[:, 0], X[:, 1])
         keep = r < radius
         return X[keep], vol[keep], np.minimum((r[keep] / dr).astype(int), n - 1)
+    if layout == "surface":
+        return _surface_rings(radius, n)
     X, vol, ring = [], [], []
     for i in range(n):
         ri = (i + 0.5) * dr
@@ -150,6 +154,30 @@ def disc_particles(radius, n, layout="rings"):
     return np.concatenate(X), np.concatenate(vol), np.concatenate(ring)
 
 
+def _surface_rings(radius, n):
+    """A centre particle and rings at ``i Δr`` (``i = 1 … n``, about ``2π i`` particles
+    each), so the outer ring lies ON the circle; volumes: the centre's disc of radius
+    ``Δr/2``, the annuli between the mid-radii shared out, the outer ring the half annulus
+    ``R − Δr/2 … R``, in all ``π R²``. Also returns the outer ring's area vectors
+    ``A_a = e_r 2π R / m`` (``Σ_a X_a ⊗ A_a = π R² I`` exactly, the discrete divergence
+    theorem the constraints need)."""
+    dr = radius / n
+    X, vol, ring = [np.zeros((1, 3))], [np.array([math.pi * (0.5 * dr) ** 2])], [np.zeros(1, int)]
+    for i in range(1, n + 1):
+        ri = i * dr
+        m = max(3, int(round(2 * math.pi * i)))
+        th = 2 * math.pi * (np.arange(m) + 0.5 * (i % 2)) / m
+        X.append(np.stack([ri * np.cos(th), ri * np.sin(th), np.zeros(m)], axis=1))
+        outer = min(ri + 0.5 * dr, radius)
+        vol.append(np.full(m, math.pi * (outer**2 - (ri - 0.5 * dr) ** 2) / m))
+        ring.append(np.full(m, i))
+    X, vol, ring = np.concatenate(X), np.concatenate(vol), np.concatenate(ring)
+    area = np.zeros_like(X)
+    out = ring == n
+    area[out] = X[out] / radius * (2 * math.pi * radius / out.sum())
+    return X, vol, ring, area
+
+
 def free_disc(n, p=DISC, reconstruction=True, layout="rings"):
     """Errors of the free disc's radial mode at ``n`` particles across the radius
     (`disc_particles`), over half a period: ``velocity``, ``stress`` (whole disc) and
@@ -158,17 +186,39 @@ def free_disc(n, p=DISC, reconstruction=True, layout="rings"):
     from solver.scene import Scene, Stabilisation
     from solver.simulation import Simulation
 
-    X, vol, ring = disc_particles(p["radius"], n, layout)
+    parts = disc_particles(p["radius"], n, layout)
+    X, vol, ring = parts[:3]
     mat = make_material("linear_elastic", p["density"], p["youngs_modulus"], p["poisson_ratio"])
     scene = Scene(X, vol, p["radius"] / n, 2, mat, [],
                   initial_displacement=lambda X: disc_exact(X, 0.0, p)[0],
                   stabilisation=Stabilisation(reconstruction=reconstruction),
                   angular_projection=False)
-    sim = Simulation(scene)
+    if layout == "surface":
+        sim = _with_surface(scene, parts[3])
+    else:
+        sim = Simulation(scene)
     r = rms_errors_against(sim, lambda X, t: disc_exact(X, t, p), math.pi / disc_constants(p)[4],
-                           21, regions={"surface": ring == n - 1})
+                           21, regions={"surface": ring == ring.max()})
     r.update(particles=sim.n)
     return r
+
+
+def _with_surface(scene, area):
+    """``Simulation(scene)`` whose reference gets the surface area vectors ``area`` (N,3)
+    (`solver.reference.build_reference`'s ``surface_area``). A `Scene` has no field for them
+    yet, so the simulation module's ``build_reference`` is wrapped for this one build."""
+    import solver.simulation as S
+
+    plain = S.build_reference
+
+    def build(*a, **k):
+        return plain(*a, surface_area=area, **k)
+
+    S.build_reference = build
+    try:
+        return S.Simulation(scene)
+    finally:
+        S.build_reference = plain
 
 
 # --------------------------------------------------------------------------- the report
