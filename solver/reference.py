@@ -402,12 +402,25 @@ def build_reference(X, volume, dx, dim, h_factor=1.3, planes=(), close_faces=Tru
         if surface_area.shape != X.shape:
             raise ValueError(f"surface_area has shape {surface_area.shape}; expected {X.shape}")
         consistent = True
+        # the rows fix the total volume at Σ_a X_a·A_a / d and need Σ_a A_a = 0: a surface
+        # that is not closed, or encloses another volume than the particles', is refused
+        mag = np.linalg.norm(surface_area, axis=1).sum()
+        implied = float(np.einsum("ai,ai->", X, surface_area)) / dim
+        if not mag > 0 or np.linalg.norm(surface_area.sum(axis=0)) > 1e-8 * mag:
+            raise ValueError("surface_area: the area vectors do not sum to zero (|Σ A_a| = "
+                             f"{np.linalg.norm(surface_area.sum(axis=0)):.3g}, Σ |A_a| = "
+                             f"{mag:.3g}); they must close the surface")
+        if abs(implied - volume.sum()) > 0.05 * volume.sum():
+            raise ValueError(f"surface_area: the area vectors enclose {implied:.6g} "
+                             f"(Σ_a X_a·A_a / d), the particles' volumes sum to "
+                             f"{volume.sum():.6g}; they must agree to 5 %")
     if consistent is None:
         consistent = not on_lattice(X, dx, dim)
     if consistent and nbr.size:
         # an irregular set: consistent pair vectors and volumes (its faces are not closed)
         if interior is None:
             interior = interior_particles(Xall, indptr, nbr, float(h), int(dim))
+        stiff = upwind_stiffness(indptr, Xab, Xba, volume) if surface_area is not None else 0.0
         Xab, Xba, info = consistent_pair_vectors(Xall, vol_all, indptr, nbr, Xab, Xba, N,
                                                  int(dim), np.asarray(interior, bool), src, T,
                                                  area=surface_area, **CONSISTENT_OPTIONS)
@@ -417,6 +430,10 @@ def build_reference(X, volume, dx, dim, h_factor=1.3, planes=(), close_faces=Tru
                              "must satisfy Σ_a X_a ⊗ A_a = (Σ_a Ω_a) I")
         vol_all = info["volume"]
         volume = vol_all[:N].copy()
+        if surface_area is not None:
+            # the closed surface's pair vectors are larger (measured ×2.6 on the free disc's
+            # outer ring): the CFL step follows the upwind stiffness, as for lattice faces
+            dt_scale = min(1.0, stiff / upwind_stiffness(indptr, Xab, Xba, volume))
     elif close_faces:
         before = upwind_stiffness(indptr, Xab, Xba, volume)
         if close_free_faces(Xall, vol_all, indptr, nbr, N, src.astype(np.int64), T, Xab, Xba,
@@ -581,6 +598,25 @@ def consistent_pair_vectors(Xall, vol_all, indptr, nbr, Xab, Xba, N, dim, interi
     (docs/benchmarks.md). On the interior of a regular lattice every row holds already
     (odd moments vanish by symmetry): ``ε = 0``, ``δΩ = 0``.
 
+    A free surface with known area vectors (``area``, (N, 3): ``A_a = N_a dS_a``, outward
+    normal times the particle's share of the surface, zero off it; the particles carrying
+    them must lie ON the surface): (Z) and (D) then hold at every particle, (Z) as
+
+        (Z')  Σ_b C'_ab = −A_a,
+
+    and (G2) also on the surface particles (``surface_quadratic``). With ``P`` linear the
+    momentum term is then ``Σ_b (P_a X'_ab − P_b X'_ba) = Ω'_a DIV P − P_a A_a``: the exact
+    divergence minus the face penalty ``(P_a N_a) dS_a``, zero where the traction is, so the
+    operator's truncation error is O(Δx) in every layer (the lattice closure of
+    `solver.boundary.faces` does the same with face values extrapolated from cell centres).
+    The total volume is then fixed by the rows (summing (G) − (D) over the body,
+    ``d Σ_a Ω'_a = Σ_a X_a · A_a``, the discrete divergence theorem), which also makes
+    rows dependent: `_least_norm_redundant` solves it. Energy: the pair structure above is
+    kept, so the identity ``Σ_a Ω_a P_a : Ḟ_a + Σ_a v_a · f_a = 0`` holds as before — the
+    face term is the self part ``−P_a A_a`` of ``Σ_b P_a X'_ab`` and does no work of its
+    own; with no traction the ballistic energy changes only by the upwind term, whose
+    dissipation ``½ Σ_pairs |C'_ab| (…)² ≥ 0`` needs only ``C'_ab`` antisymmetric.
+
     Neighbours share unknowns, so ``B ε = r`` is solved at once: ``ε = W Bᵀ y`` with
     ``(B W Bᵀ) y = r`` (a sparse direct solve; ``ΔX`` scaled by the spacing).
 
@@ -590,6 +626,8 @@ def consistent_pair_vectors(Xall, vol_all, indptr, nbr, Xab, Xba, N, dim, interi
     N, dim : real particles, dimension; interior : (N,) bool; src (G,), T (G,3,3) the ghosts
     quadratic : (bool, bool), impose (G2), (D2); volumes : correct the volumes too;
     volume_weight : ``w``, the price of a volume change against a pair-vector change
+    area : (N, 3) or None, the surface area vectors (m in 2-D, m² in 3-D), see (Z')
+    surface_quadratic : impose (G2) on the surface particles too (with ``area``)
 
     Returns
     -------

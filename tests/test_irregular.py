@@ -134,9 +134,15 @@ def test_jittered_free_body_is_stable():
                            initial_velocity=v0))
     interior = interior_particles(sim.ref.Xall, sim.ref.indptr, sim.ref.nbr, sim.ref.h, 2)
     assert not interior.all() and interior.sum() > 0.4 * sim.n
+    assert_energy_decays(sim, 60)
+
+
+def assert_energy_decays(sim, steps):
+    """``steps`` steps of ``sim``: the ballistic energy never grows (to 1e-12 relative) and
+    ends lower, the linear momentum is kept to 1e-12 of its largest component."""
     B0, p0 = O.ballistic_energy(sim), O.linear_momentum(sim)
     last = B0
-    for _ in range(60):
+    for _ in range(steps):
         sim.step()
         B = O.ballistic_energy(sim)
         assert B <= last * (1 + 1e-12)

@@ -27,8 +27,13 @@ surface, each against an exact solution.
   irregular (consistent pair vectors again); and, for comparison, the cell centres of a
   lattice inside the disc (a staircase surface). Errors as for the cube, plus the error of
   ``σ`` on the outer layer alone (the free-surface layer; relative to the same amplitude).
-  The free-surface stress depends on the boundary treatment (issue 13, items 1–3); this
-  measures what the current scheme gives.
+  The free-surface stress depends on the boundary treatment (issue 13, items 1–3); on
+  those two layouts the surface is open (the interior-only consistent pair vectors) and
+  both fields converge at first order. The third layout, ``"surface"``, puts a centre
+  particle and rings at ``i Δr`` so the outer ring lies ON the circle, and closes the
+  divergence there with the surface's area vectors ``A_a = e_r dS_a``
+  (`solver.reference.build_reference`'s ``surface_area``): second order in both fields
+  (docs/benchmarks.md).
 
 Reference: Love, *A treatise on the mathematical theory of elasticity* (1927) §§ 98–99 and
 Graff, *Wave motion in elastic solids* (1975) §8.2 (radial vibrations of discs and
@@ -132,7 +137,8 @@ def disc_particles(radius, n, layout="rings"):
     """``n`` particles across the radius: positions (N,3), volumes (N,), layer index (0 at
     the centre, ``n − 1`` the outer layer). ``layout``: ``"rings"`` (concentric rings) or
     ``"lattice"`` (the cell centres of a lattice inside the disc: a staircase surface;
-    layer = ``floor(r / Δx)``)."""
+    layer = ``floor(r / Δx)``) or ``"surface"`` (`_surface_rings`: the outer ring on the
+    circle; layer ``n`` the outer one, and a fourth value, the area vectors (N,3))."""
     dr = radius / n
     if layout == "lattice":
         from solver.reference import box_particles
@@ -247,6 +253,8 @@ def run(tiny=False, resolutions=None):
     cases = [_case(f"jittered cube +-{j:.0%} dx", cube_res, lambda n, j=j: jittered_cube(n, j))
              for j in JITTERS]
     cases.append(_case("free disc, radial mode, rings", disc_res, free_disc))
+    cases.append(_case("free disc, radial mode, rings on the surface (closed)", disc_res,
+                       lambda n: free_disc(n, layout="surface")))
     cases.append(_case("free disc, radial mode, lattice", disc_res,
                        lambda n: free_disc(n, layout="lattice")))
     rows = []
@@ -266,7 +274,9 @@ def run(tiny=False, resolutions=None):
           "mode, particles moved by up to the given fraction of dx) and the fundamental radial "
           f"mode of a free disc (R = {DISC['radius']} m, nu = {DISC['poisson_ratio']}, "
           f"omega R / c_p = {x:.6f}; 1/dx = particles across the radius, on concentric rings "
-          "(irregular, consistent) or on a lattice (cell centres inside: a staircase surface)). "
+          "(irregular, consistent), on rings whose outer ring lies on the circle (the surface "
+          "closed: sum_b C_ab = -N_a dS_a there) or on a lattice (cell centres inside: a "
+          "staircase surface)). "
           "Errors as above; 'outer-layer stress' is the RMS error of sigma on the outermost "
           "layer (the free-surface layer) relative to the whole disc's stress amplitude.\n\n"
           + md_table(["case", "1/dx", "velocity error", "velocity orders", "stress error",
