@@ -137,8 +137,9 @@ def disc_particles(radius, n, layout="rings"):
     """``n`` particles across the radius: positions (N,3), volumes (N,), layer index (0 at
     the centre, ``n − 1`` the outer layer). ``layout``: ``"rings"`` (concentric rings) or
     ``"lattice"`` (the cell centres of a lattice inside the disc: a staircase surface;
-    layer = ``floor(r / Δx)``) or ``"surface"`` (`_surface_rings`: the outer ring on the
-    circle; layer ``n`` the outer one, and a fourth value, the area vectors (N,3))."""
+    layer = ``floor(r / Δx)``), ``"surface"`` (`_surface_rings`: the outer ring on the
+    circle; layer ``n`` the outer one) or ``"lattice_surface"`` (`_lattice_and_surface`);
+    those two return a fourth value, the surface's area vectors (N,3)."""
     dr = radius / n
     if layout == "lattice":
         from solver.reference import box_particles
@@ -149,6 +150,8 @@ def disc_particles(radius, n, layout="rings"):
         return X[keep], vol[keep], np.minimum((r[keep] / dr).astype(int), n - 1)
     if layout == "surface":
         return _surface_rings(radius, n)
+    if layout == "lattice_surface":
+        return _lattice_and_surface(radius, n)
     X, vol, ring = [], [], []
     for i in range(n):
         ri = (i + 0.5) * dr
@@ -184,6 +187,32 @@ def _surface_rings(radius, n):
     return X, vol, ring, area
 
 
+def _lattice_and_surface(radius, n, gap=0.3):
+    """Lattice cell centres farther than ``gap Δx`` inside the circle, plus ``round(2π n)``
+    evenly spaced particles on it (the way a mesh body can be filled: a lattice inside and
+    particles on the surface); volumes: ``Δx²`` inside, the rest of ``π R²`` shared out on
+    the surface particles (the solve moves them anyway); layer 0 inside, 1 on the surface;
+    and the surface's area vectors ``e_r 2π R / m``. ``gap``: 0.3 measured stable and
+    second order (1/Δx 8, 16, 32); with 0.5 lattice nodes come within about half a spacing
+    of the surface particles and the disc at 1/Δx = 8 failed (J < 0 after 10 steps)."""
+    from solver.reference import box_particles
+
+    dr = radius / n
+    X, vol = box_particles([-radius, -radius], [radius, radius], dr, 2)
+    keep = np.hypot(X[:, 0], X[:, 1]) < radius - gap * dr
+    X, vol = X[keep], vol[keep]
+    m = int(round(2 * math.pi * n))
+    th = 2 * math.pi * (np.arange(m) + 0.5) / m
+    S = np.stack([radius * np.cos(th), radius * np.sin(th), np.zeros(m)], axis=1)
+    rest = math.pi * radius**2 - vol.sum()
+    Xs = np.concatenate([X, S])
+    vols = np.concatenate([vol, np.full(m, rest / m)])
+    ring = np.concatenate([np.zeros(len(X), int), np.ones(m, int)])
+    area = np.zeros_like(Xs)
+    area[len(X):] = S / radius * (2 * math.pi * radius / m)
+    return Xs, vols, ring, area
+
+
 def free_disc(n, p=DISC, reconstruction=True, layout="rings"):
     """Errors of the free disc's radial mode at ``n`` particles across the radius
     (`disc_particles`), over half a period: ``velocity``, ``stress`` (whole disc) and
@@ -199,7 +228,7 @@ def free_disc(n, p=DISC, reconstruction=True, layout="rings"):
                   initial_displacement=lambda X: disc_exact(X, 0.0, p)[0],
                   stabilisation=Stabilisation(reconstruction=reconstruction),
                   angular_projection=False)
-    if layout == "surface":
+    if len(parts) == 4:
         sim = _with_surface(scene, parts[3])
     else:
         sim = Simulation(scene)
@@ -255,6 +284,8 @@ def run(tiny=False, resolutions=None):
     cases.append(_case("free disc, radial mode, rings", disc_res, free_disc))
     cases.append(_case("free disc, radial mode, rings on the surface (closed)", disc_res,
                        lambda n: free_disc(n, layout="surface")))
+    cases.append(_case("free disc, radial mode, lattice inside + ring on the surface (closed)",
+                       disc_res, lambda n: free_disc(n, layout="lattice_surface")))
     cases.append(_case("free disc, radial mode, lattice", disc_res,
                        lambda n: free_disc(n, layout="lattice")))
     rows = []
