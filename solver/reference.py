@@ -615,7 +615,10 @@ def consistent_pair_vectors(Xall, vol_all, indptr, nbr, Xab, Xba, N, dim, interi
     kept, so the identity ``Σ_a Ω_a P_a : Ḟ_a + Σ_a v_a · f_a = 0`` holds as before — the
     face term is the self part ``−P_a A_a`` of ``Σ_b P_a X'_ab`` and does no work of its
     own; with no traction the ballistic energy changes only by the upwind term, whose
-    dissipation ``½ Σ_pairs |C'_ab| (…)² ≥ 0`` needs only ``C'_ab`` antisymmetric.
+    first-order dissipation (a sum over pairs of ``|C'_ab|`` times a square) needs only
+    ``C'_ab`` antisymmetric, so it is ``≥ 0`` as before (measured: the closed disc, 300
+    steps, not one step rises). With the linear reconstruction of the jumps the sign is not
+    guaranteed on irregular sets, with or without the surface rows (docs/benchmarks.md).
 
     Neighbours share unknowns, so ``B ε = r`` is solved at once: ``ε = W Bᵀ y`` with
     ``(B W Bᵀ) y = r`` (a sparse direct solve; ``ΔX`` scaled by the spacing).
