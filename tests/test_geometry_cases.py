@@ -57,3 +57,25 @@ def test_free_disc_errors_fall_with_refinement():
     a, b = G.free_disc(4), G.free_disc(8)
     assert b["velocity"] < 0.7 * a["velocity"] and b["stress"] < 0.7 * a["stress"], (a, b)
     assert b["velocity"] < 0.15 and b["stress"] < 0.15
+
+
+@pytest.mark.parametrize("layout", ["surface", "lattice_surface"])
+def test_surface_layouts_put_particles_on_the_circle(layout):
+    R = 0.5
+    X, vol, ring, area = G.disc_particles(R, 8, layout)
+    r = np.hypot(X[:, 0], X[:, 1])
+    on = ring == ring.max()
+    assert np.abs(r[on] - R).max() < 1e-12 and r[~on].max() < R - 0.29 * R / 8
+    assert vol.sum() == pytest.approx(np.pi * R**2, rel=1e-12) and vol.min() > 0
+    # the discrete divergence theorem the closure needs: Σ A = 0, Σ X ⊗ A = π R² I
+    assert np.abs(area[~on]).max() == 0.0
+    assert np.abs(area.sum(axis=0)).max() < 1e-12
+    np.testing.assert_allclose(np.einsum("ai,aj->ij", X, area)[:2, :2], np.pi * R**2 * np.eye(2),
+                               atol=1e-12)
+
+
+def test_disc_exact_centre_stress_is_isotropic():
+    _, _, s0 = G.disc_exact(np.zeros((1, 3)), 0.0)
+    _, _, s1 = G.disc_exact(np.array([[1e-7, 0.0, 0.0]]), 0.0)
+    np.testing.assert_allclose(s0, s1, rtol=1e-9, atol=1e-9 * np.abs(s1).max())
+    assert s0[0, 0, 0] == pytest.approx(s0[0, 1, 1]) and s0[0, 0, 0] != 0.0
