@@ -354,7 +354,7 @@ class Reference:
 
 
 def build_reference(X, volume, dx, dim, h_factor=1.3, planes=(), close_faces=True,
-                    consistent=None, interior=None):
+                    consistent=None, interior=None, surface_area=None):
     """Build the frozen `Reference` for real particles ``X`` (N,3) with volumes ``volume``.
 
     ``close_faces``: on a lattice body, the pair vectors and volumes within a few ``h`` of
@@ -366,7 +366,14 @@ def build_reference(X, volume, dx, dim, h_factor=1.3, planes=(), close_faces=Tru
     (`consistent_pair_vectors`) — ``None`` (default) does it when the particles are not on
     one lattice of spacing ``dx`` (`solver.boundary.faces.on_lattice`), so lattice scenes
     are left to the closure; ``True``/``False`` force it. ``interior`` (N,) bool overrides
-    `interior_particles` (the particles where the divergence is made exact)."""
+    `interior_particles` (the particles where the divergence is made exact).
+
+    ``surface_area`` (N, 3): the outward area vectors ``A_a = N_a dS_a`` of the particles
+    that lie on the body's free surface (zero elsewhere), for an irregular set whose
+    surface is known (the free disc's outer ring on its circle; `consistent_pair_vectors`
+    then closes the divergence at the surface too: ``Σ_b C_ab = −A_a``). It implies
+    ``consistent`` and needs ``Σ_a X_a ⊗ A_a = (Σ_a Ω_a) I`` (the discrete divergence
+    theorem; else the constraints have no solution and a ValueError says so)."""
     X = np.ascontiguousarray(X, dtype=np.float64)
     volume = np.ascontiguousarray(volume, dtype=np.float64)
     h = h_factor * dx
@@ -390,17 +397,43 @@ def build_reference(X, volume, dx, dim, h_factor=1.3, planes=(), close_faces=Tru
     from solver.boundary.faces import close_free_faces, on_lattice, upwind_stiffness
 
     dt_scale = 1.0
+    if surface_area is not None:
+        surface_area = np.asarray(surface_area, float)
+        if surface_area.shape != X.shape:
+            raise ValueError(f"surface_area has shape {surface_area.shape}; expected {X.shape}")
+        consistent = True
+        # the rows fix the total volume at Σ_a X_a·A_a / d and need Σ_a A_a = 0: a surface
+        # that is not closed, or encloses another volume than the particles', is refused
+        mag = np.linalg.norm(surface_area, axis=1).sum()
+        implied = float(np.einsum("ai,ai->", X, surface_area)) / dim
+        if not mag > 0 or np.linalg.norm(surface_area.sum(axis=0)) > 1e-8 * mag:
+            raise ValueError("surface_area: the area vectors do not sum to zero (|Σ A_a| = "
+                             f"{np.linalg.norm(surface_area.sum(axis=0)):.3g}, Σ |A_a| = "
+                             f"{mag:.3g}); they must close the surface")
+        if abs(implied - volume.sum()) > 0.05 * volume.sum():
+            raise ValueError(f"surface_area: the area vectors enclose {implied:.6g} "
+                             f"(Σ_a X_a·A_a / d), the particles' volumes sum to "
+                             f"{volume.sum():.6g}; they must agree to 5 %")
     if consistent is None:
         consistent = not on_lattice(X, dx, dim)
     if consistent and nbr.size:
         # an irregular set: consistent pair vectors and volumes (its faces are not closed)
         if interior is None:
             interior = interior_particles(Xall, indptr, nbr, float(h), int(dim))
+        stiff = upwind_stiffness(indptr, Xab, Xba, volume) if surface_area is not None else 0.0
         Xab, Xba, info = consistent_pair_vectors(Xall, vol_all, indptr, nbr, Xab, Xba, N,
                                                  int(dim), np.asarray(interior, bool), src, T,
-                                                 **CONSISTENT_OPTIONS)
+                                                 area=surface_area, **CONSISTENT_OPTIONS)
+        if surface_area is not None and not info["residual_after"] <= 1e-8:
+            raise ValueError("surface_area: the consistent pair vectors' constraints are not "
+                             f"met (defect {info['residual_after']:.3g}); the area vectors "
+                             "must satisfy Σ_a X_a ⊗ A_a = (Σ_a Ω_a) I")
         vol_all = info["volume"]
         volume = vol_all[:N].copy()
+        if surface_area is not None:
+            # the closed surface's pair vectors are larger (measured ×2.6 on the free disc's
+            # outer ring): the CFL step follows the upwind stiffness, as for lattice faces
+            dt_scale = min(1.0, stiff / upwind_stiffness(indptr, Xab, Xba, volume))
     elif close_faces:
         before = upwind_stiffness(indptr, Xab, Xba, volume)
         if close_free_faces(Xall, vol_all, indptr, nbr, N, src.astype(np.int64), T, Xab, Xba,
@@ -505,8 +538,32 @@ def _solve_spd(A, r):
     return splu(A.tocsc(), permc_spec="MMD_AT_PLUS_A").solve(r)
 
 
+def _least_norm_redundant(A, B, w, r, steps=8):
+    """``ε = W Bᵀ y`` with ``(B W Bᵀ) y = r`` when the rows of ``B`` are dependent (with a
+    surface, the sums of (G), (D), (Z) over the body are tied by the divergence theorem, so
+    ``A = B W Bᵀ`` is singular): the regularised ``(A + δ I) y = r`` refined on the residual
+    (proximal-point iterations; each converges to the least-norm solution of the consistent
+    system, the residual falling by about ``δ / λ_min`` per step), ``δ`` 1e-10 of ``A``'s
+    largest diagonal entry."""
+    import scipy.sparse as sp
+    from scipy.sparse.linalg import splu
+
+    delta = 1e-10 * float(A.diagonal().max())
+    lu = splu((A + delta * sp.identity(A.shape[0], format="csc")).tocsc(),
+              permc_spec="MMD_AT_PLUS_A")
+    sol = np.zeros(B.shape[1])
+    scale = max(float(np.abs(r).max()), 1e-300)
+    for _ in range(steps):
+        res = r - B @ sol
+        if np.abs(res).max() <= 1e-13 * scale:
+            break
+        sol += w * (B.T @ lu.solve(res))
+    return sol
+
+
 def consistent_pair_vectors(Xall, vol_all, indptr, nbr, Xab, Xba, N, dim, interior, src, T,
-                            quadratic=(True, False), volumes=True, volume_weight=1.0):
+                            quadratic=(True, False), volumes=True, volume_weight=1.0,
+                            area=None, surface_quadratic=True):
     """Consistent pair vectors and volumes for an irregular particle set: the gradient exact
     for quadratic fields and the momentum divergence exact for linear ones on the interior,
     with the pair structure that conserves momentum and energy.
@@ -541,6 +598,28 @@ def consistent_pair_vectors(Xall, vol_all, indptr, nbr, Xab, Xba, N, dim, interi
     (docs/benchmarks.md). On the interior of a regular lattice every row holds already
     (odd moments vanish by symmetry): ``ε = 0``, ``δΩ = 0``.
 
+    A free surface with known area vectors (``area``, (N, 3): ``A_a = N_a dS_a``, outward
+    normal times the particle's share of the surface, zero off it; the particles carrying
+    them must lie ON the surface): (Z) and (D) then hold at every particle, (Z) as
+
+        (Z')  Σ_b C'_ab = −A_a,
+
+    and (G2) also on the surface particles (``surface_quadratic``). With ``P`` linear the
+    momentum term is then ``Σ_b (P_a X'_ab − P_b X'_ba) = Ω'_a DIV P − P_a A_a``: the exact
+    divergence minus the face penalty ``(P_a N_a) dS_a``, zero where the traction is, so the
+    operator's truncation error is O(Δx) in every layer (the lattice closure of
+    `solver.boundary.faces` does the same with face values extrapolated from cell centres).
+    The total volume is then fixed by the rows (summing (G) − (D) over the body,
+    ``d Σ_a Ω'_a = Σ_a X_a · A_a``, the discrete divergence theorem), which also makes
+    rows dependent: `_least_norm_redundant` solves it. Energy: the pair structure above is
+    kept, so the identity ``Σ_a Ω_a P_a : Ḟ_a + Σ_a v_a · f_a = 0`` holds as before — the
+    face term is the self part ``−P_a A_a`` of ``Σ_b P_a X'_ab`` and does no work of its
+    own; with no traction the ballistic energy changes only by the upwind term, whose
+    first-order dissipation (a sum over pairs of ``|C'_ab|`` times a square) needs only
+    ``C'_ab`` antisymmetric, so it is ``≥ 0`` as before (measured: the closed disc, 300
+    steps, not one step rises). With the linear reconstruction of the jumps the sign is not
+    guaranteed on irregular sets, with or without the surface rows (docs/benchmarks.md).
+
     Neighbours share unknowns, so ``B ε = r`` is solved at once: ``ε = W Bᵀ y`` with
     ``(B W Bᵀ) y = r`` (a sparse direct solve; ``ΔX`` scaled by the spacing).
 
@@ -550,6 +629,8 @@ def consistent_pair_vectors(Xall, vol_all, indptr, nbr, Xab, Xba, N, dim, interi
     N, dim : real particles, dimension; interior : (N,) bool; src (G,), T (G,3,3) the ghosts
     quadratic : (bool, bool), impose (G2), (D2); volumes : correct the volumes too;
     volume_weight : ``w``, the price of a volume change against a pair-vector change
+    area : (N, 3) or None, the surface area vectors (m in 2-D, m² in 3-D), see (Z')
+    surface_quadratic : impose (G2) on the surface particles too (with ``area``)
 
     Returns
     -------
@@ -578,6 +659,14 @@ def consistent_pair_vectors(Xall, vol_all, indptr, nbr, Xab, Xba, N, dim, interi
     Qd = Q[:, :d, :d]
     pidx = np.maximum(part, 0)
     ia = np.flatnonzero(interior)
+    if area is not None:
+        # a free surface with known area vectors: (Z), (D) hold at every particle, (Z) with
+        # the face term; (G2) also on the surface particles with ``surface_quadratic``
+        area = np.asarray(area, float)
+        ig = np.arange(N) if surface_quadratic else ia
+        ia = np.arange(N)
+    else:
+        ig = ia
     first = [dX[:, j] for j in range(d)]
     second = [dX[:, j] * dX[:, l] for j in range(d) for l in range(j, d)]
     q_grad, q_div = (quadratic, quadratic) if isinstance(quadratic, bool) else quadratic
@@ -586,8 +675,9 @@ def consistent_pair_vectors(Xall, vol_all, indptr, nbr, Xab, Xba, N, dim, interi
     # families: (particles, features, direct coefficient, partner coefficient, target(a, f, i))
     # (the volume unknowns u_a = δΩ_a / Δx enter the diagonal rows of (G) and (D))
     fams = [(np.arange(N), first, 1.0, 0.0, lambda a, f, i: vol[a] * eye[f, i] * ell**(d - 1), -1.0),
-            (ia, second if q_grad else [], 1.0, 0.0, None, 0.0),
-            (ia, [np.ones(M)], 1.0, -1.0, None, 0.0),
+            (ig, second if q_grad else [], 1.0, 0.0, None, 0.0),
+            (ia, [np.ones(M)], 1.0, -1.0,
+             None if area is None else (lambda a, f, i: -area[a, i]), 0.0),
             (ia, first, 0.0, 1.0, lambda a, f, i: -vol[a] * eye[f, i] * ell**(d - 1), 1.0),
             (ia, second if q_div else [], 0.0, 1.0, None, 0.0)]
     n_eps = slots.size * d
@@ -624,7 +714,9 @@ def consistent_pair_vectors(Xall, vol_all, indptr, nbr, Xab, Xba, N, dim, interi
                     vals.append(np.full(parts.size, cv))
         rblocks.append(block.reshape(-1))
         nrow += block.size
-    if n_vol:  # the total volume is kept: Σ_a δΩ_a = 0
+    if n_vol and area is None:  # the total volume is kept: Σ_a δΩ_a = 0
+        # (with a surface it is implied: summing (G) − (D) over the body, Σ_a Ω'_a d =
+        # Σ_a X_a · A_a, the discrete divergence theorem)
         rows.append(np.full(N, nrow))
         cols.append(n_eps + np.arange(N))
         vals.append(np.ones(N))
@@ -636,8 +728,11 @@ def consistent_pair_vectors(Xall, vol_all, indptr, nbr, Xab, Xba, N, dim, interi
     w = np.repeat(np.linalg.norm((Xab - Xba)[slots], axis=1), d)
     w = np.concatenate([w, np.full(n_vol, volume_weight * ell**(d - 1))])
     A = (B.multiply(w[None, :]).tocsr() @ B.T).tocsc()
-    y = _solve_spd(A, r)
-    sol = w * (B.T @ y)
+    if area is None:
+        y = _solve_spd(A, r)
+        sol = w * (B.T @ y)
+    else:
+        sol = _least_norm_redundant(A, B, w, r)
     eps = np.zeros((M, 3))
     eps[slots, :d] = sol[:n_eps].reshape(-1, d)
     vol_new = vol_all.copy()
@@ -648,6 +743,8 @@ def consistent_pair_vectors(Xall, vol_all, indptr, nbr, Xab, Xba, N, dim, interi
     Xba2 = Xba + np.einsum("kij,kj->ki", Q, eps[pidx]) * has[:, None]
     z, D = consistency_residuals(Xall, vol_all, indptr, nbr, Xab, Xba, N, dim)
     z2, D2 = consistency_residuals(Xall, vol_new, indptr, nbr, Xab2, Xba2, N, dim)
+    if area is not None:  # the defect of (Z) is against −A_a
+        z, z2 = z + area, z2 + area
     area = vol_all[:N] ** ((dim - 1) / dim)
 
     def defect(z, D):

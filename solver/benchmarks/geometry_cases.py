@@ -27,8 +27,13 @@ surface, each against an exact solution.
   irregular (consistent pair vectors again); and, for comparison, the cell centres of a
   lattice inside the disc (a staircase surface). Errors as for the cube, plus the error of
   ``σ`` on the outer layer alone (the free-surface layer; relative to the same amplitude).
-  The free-surface stress depends on the boundary treatment (issue 13, items 1–3); this
-  measures what the current scheme gives.
+  The free-surface stress depends on the boundary treatment (issue 13, items 1–3); on
+  those two layouts the surface is open (the interior-only consistent pair vectors) and
+  both fields converge at first order. The third layout, ``"surface"``, puts a centre
+  particle and rings at ``i Δr`` so the outer ring lies ON the circle, and closes the
+  divergence there with the surface's area vectors ``A_a = e_r dS_a``
+  (`solver.reference.build_reference`'s ``surface_area``): second order in both fields
+  (docs/benchmarks.md).
 
 Reference: Love, *A treatise on the mathematical theory of elasticity* (1927) §§ 98–99 and
 Graff, *Wave motion in elastic solids* (1975) §8.2 (radial vibrations of discs and
@@ -111,6 +116,8 @@ def disc_exact(X, t, p=DISC):
     rs = np.where(r > 0, r, 1.0)
     er = np.zeros((len(X), 3))
     er[:, 0], er[:, 1] = X[:, 0] / rs, X[:, 1] / rs
+    # at the centre σ_rr = σ_θθ (the stress is isotropic in the plane): any e_r will do
+    er[r == 0, 0] = 1.0
     et = np.stack([-er[:, 1], er[:, 0], np.zeros(len(X))], axis=1)
     J0, J1 = j0(k * r), j1(k * r)
     J1_r = np.where(r > 0, J1 / rs, 0.5 * k)  # J1(kr)/r -> k/2 at the centre
@@ -130,7 +137,9 @@ def disc_particles(radius, n, layout="rings"):
     """``n`` particles across the radius: positions (N,3), volumes (N,), layer index (0 at
     the centre, ``n − 1`` the outer layer). ``layout``: ``"rings"`` (concentric rings) or
     ``"lattice"`` (the cell centres of a lattice inside the disc: a staircase surface;
-    layer = ``floor(r / Δx)``)."""
+    layer = ``floor(r / Δx)``), ``"surface"`` (`_surface_rings`: the outer ring on the
+    circle; layer ``n`` the outer one) or ``"lattice_surface"`` (`_lattice_and_surface`);
+    those two return a fourth value, the surface's area vectors (N,3)."""
     dr = radius / n
     if layout == "lattice":
         from solver.reference import box_particles
@@ -139,6 +148,10 @@ def disc_particles(radius, n, layout="rings"):
         r = np.hypot(X[:, 0], X[:, 1])
         keep = r < radius
         return X[keep], vol[keep], np.minimum((r[keep] / dr).astype(int), n - 1)
+    if layout == "surface":
+        return _surface_rings(radius, n)
+    if layout == "lattice_surface":
+        return _lattice_and_surface(radius, n)
     X, vol, ring = [], [], []
     for i in range(n):
         ri = (i + 0.5) * dr
@@ -150,6 +163,56 @@ def disc_particles(radius, n, layout="rings"):
     return np.concatenate(X), np.concatenate(vol), np.concatenate(ring)
 
 
+def _surface_rings(radius, n):
+    """A centre particle and rings at ``i Δr`` (``i = 1 … n``, about ``2π i`` particles
+    each), so the outer ring lies ON the circle; volumes: the centre's disc of radius
+    ``Δr/2``, the annuli between the mid-radii shared out, the outer ring the half annulus
+    ``R − Δr/2 … R``, in all ``π R²``. Also returns the outer ring's area vectors
+    ``A_a = e_r 2π R / m`` (``Σ_a X_a ⊗ A_a = π R² I`` exactly, the discrete divergence
+    theorem the constraints need)."""
+    dr = radius / n
+    X, vol, ring = [np.zeros((1, 3))], [np.array([math.pi * (0.5 * dr) ** 2])], [np.zeros(1, int)]
+    for i in range(1, n + 1):
+        ri = i * dr
+        m = max(3, int(round(2 * math.pi * i)))
+        th = 2 * math.pi * (np.arange(m) + 0.5 * (i % 2)) / m
+        X.append(np.stack([ri * np.cos(th), ri * np.sin(th), np.zeros(m)], axis=1))
+        outer = min(ri + 0.5 * dr, radius)
+        vol.append(np.full(m, math.pi * (outer**2 - (ri - 0.5 * dr) ** 2) / m))
+        ring.append(np.full(m, i))
+    X, vol, ring = np.concatenate(X), np.concatenate(vol), np.concatenate(ring)
+    area = np.zeros_like(X)
+    out = ring == n
+    area[out] = X[out] / radius * (2 * math.pi * radius / out.sum())
+    return X, vol, ring, area
+
+
+def _lattice_and_surface(radius, n, gap=0.3):
+    """Lattice cell centres farther than ``gap Δx`` inside the circle, plus ``round(2π n)``
+    evenly spaced particles on it (the way a mesh body can be filled: a lattice inside and
+    particles on the surface); volumes: ``Δx²`` inside, the rest of ``π R²`` shared out on
+    the surface particles (the solve moves them anyway); layer 0 inside, 1 on the surface;
+    and the surface's area vectors ``e_r 2π R / m``. ``gap``: 0.3 measured stable and
+    second order (1/Δx 8, 16, 32); with 0.5 lattice nodes come within about half a spacing
+    of the surface particles and the disc at 1/Δx = 8 failed (J < 0 after 10 steps)."""
+    from solver.reference import box_particles
+
+    dr = radius / n
+    X, vol = box_particles([-radius, -radius], [radius, radius], dr, 2)
+    keep = np.hypot(X[:, 0], X[:, 1]) < radius - gap * dr
+    X, vol = X[keep], vol[keep]
+    m = int(round(2 * math.pi * n))
+    th = 2 * math.pi * (np.arange(m) + 0.5) / m
+    S = np.stack([radius * np.cos(th), radius * np.sin(th), np.zeros(m)], axis=1)
+    rest = math.pi * radius**2 - vol.sum()
+    Xs = np.concatenate([X, S])
+    vols = np.concatenate([vol, np.full(m, rest / m)])
+    ring = np.concatenate([np.zeros(len(X), int), np.ones(m, int)])
+    area = np.zeros_like(Xs)
+    area[len(X):] = S / radius * (2 * math.pi * radius / m)
+    return Xs, vols, ring, area
+
+
 def free_disc(n, p=DISC, reconstruction=True, layout="rings"):
     """Errors of the free disc's radial mode at ``n`` particles across the radius
     (`disc_particles`), over half a period: ``velocity``, ``stress`` (whole disc) and
@@ -158,17 +221,39 @@ def free_disc(n, p=DISC, reconstruction=True, layout="rings"):
     from solver.scene import Scene, Stabilisation
     from solver.simulation import Simulation
 
-    X, vol, ring = disc_particles(p["radius"], n, layout)
+    parts = disc_particles(p["radius"], n, layout)
+    X, vol, ring = parts[:3]
     mat = make_material("linear_elastic", p["density"], p["youngs_modulus"], p["poisson_ratio"])
     scene = Scene(X, vol, p["radius"] / n, 2, mat, [],
                   initial_displacement=lambda X: disc_exact(X, 0.0, p)[0],
                   stabilisation=Stabilisation(reconstruction=reconstruction),
                   angular_projection=False)
-    sim = Simulation(scene)
+    if len(parts) == 4:
+        sim = _with_surface(scene, parts[3])
+    else:
+        sim = Simulation(scene)
     r = rms_errors_against(sim, lambda X, t: disc_exact(X, t, p), math.pi / disc_constants(p)[4],
-                           21, regions={"surface": ring == n - 1})
+                           21, regions={"surface": ring == ring.max()})
     r.update(particles=sim.n)
     return r
+
+
+def _with_surface(scene, area):
+    """``Simulation(scene)`` whose reference gets the surface area vectors ``area`` (N,3)
+    (`solver.reference.build_reference`'s ``surface_area``). A `Scene` has no field for them
+    yet, so the simulation module's ``build_reference`` is wrapped for this one build."""
+    import solver.simulation as S
+
+    plain = S.build_reference
+
+    def build(*a, **k):
+        return plain(*a, surface_area=area, **k)
+
+    S.build_reference = build
+    try:
+        return S.Simulation(scene)
+    finally:
+        S.build_reference = plain
 
 
 # --------------------------------------------------------------------------- the report
@@ -197,6 +282,10 @@ def run(tiny=False, resolutions=None):
     cases = [_case(f"jittered cube +-{j:.0%} dx", cube_res, lambda n, j=j: jittered_cube(n, j))
              for j in JITTERS]
     cases.append(_case("free disc, radial mode, rings", disc_res, free_disc))
+    cases.append(_case("free disc, radial mode, rings on the surface (closed)", disc_res,
+                       lambda n: free_disc(n, layout="surface")))
+    cases.append(_case("free disc, radial mode, lattice inside + ring on the surface (closed)",
+                       disc_res, lambda n: free_disc(n, layout="lattice_surface")))
     cases.append(_case("free disc, radial mode, lattice", disc_res,
                        lambda n: free_disc(n, layout="lattice")))
     rows = []
@@ -216,7 +305,9 @@ def run(tiny=False, resolutions=None):
           "mode, particles moved by up to the given fraction of dx) and the fundamental radial "
           f"mode of a free disc (R = {DISC['radius']} m, nu = {DISC['poisson_ratio']}, "
           f"omega R / c_p = {x:.6f}; 1/dx = particles across the radius, on concentric rings "
-          "(irregular, consistent) or on a lattice (cell centres inside: a staircase surface)). "
+          "(irregular, consistent), on rings whose outer ring lies on the circle (the surface "
+          "closed: sum_b C_ab = -N_a dS_a there) or on a lattice (cell centres inside: a "
+          "staircase surface)). "
           "Errors as above; 'outer-layer stress' is the RMS error of sigma on the outermost "
           "layer (the free-surface layer) relative to the whole disc's stress amplitude.\n\n"
           + md_table(["case", "1/dx", "velocity error", "velocity orders", "stress error",
