@@ -152,6 +152,10 @@ class Scene:
     close_faces : the summation-by-parts closure of free faces on lattice bodies
         (`solver.boundary.faces`, issue 13; not with fracture); False keeps the kernel's pair
         vectors (first order in stress at free surfaces, a cheaper set-up and step).
+    surface_area : optional (N, 3) outward area vectors ``A_a = N_a dS_a`` (m², or m per
+        unit thickness in 2-D) of the particles that lie on the body's surface, zero
+        elsewhere: closes the free surface of an irregular (off-lattice) set
+        (`solver.reference.consistent_pair_vectors`; second order on a curved surface).
     """
 
     X: np.ndarray
@@ -173,6 +177,7 @@ class Scene:
     name: str = "scene"
     fracture: Fracture | None = None
     close_faces: bool = True
+    surface_area: np.ndarray | None = None
 
 
 def region_all(X):

@@ -134,7 +134,8 @@ class Simulation:
         try:
             # cracks rebuild pair vectors from L (solver.fracture): no face closure with them
             self.ref = build_reference(scene.X, scene.volume, scene.dx, scene.dim, scene.h_factor, planes,
-                                       close_faces=scene.close_faces and scene.fracture is None)
+                                       close_faces=scene.close_faces and scene.fracture is None,
+                                       surface_area=scene.surface_area)
         except ValueError as e:
             raise SceneError(str(e)) from None
         ref = self.ref

@@ -20,7 +20,7 @@ import numpy as np
 import pytest
 
 from solver import observers as O
-from solver.benchmarks.geometry_cases import DISC, _with_surface, disc_particles, free_disc
+from solver.benchmarks.geometry_cases import DISC, disc_particles, free_disc
 from solver.reference import build_reference, consistency_residuals, pair_partners
 from tests.test_irregular import assert_energy_decays
 
@@ -102,11 +102,27 @@ def test_inconsistent_area_vectors_are_refused(disc):
         build_reference(X, vol, DISC["radius"] / 8, 2, surface_area=area[:, :2])
 
 
+def test_scene_surface_area_bad_input_is_scene_error():
+    """A `Scene`'s ``surface_area`` reaches the reference: a wrong one is a SceneError that
+    names it (exit 2 at the CLI), not a traceback."""
+    from solver.errors import SceneError
+    from solver.materials import make_material
+    from solver.scene import Scene
+    from solver.simulation import Simulation
+
+    X, vol, _, area = disc_particles(DISC["radius"], 8, "surface")
+    mat = make_material("linear_elastic", DISC["density"], DISC["youngs_modulus"],
+                        DISC["poisson_ratio"])
+    with pytest.raises(SceneError, match="surface_area"):
+        Simulation(Scene(X, vol, DISC["radius"] / 8, 2, mat, [], surface_area=2.0 * area))
+
+
 def test_closed_disc_energy_and_momentum():
     """A free disc given a non-modal velocity, 150 steps of the first-order upwind scheme:
     ballistic energy non-increasing at every step, momentum kept."""
     from solver.materials import make_material
     from solver.scene import Scene, Stabilisation
+    from solver.simulation import Simulation
 
     n = 8
     X, vol, _, area = disc_particles(DISC["radius"], n, "surface")
@@ -117,8 +133,8 @@ def test_closed_disc_energy_and_momentum():
 
     mat = make_material("linear_elastic", DISC["density"], DISC["youngs_modulus"],
                         DISC["poisson_ratio"])
-    sim = _with_surface(Scene(X, vol, DISC["radius"] / n, 2, mat, [], initial_velocity=v0,
-                              stabilisation=Stabilisation(reconstruction=False)), area)
+    sim = Simulation(Scene(X, vol, DISC["radius"] / n, 2, mat, [], initial_velocity=v0,
+                           stabilisation=Stabilisation(reconstruction=False), surface_area=area))
     L0 = O.angular_momentum(sim)
     assert_energy_decays(sim, 150)
     np.testing.assert_allclose(O.angular_momentum(sim), L0, atol=1e-12 * np.abs(L0).max() + 1e-12)

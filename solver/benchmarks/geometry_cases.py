@@ -227,33 +227,13 @@ def free_disc(n, p=DISC, reconstruction=True, layout="rings"):
     scene = Scene(X, vol, p["radius"] / n, 2, mat, [],
                   initial_displacement=lambda X: disc_exact(X, 0.0, p)[0],
                   stabilisation=Stabilisation(reconstruction=reconstruction),
-                  angular_projection=False)
-    if len(parts) == 4:
-        sim = _with_surface(scene, parts[3])
-    else:
-        sim = Simulation(scene)
+                  angular_projection=False,
+                  surface_area=parts[3] if len(parts) == 4 else None)
+    sim = Simulation(scene)
     r = rms_errors_against(sim, lambda X, t: disc_exact(X, t, p), math.pi / disc_constants(p)[4],
                            21, regions={"surface": ring == ring.max()})
     r.update(particles=sim.n)
     return r
-
-
-def _with_surface(scene, area):
-    """``Simulation(scene)`` whose reference gets the surface area vectors ``area`` (N,3)
-    (`solver.reference.build_reference`'s ``surface_area``). A `Scene` has no field for them
-    yet, so the simulation module's ``build_reference`` is wrapped for this one build."""
-    import solver.simulation as S
-
-    plain = S.build_reference
-
-    def build(*a, **k):
-        return plain(*a, surface_area=area, **k)
-
-    S.build_reference = build
-    try:
-        return S.Simulation(scene)
-    finally:
-        S.build_reference = plain
 
 
 # --------------------------------------------------------------------------- the report
