@@ -291,6 +291,53 @@ def cofactor_rates(mat, F, H, G_ext, dH, dJ):
             dJ[a] = s
 
 
+# Unsigned indices into flattened rows. Numba wraps a signed index (``i < 0 -> i + n``: a
+# shift, a mask and an add per access) and scales a row index by the array's run-time
+# shape; an unsigned index into a 1-D view skips the first and a literal row length (3, 4,
+# 9) turns the second into an address mode. Only the addresses change, not one float: on
+# the plate (callgrind) the momentum pass went from 160 to 109 instructions per pair slot and
+# the gradient pass from 38 to 25, for 0.90 and 0.81 of their CPU time (docs/benchmarks.md 7.8).
+_U1 = np.uint64(1)
+_U2 = np.uint64(2)
+_U3 = np.uint64(3)
+_U4 = np.uint64(4)
+_U5 = np.uint64(5)
+_U6 = np.uint64(6)
+_U7 = np.uint64(7)
+_U8 = np.uint64(8)
+_U9 = np.uint64(9)
+
+
+@njit(inline="always")
+def _flat(A):
+    """A 1-D view of the C-contiguous array ``A`` (rows then columns), for `_U*` indexing."""
+    return A.reshape(A.size)
+
+
+@njit(inline="always")
+def _gradient_sums(D3, g, vf, b3, va0, va1, va2, x0, x1, x2):
+    """One pair's terms of ``Σ_b (v_b − v_a) ⊗ X_ab`` added to the nine sums ``g`` (a tuple,
+    row-major; the out-of-plane six stay 0 unless ``D3``): ``vf`` the flattened velocities,
+    ``b3 = 3 b`` (unsigned) the neighbour's row, ``x`` the pair vector ``X_ab``. Shared by
+    `gradient_pass` and the fused `momentum_pass`, so the two add the same terms in the same
+    order (bit for bit)."""
+    g00, g01, g02, g10, g11, g12, g20, g21, g22 = g
+    d0 = vf[b3] - va0
+    d1 = vf[b3 + _U1] - va1
+    g00 += d0 * x0
+    g01 += d0 * x1
+    g10 += d1 * x0
+    g11 += d1 * x1
+    if D3:
+        d2 = vf[b3 + _U2] - va2
+        g02 += d0 * x2
+        g12 += d1 * x2
+        g20 += d2 * x0
+        g21 += d2 * x1
+        g22 += d2 * x2
+    return g00, g01, g02, g10, g11, g12, g20, g21, g22
+
+
 @njit(parallel=True, nogil=True, cache=True)
 def gradient_pass(space, pairs, v_ext, G_ext, dF):
     """Velocity gradient ``G_a = Ω_a⁻¹ Σ_b (v_b − v_a) ⊗ X_ab`` into ``G_ext[:N]`` and the rate
@@ -298,32 +345,25 @@ def gradient_pass(space, pairs, v_ext, G_ext, dF):
 
     ``pairs``: `Pairs` (``indptr``, ``nbr``, ``Xab``, ``vol`` read).
     """
-    indptr, nbr, Xab, vol = pairs.indptr, pairs.nbr, pairs.Xab, pairs.vol
+    indptr, nbr, vol = pairs.indptr, pairs.nbr, pairs.vol
+    xab = _flat(pairs.Xab)
+    vf = _flat(v_ext)
     n = indptr.shape[0] - 1
     D3 = is_3d(space)
     for a in prange(n):
-        g00 = g01 = g02 = g10 = g11 = g12 = g20 = g21 = g22 = 0.0
+        g = (0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0)
         va0 = v_ext[a, 0]
         va1 = v_ext[a, 1]
         va2 = v_ext[a, 2]
         for k in range(indptr[a], indptr[a + 1]):
-            b = nbr[k]
-            d0 = v_ext[b, 0] - va0
-            d1 = v_ext[b, 1] - va1
-            x0 = Xab[k, 0]
-            x1 = Xab[k, 1]
-            g00 += d0 * x0
-            g01 += d0 * x1
-            g10 += d1 * x0
-            g11 += d1 * x1
+            ku = np.uint64(k)
+            k3 = ku * _U3
+            x2 = 0.0
             if D3:
-                d2 = v_ext[b, 2] - va2
-                x2 = Xab[k, 2]
-                g02 += d0 * x2
-                g12 += d1 * x2
-                g20 += d2 * x0
-                g21 += d2 * x1
-                g22 += d2 * x2
+                x2 = xab[k3 + _U2]
+            g = _gradient_sums(D3, g, vf, np.uint64(nbr[ku]) * _U3, va0, va1, va2, xab[k3],
+                               xab[k3 + _U1], x2)
+        g00, g01, g02, g10, g11, g12, g20, g21, g22 = g
         _store_gradient(a, g00, g01, g02, g10, g11, g12, g20, g21, g22, 1.0 / vol[a], G_ext, dF)
 
 
@@ -405,8 +445,8 @@ def momentum_pass(stab, recon, normal, space, pairs, fields, fext, force, fdiss,
 
     ``pairs``: `Pairs`; ``fields``: `StageFields`. ``geo``: `NoRates`, or `Rates` to do
     `gradient_pass`'s work in the same pair loop (``G_a`` into ``fields.G``, ``dF = G``),
-    with the same sums in the same order, so bit for bit the same: allowed only
-    when ``recon`` is `Constant` (the upwind jump then reads no ``G``). It saves a second
+    with the same sums in the same order (`_gradient_sums`), so bit for bit the same: allowed
+    only when ``recon`` is `Constant` (the upwind jump then reads no ``G``). It saves a second
     sweep over the pairs (``nbr``, ``Xab``, the neighbours' ``v``).
 
     ``Cn`` (M, 4): ``(N_ab, |C_ab|)`` per slot, made with the pair vectors.
@@ -415,9 +455,18 @@ def momentum_pass(stab, recon, normal, space, pairs, fields, fext, force, fdiss,
     angular-momentum projection); it is a one-row dummy otherwise. ``phi`` (the limiter) is
     read only when ``recon`` is `ReconstructLimited`.
     """
-    indptr, nbr, Xab, Xba, Cn, Xall = (pairs.indptr, pairs.nbr, pairs.Xab, pairs.Xba, pairs.Cn,
-                                       pairs.Xall)
+    indptr, nbr = pairs.indptr, pairs.nbr
     v_ext, P_ext, G_ext, Hn_ext, phi = fields.v, fields.P, fields.G, fields.Hn, fields.phi
+    Xall = pairs.Xall
+    # neighbours' rows and per-pair rows through flat views and unsigned indices (`_U1`)
+    xab = _flat(pairs.Xab)
+    xba = _flat(pairs.Xba)
+    cnf = _flat(pairs.Cn)
+    xf = _flat(Xall)
+    vf = _flat(v_ext)
+    Pf = _flat(P_ext)
+    Gf = _flat(G_ext)
+    Hf = _flat(Hn_ext)
     n = indptr.shape[0] - 1
     keep_diss = fdiss.shape[0] == n
     D3 = is_3d(space)
@@ -477,93 +526,86 @@ def momentum_pass(stab, recon, normal, space, pairs, fields, fext, force, fdiss,
                 ha20 = Hn_ext[a, 2, 0]
                 ha21 = Hn_ext[a, 2, 1]
                 ha22 = Hn_ext[a, 2, 2]
-        g00 = g01 = g02 = g10 = g11 = g12 = g20 = g21 = g22 = 0.0
+        g = (0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0)
         for k in range(indptr[a], indptr[a + 1]):
-            b = nbr[k]
-            xa0 = Xab[k, 0]
-            xa1 = Xab[k, 1]
-            xb0 = Xba[k, 0]
-            xb1 = Xba[k, 1]
-            if fuse:
-                # gradient_pass's sums, term for term
-                u0 = v_ext[b, 0] - va0
-                u1 = v_ext[b, 1] - va1
-                g00 += u0 * xa0
-                g01 += u0 * xa1
-                g10 += u1 * xa0
-                g11 += u1 * xa1
-                if D3:
-                    u2 = v_ext[b, 2] - va2
-                    xg2 = Xab[k, 2]
-                    g02 += u0 * xg2
-                    g12 += u1 * xg2
-                    g20 += u2 * xa0
-                    g21 += u2 * xa1
-                    g22 += u2 * xg2
+            ku = np.uint64(k)
+            bu = np.uint64(nbr[ku])
+            k3 = ku * _U3
+            k4 = ku * _U4
+            b3 = bu * _U3
+            b9 = bu * _U9
+            xa0 = xab[k3]
+            xa1 = xab[k3 + _U1]
+            xb0 = xba[k3]
+            xb1 = xba[k3 + _U1]
+            xa2 = xb2 = 0.0
             if D3:
-                xa2 = Xab[k, 2]
-                xb2 = Xba[k, 2]
+                xa2 = xab[k3 + _U2]
+                xb2 = xba[k3 + _U2]
+            if fuse:
+                g = _gradient_sums(D3, g, vf, b3, va0, va1, va2, xa0, xa1, xa2)
+            if D3:
                 f0 += pa00 * xa0 + pa01 * xa1 + pa02 * xa2
-                f0 -= P_ext[b, 0, 0] * xb0 + P_ext[b, 0, 1] * xb1 + P_ext[b, 0, 2] * xb2
+                f0 -= Pf[b9] * xb0 + Pf[b9 + _U1] * xb1 + Pf[b9 + _U2] * xb2
                 f1 += pa10 * xa0 + pa11 * xa1 + pa12 * xa2
-                f1 -= P_ext[b, 1, 0] * xb0 + P_ext[b, 1, 1] * xb1 + P_ext[b, 1, 2] * xb2
+                f1 -= Pf[b9 + _U3] * xb0 + Pf[b9 + _U4] * xb1 + Pf[b9 + _U5] * xb2
                 f2 += pa20 * xa0 + pa21 * xa1 + pa22 * xa2
-                f2 -= P_ext[b, 2, 0] * xb0 + P_ext[b, 2, 1] * xb1 + P_ext[b, 2, 2] * xb2
+                f2 -= Pf[b9 + _U6] * xb0 + Pf[b9 + _U7] * xb1 + Pf[b9 + _U8] * xb2
             else:
-                f0 += pa00 * xa0 + pa01 * xa1 - P_ext[b, 0, 0] * xb0 - P_ext[b, 0, 1] * xb1
-                f1 += pa10 * xa0 + pa11 * xa1 - P_ext[b, 1, 0] * xb0 - P_ext[b, 1, 1] * xb1
+                f0 += pa00 * xa0 + pa01 * xa1 - Pf[b9] * xb0 - Pf[b9 + _U1] * xb1
+                f1 += pa10 * xa0 + pa11 * xa1 - Pf[b9 + _U3] * xb0 - Pf[b9 + _U4] * xb1
             if is_upwind(stab):
                 # N_ab and |C_ab| made once (reference.pair_normals); 0 for a cut pair
-                cn = Cn[k, 3]
+                cn = cnf[k4 + _U3]
                 if cn > 0.0:
-                    n0 = Cn[k, 0]
-                    n1 = Cn[k, 1]
+                    n0 = cnf[k4]
+                    n1 = cnf[k4 + _U1]
                     n2 = 0.0
                     if D3:
-                        n2 = Cn[k, 2]
+                        n2 = cnf[k4 + _U2]
                     if is_spatial(normal):
-                        # n ∝ H̄_ab N_ab
-                        m0 = 0.5 * ((ha00 + Hn_ext[b, 0, 0]) * n0 + (ha01 + Hn_ext[b, 0, 1]) * n1)
-                        m1 = 0.5 * ((ha10 + Hn_ext[b, 1, 0]) * n0 + (ha11 + Hn_ext[b, 1, 1]) * n1)
+                        # n ∝ H̄_ab N_ab, formed as (H_a + H_b) N_ab = 2 H̄_ab N_ab: a factor
+                        # of 2 is exact in binary and cancels in m/|m| bit for bit
+                        m0 = (ha00 + Hf[b9]) * n0 + (ha01 + Hf[b9 + _U1]) * n1
+                        m1 = (ha10 + Hf[b9 + _U3]) * n0 + (ha11 + Hf[b9 + _U4]) * n1
                         m2 = 0.0
                         if D3:
-                            m0 += 0.5 * (ha02 + Hn_ext[b, 0, 2]) * n2
-                            m1 += 0.5 * (ha12 + Hn_ext[b, 1, 2]) * n2
-                            m2 = 0.5 * ((ha20 + Hn_ext[b, 2, 0]) * n0
-                                        + (ha21 + Hn_ext[b, 2, 1]) * n1
-                                        + (ha22 + Hn_ext[b, 2, 2]) * n2)
+                            m0 += (ha02 + Hf[b9 + _U2]) * n2
+                            m1 += (ha12 + Hf[b9 + _U5]) * n2
+                            m2 = ((ha20 + Hf[b9 + _U6]) * n0 + (ha21 + Hf[b9 + _U7]) * n1
+                                  + (ha22 + Hf[b9 + _U8]) * n2)
                         mn = np.sqrt(m0 * m0 + m1 * m1 + m2 * m2)
                         n0 = m0 / mn
                         n1 = m1 / mn
                         n2 = m2 / mn
-                    j0 = v_ext[b, 0] - va0
-                    j1 = v_ext[b, 1] - va1
+                    j0 = vf[b3] - va0
+                    j1 = vf[b3 + _U1] - va1
                     j2 = 0.0
                     if D3:
-                        j2 = v_ext[b, 2] - va2
+                        j2 = vf[b3 + _U2] - va2
                     if is_reconstructed(recon):
-                        d0 = 0.5 * (Xall[b, 0] - Xa0)
-                        d1 = 0.5 * (Xall[b, 1] - Xa1)
+                        d0 = 0.5 * (xf[b3] - Xa0)
+                        d1 = 0.5 * (xf[b3 + _U1] - Xa1)
                         if is_limited(recon):
-                            pb = phi[b]
-                            j0 -= pb * (G_ext[b, 0, 0] * d0 + G_ext[b, 0, 1] * d1) + pa * (ga00 * d0 + ga01 * d1)
-                            j1 -= pb * (G_ext[b, 1, 0] * d0 + G_ext[b, 1, 1] * d1) + pa * (ga10 * d0 + ga11 * d1)
+                            pb = phi[bu]
+                            j0 -= pb * (Gf[b9] * d0 + Gf[b9 + _U1] * d1) + pa * (ga00 * d0 + ga01 * d1)
+                            j1 -= pb * (Gf[b9 + _U3] * d0 + Gf[b9 + _U4] * d1) + pa * (ga10 * d0 + ga11 * d1)
                             if D3:
-                                d2 = 0.5 * (Xall[b, 2] - Xa2)
-                                j0 -= pb * G_ext[b, 0, 2] * d2 + pa * ga02 * d2
-                                j1 -= pb * G_ext[b, 1, 2] * d2 + pa * ga12 * d2
-                                j2 -= pb * (G_ext[b, 2, 0] * d0 + G_ext[b, 2, 1] * d1 + G_ext[b, 2, 2] * d2)
+                                d2 = 0.5 * (xf[b3 + _U2] - Xa2)
+                                j0 -= pb * Gf[b9 + _U2] * d2 + pa * ga02 * d2
+                                j1 -= pb * Gf[b9 + _U5] * d2 + pa * ga12 * d2
+                                j2 -= pb * (Gf[b9 + _U6] * d0 + Gf[b9 + _U7] * d1 + Gf[b9 + _U8] * d2)
                                 j2 -= pa * (ga20 * d0 + ga21 * d1 + ga22 * d2)
                         else:
                             # (∇v_b + ∇v_a)(X_b − X_a)/2: the jump of the two reconstructions
-                            j0 -= (G_ext[b, 0, 0] + ga00) * d0 + (G_ext[b, 0, 1] + ga01) * d1
-                            j1 -= (G_ext[b, 1, 0] + ga10) * d0 + (G_ext[b, 1, 1] + ga11) * d1
+                            j0 -= (Gf[b9] + ga00) * d0 + (Gf[b9 + _U1] + ga01) * d1
+                            j1 -= (Gf[b9 + _U3] + ga10) * d0 + (Gf[b9 + _U4] + ga11) * d1
                             if D3:
-                                d2 = 0.5 * (Xall[b, 2] - Xa2)
-                                j0 -= (G_ext[b, 0, 2] + ga02) * d2
-                                j1 -= (G_ext[b, 1, 2] + ga12) * d2
-                                j2 -= ((G_ext[b, 2, 0] + ga20) * d0 + (G_ext[b, 2, 1] + ga21) * d1
-                                       + (G_ext[b, 2, 2] + ga22) * d2)
+                                d2 = 0.5 * (xf[b3 + _U2] - Xa2)
+                                j0 -= (Gf[b9 + _U2] + ga02) * d2
+                                j1 -= (Gf[b9 + _U5] + ga12) * d2
+                                j2 -= ((Gf[b9 + _U6] + ga20) * d0 + (Gf[b9 + _U7] + ga21) * d1
+                                       + (Gf[b9 + _U8] + ga22) * d2)
                     # in plane strain no 0·n2 term: IEEE rules keep it (measured: 8 % of the pass)
                     jn = j0 * n0 + j1 * n1
                     if D3:
@@ -578,6 +620,7 @@ def momentum_pass(stab, recon, normal, space, pairs, fields, fext, force, fdiss,
         force[a, 1] = f1 + e1
         force[a, 2] = f2 + e2
         if fuse:
+            g00, g01, g02, g10, g11, g12, g20, g21, g22 = g
             _store_gradient(a, g00, g01, g02, g10, g11, g12, g20, g21, g22, 1.0 / vol[a], G_ext, dF)
         if keep_diss:
             fdiss[a, 0] = e0

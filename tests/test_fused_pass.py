@@ -42,3 +42,32 @@ def test_fused_only_without_reconstruction():
     X, vol = box_particles([0, 0], [1, 0.5], 0.1, 2)
     mat = make_material("neo_hookean", 1100.0, 17e6, 0.45)
     assert not Simulation(Scene(X, vol, 0.1, 2, mat, [])).disc.fused  # the jump reads G_b
+
+
+@pytest.mark.parametrize("dim", [2, 3])
+@pytest.mark.parametrize("fused", [True, False])
+def test_both_paths_give_the_exact_gradient_of_a_linear_velocity(dim, fused):
+    """``v = A X`` at ``F = H = I``, ``J = 1``: the corrected gradient is exact on every
+    particle, so ``G = dF/dt = A``, ``dH/dt = I ⨯ A = tr(A) I − Aᵀ`` and ``dJ/dt = tr A``
+    (Mooney-Rivlin carries ``H`` and ``J``). Guards the one gradient helper both paths share
+    (`solver.rhs._gradient_sums`): one that summed into copies of the accumulators, not into
+    its result, gives ``G = 0`` and with it ``dJ = 0`` on both paths alike, which the bit-for-bit
+    comparison above cannot see."""
+    lo, hi = ([0, 0, 0], [1, 1, 1]) if dim == 3 else ([0, 0], [1, 0.5])
+    dx = 0.25 if dim == 3 else 0.1
+    X, vol = box_particles(lo, hi, dx, dim)
+    A = np.array([[0.3, -1.2, 0.7], [0.9, 0.4, -0.5], [-0.6, 1.1, -0.2]])
+    if dim == 2:
+        A[2, :] = A[:, 2] = 0.0
+    mat = make_material("mooney_rivlin", 1100.0, 17e6, 0.45)
+    sim = Simulation(Scene(X, vol, dx, dim, mat, [], initial_velocity=X @ A.T,
+                           stabilisation=Stabilisation(reconstruction=not fused)))
+    assert sim.disc.fused == fused
+    R = sim.rates()
+    want = np.broadcast_to(A, (sim.n, 3, 3))
+    np.testing.assert_allclose(R["F"], want, atol=1e-10)
+    np.testing.assert_allclose(sim.disc.G_ext[: sim.n], want, atol=1e-10)
+    dH = np.trace(A) * np.eye(3) - A.T
+    np.testing.assert_allclose(R["H"], np.broadcast_to(dH, (sim.n, 3, 3)), atol=1e-10)
+    np.testing.assert_allclose(R["J"], np.trace(A), atol=1e-10)
+    assert abs(np.trace(A)) > 0.4  # dJ is far from 0

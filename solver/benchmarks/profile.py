@@ -49,12 +49,14 @@ PAIR_KERNELS = ("gradient_pass", "momentum_pass", "limiter_pass")
 # cases run (upwind, linear reconstruction, spatial normals n ∝ H̄ N; a sqrt or a division
 # counted as one operation). "stream": bytes of per-pair arrays (nbr 8, Xab 24, Xba 24, Cn 32);
 # "gather": the neighbour's rows read (v 24, P 72, G 72, Hn 72, X 24 in 3-D; the in-plane
-# parts in 2-D). Each pass runs twice per RK2 step.
+# parts in 2-D). Each pass runs twice per RK2 step. The spatial normal is formed as
+# (H_a + H_b) N_ab without the factor 1/2 (exact, it cancels in m/|m|): 5 multiplications fewer
+# in 3-D, 2 in 2-D.
 PAIR_COUNTS = {
     (3, "gradient_pass"): dict(flops=21, stream=32, gather=24),
-    (3, "momentum_pass"): dict(flops=130, stream=88, gather=264),
+    (3, "momentum_pass"): dict(flops=125, stream=88, gather=264),
     (2, "gradient_pass"): dict(flops=10, stream=32, gather=16),
-    (2, "momentum_pass"): dict(flops=70, stream=88, gather=128),
+    (2, "momentum_pass"): dict(flops=68, stream=88, gather=128),
 }
 
 
