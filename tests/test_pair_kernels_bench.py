@@ -1,0 +1,18 @@
+"""`solver.benchmarks.pair_kernels`: the pair passes timed on captured arguments."""
+
+from solver.benchmarks import pair_kernels
+
+
+def test_kernels_times_both_passes_and_is_deterministic(capsys):
+    a = pair_kernels.kernels("block:216", 2, 1)
+    b = pair_kernels.kernels("block:216", 2, 1)
+    assert set(a) == {"gradient_pass", "momentum_pass"}
+    assert all(t[0] > 0 for t in a.values()) and all(t[0] > 0 for t in b.values())
+    lines = [ln for ln in capsys.readouterr().out.splitlines() if "checksum" in ln]
+    assert len(lines) == 2 and lines[0] == lines[1]  # same case, same outputs, same checksum
+
+
+def test_bad_arguments_exit_2(capsys):
+    assert pair_kernels.main(["bogus"]) == 2
+    assert pair_kernels.main(["kernels", "plate"]) == 2
+    assert "usage" in capsys.readouterr().err
