@@ -16,7 +16,8 @@ Lee et al. (2019) is a separate kernel run only when enabled.
 Features are compile-time: records such as `Upwind`/`NoUpwind`, `Reconstruct`/`ReconstructLimited`/`Constant`,
 `SpatialNormal`/`ReferenceNormal` select code through constant-returning ``@overload`` flags,
 so an absent feature costs nothing in the pair loop (no run-time flags are tested there).
-All kernels are ``prange`` gathers: each particle writes only its own row.
+All kernels are ``prange`` gathers: each particle writes only its own row (`upwind_pass`
+writes the pair slots of its own rows of the CSR lists).
 """
 
 from __future__ import annotations
@@ -33,11 +34,19 @@ from solver.tensor import cofactor3
 # ----------------------------------------------------------------------------- records
 
 
+#: defaults of `Pairs.rev` and `StageFields.D`: one-row dummies that leave `momentum_pass`
+#: forming every upwind term itself (never written)
+NO_REVERSE = np.full(1, -1, np.int64)
+NO_TERMS = np.zeros((1, 3))
+
+
 class Pairs(NamedTuple):
     """The pair graph the momentum pass gathers over (`solver.reference.Reference`'s arrays,
     updated in place when fracture rebuilds them): CSR ``indptr`` (N+1,) and ``nbr`` (M,),
     pair vectors ``Xab``, ``Xba`` (M,3) (m²), ``Cn`` (M,4) the upwind normal and ``|C_ab|``,
-    ``Xall`` (N+G,3) reference positions of particles and ghosts, ``vol`` (N,) volumes."""
+    ``Xall`` (N+G,3) reference positions of particles and ghosts, ``vol`` (N,) volumes;
+    ``rev`` (M,) the reverse slots (`reverse_slots`) to form each real pair's upwind term once
+    (`upwind_pass`), or the one-entry default: every slot forms its own."""
 
     indptr: np.ndarray
     nbr: np.ndarray
@@ -46,19 +55,22 @@ class Pairs(NamedTuple):
     Cn: np.ndarray
     Xall: np.ndarray
     vol: np.ndarray
+    rev: np.ndarray = NO_REVERSE
 
 
 class StageFields(NamedTuple):
     """The per-stage fields over particles and ghosts the momentum pass reads: velocities
     ``v`` (N+G,3), first Piola stress ``P`` (N+G,3,3), velocity gradient ``G`` (N+G,3,3),
     the spatial-normal factor ``Hn`` (N+G,3,3 or a one-row dummy) and the limiter ``phi``
-    (N+G, or a one-entry dummy)."""
+    (N+G, or a one-entry dummy); ``D`` (M,3) the upwind terms `upwind_pass` writes when the
+    pairs carry their reverse slots (a one-row dummy otherwise)."""
 
     v: np.ndarray
     P: np.ndarray
     G: np.ndarray
     Hn: np.ndarray
     phi: np.ndarray
+    D: np.ndarray = NO_TERMS
 
 
 class Upwind(NamedTuple):
@@ -439,6 +451,176 @@ def limiter_pass(indptr, nbr, Xall, v_ext, G_ext, phi, tol=LIMITER_TOL):
         phi[a] = max(0.0, min(1.0, f))
 
 
+@njit(inline="always")
+def _upwind_term(stab, recon, normal, D3, k4, bu, b3, b9, cnf, xf, vf, Gf, Hf, phi, va, Xa, pa, ga, ha):
+    """The upwind term ``D_ab = ½ ρ0 |C_ab| [c_p n⊗n + c_s (I − n⊗n)] ⟦v⟧_ab`` of one pair slot
+    (N, three components; the third 0 in plane strain) with ``|C_ab| > 0``: ``k4 = 4 k``,
+    ``b3 = 3 b``, ``b9 = 9 b`` (unsigned) its rows in the flat views (`_flat`) of ``Cn``,
+    ``Xall``, ``v``, ``G``, ``Hn``; ``va``, ``Xa`` (3-tuples), ``pa`` (``φ_a``), ``ga``, ``ha``
+    (row-major 9-tuples of ``G_a`` and ``Hn_a``) the owner's values, hoisted.
+
+    Exactly antisymmetric: with the reverse slot's data (``N_ba = −N_ab``, ``|C_ba| = |C_ab|``)
+    every operation below negates exactly under ``a ↔ b`` in round-to-nearest (differences,
+    the sums ``G_b + G_a`` and ``H_a + H_b``, products with one negated factor, ``|m|``,
+    ``m/|m|``, ``(j·n) n``), so ``D_ba = −D_ab`` bit for bit (`upwind_pass`).
+    """
+    ga00, ga01, ga02, ga10, ga11, ga12, ga20, ga21, ga22 = ga
+    ha00, ha01, ha02, ha10, ha11, ha12, ha20, ha21, ha22 = ha
+    va0, va1, va2 = va
+    Xa0, Xa1, Xa2 = Xa
+    half_rs = 0.5 * stab.scale * stab.rho
+    cs = stab.cs
+    dcp = stab.cp - stab.cs
+    cn = cnf[k4 + _U3]
+    n0 = cnf[k4]
+    n1 = cnf[k4 + _U1]
+    n2 = 0.0
+    if D3:
+        n2 = cnf[k4 + _U2]
+    if is_spatial(normal):
+        # n ∝ H̄_ab N_ab, formed as (H_a + H_b) N_ab = 2 H̄_ab N_ab: a factor
+        # of 2 is exact in binary and cancels in m/|m| bit for bit
+        m0 = (ha00 + Hf[b9]) * n0 + (ha01 + Hf[b9 + _U1]) * n1
+        m1 = (ha10 + Hf[b9 + _U3]) * n0 + (ha11 + Hf[b9 + _U4]) * n1
+        m2 = 0.0
+        if D3:
+            m0 += (ha02 + Hf[b9 + _U2]) * n2
+            m1 += (ha12 + Hf[b9 + _U5]) * n2
+            m2 = ((ha20 + Hf[b9 + _U6]) * n0 + (ha21 + Hf[b9 + _U7]) * n1
+                  + (ha22 + Hf[b9 + _U8]) * n2)
+        mn = np.sqrt(m0 * m0 + m1 * m1 + m2 * m2)
+        n0 = m0 / mn
+        n1 = m1 / mn
+        n2 = m2 / mn
+    j0 = vf[b3] - va0
+    j1 = vf[b3 + _U1] - va1
+    j2 = 0.0
+    if D3:
+        j2 = vf[b3 + _U2] - va2
+    if is_reconstructed(recon):
+        d0 = 0.5 * (xf[b3] - Xa0)
+        d1 = 0.5 * (xf[b3 + _U1] - Xa1)
+        if is_limited(recon):
+            pb = phi[bu]
+            j0 -= pb * (Gf[b9] * d0 + Gf[b9 + _U1] * d1) + pa * (ga00 * d0 + ga01 * d1)
+            j1 -= pb * (Gf[b9 + _U3] * d0 + Gf[b9 + _U4] * d1) + pa * (ga10 * d0 + ga11 * d1)
+            if D3:
+                d2 = 0.5 * (xf[b3 + _U2] - Xa2)
+                j0 -= pb * Gf[b9 + _U2] * d2 + pa * ga02 * d2
+                j1 -= pb * Gf[b9 + _U5] * d2 + pa * ga12 * d2
+                j2 -= pb * (Gf[b9 + _U6] * d0 + Gf[b9 + _U7] * d1 + Gf[b9 + _U8] * d2)
+                j2 -= pa * (ga20 * d0 + ga21 * d1 + ga22 * d2)
+        else:
+            # (∇v_b + ∇v_a)(X_b − X_a)/2: the jump of the two reconstructions
+            j0 -= (Gf[b9] + ga00) * d0 + (Gf[b9 + _U1] + ga01) * d1
+            j1 -= (Gf[b9 + _U3] + ga10) * d0 + (Gf[b9 + _U4] + ga11) * d1
+            if D3:
+                d2 = 0.5 * (xf[b3 + _U2] - Xa2)
+                j0 -= (Gf[b9 + _U2] + ga02) * d2
+                j1 -= (Gf[b9 + _U5] + ga12) * d2
+                j2 -= ((Gf[b9 + _U6] + ga20) * d0 + (Gf[b9 + _U7] + ga21) * d1
+                       + (Gf[b9 + _U8] + ga22) * d2)
+    # in plane strain no 0·n2 term: IEEE rules keep it (measured: 8 % of the pass)
+    jn = j0 * n0 + j1 * n1
+    if D3:
+        jn += j2 * n2
+    jn *= dcp
+    s = half_rs * cn
+    t2 = 0.0
+    if D3:
+        t2 = s * (cs * j2 + jn * n2)
+    return s * (cs * j0 + jn * n0), s * (cs * j1 + jn * n1), t2
+
+
+@njit(inline="always")
+def _row9(A, a, D3, keep):
+    """``A[a]`` (3x3) as a row-major 9-tuple, hoisted for a pair loop: the out-of-plane
+    entries 0 unless ``D3``, all 0 unless ``keep``."""
+    a00 = a01 = a02 = a10 = a11 = a12 = a20 = a21 = a22 = 0.0
+    if keep:
+        a00 = A[a, 0, 0]
+        a01 = A[a, 0, 1]
+        a10 = A[a, 1, 0]
+        a11 = A[a, 1, 1]
+        if D3:
+            a02 = A[a, 0, 2]
+            a12 = A[a, 1, 2]
+            a20 = A[a, 2, 0]
+            a21 = A[a, 2, 1]
+            a22 = A[a, 2, 2]
+    return a00, a01, a02, a10, a11, a12, a20, a21, a22
+
+
+@njit(parallel=True, nogil=True, cache=True)
+def upwind_pass(stab, recon, normal, space, pairs, fields):
+    """The upwind term of every pair slot a particle owns into ``fields.D`` (M, 3): slot
+    ``k`` of ``a`` is owned unless its neighbour ``b < a`` is real and has the reverse slot
+    ``pairs.rev[k] >= 0`` (`reverse_slots`), whose term is ``D_ab`` negated bit for bit
+    (`_upwind_term`). `momentum_pass` then reads ``D`` instead of forming the term: each real
+    pair's flux, its normal's square root and divisions included, is formed once, not twice.
+    Entries of unowned slots and of cut pairs (``|C_ab| = 0``) are not written."""
+    indptr, nbr, rev = pairs.indptr, pairs.nbr, pairs.rev
+    v_ext, P_ext, G_ext, Hn_ext, phi = fields.v, fields.P, fields.G, fields.Hn, fields.phi
+    Xall = pairs.Xall
+    cnf = _flat(pairs.Cn)
+    xf = _flat(Xall)
+    vf = _flat(v_ext)
+    Gf = _flat(G_ext)
+    Hf = _flat(Hn_ext)
+    Df = _flat(fields.D)
+    n = indptr.shape[0] - 1
+    D3 = is_3d(space)
+    if rev.shape[0] != nbr.shape[0] or (D3 and is_limited(recon)) or not is_upwind(stab):
+        return  # momentum_pass forms the terms itself (see there)
+    for a in prange(n):
+        ga = _row9(G_ext, a, D3, True)
+        ha = _row9(Hn_ext, a, D3, is_spatial(normal))
+        va = (v_ext[a, 0], v_ext[a, 1], v_ext[a, 2])
+        Xa = (Xall[a, 0], Xall[a, 1], Xall[a, 2])
+        pa = 1.0
+        if is_limited(recon):
+            pa = phi[a]
+        for k in range(indptr[a], indptr[a + 1]):
+            ku = np.uint64(k)
+            b = nbr[ku]
+            if b < a and rev[ku] >= 0:
+                continue
+            k4 = ku * _U4
+            if cnf[k4 + _U3] > 0.0:
+                bu = np.uint64(b)
+                t0, t1, t2 = _upwind_term(stab, recon, normal, D3, k4, bu, bu * _U3, bu * _U9, cnf, xf, vf,
+                                          Gf, Hf, phi, va, Xa, pa, ga, ha)
+                k3 = ku * _U3
+                Df[k3] = t0
+                Df[k3 + _U1] = t1
+                Df[k3 + _U2] = t2
+
+
+@njit(nogil=True, cache=True)
+def reverse_slots(indptr, nbr, Cn, rev):
+    """``rev[k]``: the slot of pair ``(b, a)`` in ``b``'s list for slot ``k`` of pair ``(a, b)``
+    with ``b`` real, when its stored normal is exactly the reverse (``Cn[k', :3] = −Cn[k, :3]``,
+    ``Cn[k', 3] = Cn[k, 3]``, bit for bit); −1 otherwise (ghost neighbours, one-sided or
+    differently cut pairs). Returns the number of slots with a reverse. Re-run it whenever the
+    pair graph or ``Cn`` change (fracture)."""
+    n = indptr.shape[0] - 1
+    found = 0
+    for a in range(n):
+        for k in range(indptr[a], indptr[a + 1]):
+            b = nbr[k]
+            rev[k] = -1
+            if b >= n:
+                continue
+            for kk in range(indptr[b], indptr[b + 1]):
+                if nbr[kk] == a:
+                    if (Cn[kk, 0] == -Cn[k, 0] and Cn[kk, 1] == -Cn[k, 1] and Cn[kk, 2] == -Cn[k, 2]
+                            and Cn[kk, 3] == Cn[k, 3]):
+                        rev[k] = kk
+                        found += 1
+                    break
+    return found
+
+
 @njit(parallel=True, nogil=True, cache=True)
 def momentum_pass(stab, recon, normal, space, pairs, fields, fext, force, fdiss, geo):
     """Pair forces ``Σ_b (P_a X_ab − P_b X_ba) + Σ_b D_ab + fext_a`` into ``force`` (N).
@@ -453,7 +635,10 @@ def momentum_pass(stab, recon, normal, space, pairs, fields, fext, force, fdiss,
     ``space`` is `Space3` or `Plane2`: in plane strain every out-of-plane term is zero and
     is compiled out. ``fdiss`` receives the upwind part alone when it has N rows (for the
     angular-momentum projection); it is a one-row dummy otherwise. ``phi`` (the limiter) is
-    read only when ``recon`` is `ReconstructLimited`.
+    read only when ``recon`` is `ReconstructLimited`. When ``pairs.rev`` has M entries (the
+    reverse slots, `reverse_slots`) the upwind terms are read from ``fields.D`` as
+    `upwind_pass` left them (``D[k]``, or ``−D[k']`` for a pair its neighbour owns), the same
+    numbers added in the same order; otherwise each slot forms its own (`_upwind_term`).
     """
     indptr, nbr = pairs.indptr, pairs.nbr
     v_ext, P_ext, G_ext, Hn_ext, phi = fields.v, fields.P, fields.G, fields.Hn, fields.phi
@@ -467,15 +652,17 @@ def momentum_pass(stab, recon, normal, space, pairs, fields, fext, force, fdiss,
     Pf = _flat(P_ext)
     Gf = _flat(G_ext)
     Hf = _flat(Hn_ext)
+    Df = _flat(fields.D)
+    rev = pairs.rev
     n = indptr.shape[0] - 1
     keep_diss = fdiss.shape[0] == n
     D3 = is_3d(space)
+    # the upwind terms from `upwind_pass` when the reverse slots are given (not with the
+    # limiter in 3-D, whose jump is not exactly antisymmetric, see `upwind_pass`)
+    sym = rev.shape[0] == nbr.shape[0] and not (D3 and is_limited(recon))
     fuse = is_fused(geo)
     dF = geo.dF
     vol = pairs.vol
-    half_rs = 0.5 * stab.scale * stab.rho
-    cs = stab.cs
-    dcp = stab.cp - stab.cs
     # a's values are hoisted into scalars and b's read element-wise: taking array views
     # (P_ext[b], G_ext[a]) inside the pair loop cost a third of the pass (plate: 247 -> 160 µs)
     for a in prange(n):
@@ -483,53 +670,23 @@ def momentum_pass(stab, recon, normal, space, pairs, fields, fext, force, fdiss,
         f1 = fext[a, 1]
         f2 = fext[a, 2]
         e0 = e1 = e2 = 0.0
-        pa00 = P_ext[a, 0, 0]
-        pa01 = P_ext[a, 0, 1]
-        pa10 = P_ext[a, 1, 0]
-        pa11 = P_ext[a, 1, 1]
-        pa02 = pa12 = pa20 = pa21 = pa22 = 0.0
-        ga00 = G_ext[a, 0, 0]
-        ga01 = G_ext[a, 0, 1]
-        ga10 = G_ext[a, 1, 0]
-        ga11 = G_ext[a, 1, 1]
-        ga02 = ga12 = ga20 = ga21 = ga22 = 0.0
-        if D3:
-            pa02 = P_ext[a, 0, 2]
-            pa12 = P_ext[a, 1, 2]
-            pa20 = P_ext[a, 2, 0]
-            pa21 = P_ext[a, 2, 1]
-            pa22 = P_ext[a, 2, 2]
-            ga02 = G_ext[a, 0, 2]
-            ga12 = G_ext[a, 1, 2]
-            ga20 = G_ext[a, 2, 0]
-            ga21 = G_ext[a, 2, 1]
-            ga22 = G_ext[a, 2, 2]
+        pa00, pa01, pa02, pa10, pa11, pa12, pa20, pa21, pa22 = _row9(P_ext, a, D3, True)
+        # a's G and half of the pair-averaged cofactor H̄_ab, hoisted like P_a
+        ga = _row9(G_ext, a, D3, True)
+        ha = _row9(Hn_ext, a, D3, is_spatial(normal))
         va0 = v_ext[a, 0]
         va1 = v_ext[a, 1]
         va2 = v_ext[a, 2]
-        Xa0 = Xall[a, 0]
-        Xa1 = Xall[a, 1]
-        Xa2 = Xall[a, 2]
+        va = (va0, va1, va2)
+        Xa = (Xall[a, 0], Xall[a, 1], Xall[a, 2])
         pa = 1.0
         if is_limited(recon):
             pa = phi[a]
-        # a's half of the pair-averaged cofactor H̄_ab, hoisted like P_a and G_a
-        ha00 = ha01 = ha02 = ha10 = ha11 = ha12 = ha20 = ha21 = ha22 = 0.0
-        if is_spatial(normal):
-            ha00 = Hn_ext[a, 0, 0]
-            ha01 = Hn_ext[a, 0, 1]
-            ha10 = Hn_ext[a, 1, 0]
-            ha11 = Hn_ext[a, 1, 1]
-            if D3:
-                ha02 = Hn_ext[a, 0, 2]
-                ha12 = Hn_ext[a, 1, 2]
-                ha20 = Hn_ext[a, 2, 0]
-                ha21 = Hn_ext[a, 2, 1]
-                ha22 = Hn_ext[a, 2, 2]
         g = (0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0)
         for k in range(indptr[a], indptr[a + 1]):
             ku = np.uint64(k)
-            bu = np.uint64(nbr[ku])
+            b = nbr[ku]
+            bu = np.uint64(b)
             k3 = ku * _U3
             k4 = ku * _U4
             b3 = bu * _U3
@@ -556,66 +713,24 @@ def momentum_pass(stab, recon, normal, space, pairs, fields, fext, force, fdiss,
                 f1 += pa10 * xa0 + pa11 * xa1 - Pf[b9 + _U3] * xb0 - Pf[b9 + _U4] * xb1
             if is_upwind(stab):
                 # N_ab and |C_ab| made once (reference.pair_normals); 0 for a cut pair
-                cn = cnf[k4 + _U3]
-                if cn > 0.0:
-                    n0 = cnf[k4]
-                    n1 = cnf[k4 + _U1]
-                    n2 = 0.0
+                if cnf[k4 + _U3] > 0.0:
+                    if sym and b < a and rev[ku] >= 0:
+                        # b owns the pair: its term, negated (exact, see `upwind_pass`)
+                        r3 = np.uint64(rev[ku]) * _U3
+                        t0 = -Df[r3]
+                        t1 = -Df[r3 + _U1]
+                        t2 = -Df[r3 + _U2]
+                    elif sym:
+                        t0 = Df[k3]
+                        t1 = Df[k3 + _U1]
+                        t2 = Df[k3 + _U2]
+                    else:
+                        t0, t1, t2 = _upwind_term(stab, recon, normal, D3, k4, bu, b3, b9, cnf, xf, vf, Gf,
+                                                  Hf, phi, va, Xa, pa, ga, ha)
+                    e0 += t0
+                    e1 += t1
                     if D3:
-                        n2 = cnf[k4 + _U2]
-                    if is_spatial(normal):
-                        # n ∝ H̄_ab N_ab, formed as (H_a + H_b) N_ab = 2 H̄_ab N_ab: a factor
-                        # of 2 is exact in binary and cancels in m/|m| bit for bit
-                        m0 = (ha00 + Hf[b9]) * n0 + (ha01 + Hf[b9 + _U1]) * n1
-                        m1 = (ha10 + Hf[b9 + _U3]) * n0 + (ha11 + Hf[b9 + _U4]) * n1
-                        m2 = 0.0
-                        if D3:
-                            m0 += (ha02 + Hf[b9 + _U2]) * n2
-                            m1 += (ha12 + Hf[b9 + _U5]) * n2
-                            m2 = ((ha20 + Hf[b9 + _U6]) * n0 + (ha21 + Hf[b9 + _U7]) * n1
-                                  + (ha22 + Hf[b9 + _U8]) * n2)
-                        mn = np.sqrt(m0 * m0 + m1 * m1 + m2 * m2)
-                        n0 = m0 / mn
-                        n1 = m1 / mn
-                        n2 = m2 / mn
-                    j0 = vf[b3] - va0
-                    j1 = vf[b3 + _U1] - va1
-                    j2 = 0.0
-                    if D3:
-                        j2 = vf[b3 + _U2] - va2
-                    if is_reconstructed(recon):
-                        d0 = 0.5 * (xf[b3] - Xa0)
-                        d1 = 0.5 * (xf[b3 + _U1] - Xa1)
-                        if is_limited(recon):
-                            pb = phi[bu]
-                            j0 -= pb * (Gf[b9] * d0 + Gf[b9 + _U1] * d1) + pa * (ga00 * d0 + ga01 * d1)
-                            j1 -= pb * (Gf[b9 + _U3] * d0 + Gf[b9 + _U4] * d1) + pa * (ga10 * d0 + ga11 * d1)
-                            if D3:
-                                d2 = 0.5 * (xf[b3 + _U2] - Xa2)
-                                j0 -= pb * Gf[b9 + _U2] * d2 + pa * ga02 * d2
-                                j1 -= pb * Gf[b9 + _U5] * d2 + pa * ga12 * d2
-                                j2 -= pb * (Gf[b9 + _U6] * d0 + Gf[b9 + _U7] * d1 + Gf[b9 + _U8] * d2)
-                                j2 -= pa * (ga20 * d0 + ga21 * d1 + ga22 * d2)
-                        else:
-                            # (∇v_b + ∇v_a)(X_b − X_a)/2: the jump of the two reconstructions
-                            j0 -= (Gf[b9] + ga00) * d0 + (Gf[b9 + _U1] + ga01) * d1
-                            j1 -= (Gf[b9 + _U3] + ga10) * d0 + (Gf[b9 + _U4] + ga11) * d1
-                            if D3:
-                                d2 = 0.5 * (xf[b3 + _U2] - Xa2)
-                                j0 -= (Gf[b9 + _U2] + ga02) * d2
-                                j1 -= (Gf[b9 + _U5] + ga12) * d2
-                                j2 -= ((Gf[b9 + _U6] + ga20) * d0 + (Gf[b9 + _U7] + ga21) * d1
-                                       + (Gf[b9 + _U8] + ga22) * d2)
-                    # in plane strain no 0·n2 term: IEEE rules keep it (measured: 8 % of the pass)
-                    jn = j0 * n0 + j1 * n1
-                    if D3:
-                        jn += j2 * n2
-                    jn *= dcp
-                    s = half_rs * cn
-                    e0 += s * (cs * j0 + jn * n0)
-                    e1 += s * (cs * j1 + jn * n1)
-                    if D3:
-                        e2 += s * (cs * j2 + jn * n2)
+                        e2 += t2
         force[a, 0] = f0 + e0
         force[a, 1] = f1 + e1
         force[a, 2] = f2 + e2
