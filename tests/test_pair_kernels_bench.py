@@ -16,3 +16,17 @@ def test_bad_arguments_exit_2(capsys):
     assert pair_kernels.main(["bogus"]) == 2
     assert pair_kernels.main(["kernels", "plate"]) == 2
     assert "usage" in capsys.readouterr().err
+
+
+def test_paired_agrees_bit_for_bit(capsys):
+    assert pair_kernels.paired("block:216", 1, 1)
+    assert "bit for bit True" in capsys.readouterr().out
+
+
+def test_steps_with_the_paired_upwind_reach_the_same_state():
+    import solver.discretisation as D
+
+    before = D.momentum_pass
+    _, _, plain = pair_kernels.steps(2, "block:216")
+    _, _, paired = pair_kernels.steps(2, "block:216", paired_upwind=True)
+    assert plain == paired and D.momentum_pass is before  # the same state; the wiring undone

@@ -6,8 +6,11 @@ parameters set; ``block:N``: the 3-D neo-Hookean block of ``bench throughput`` w
 particles), takes 10 CFL steps, captures the arguments of the next step's first
 `gradient_pass` and `momentum_pass` calls, and calls each ``REPS`` times per round, printing
 the process CPU time per call (µs) and a checksum of the outputs (``G``, ``dF``, the force) that
-two trees must share to be bit for bit the same. ``... steps STEPS [CASE]`` times whole steps
-(process CPU time per step) and prints a checksum of the state after them.
+two trees must share to be bit for bit the same. ``... paired CASE REPS [ROUNDS]`` times the
+upwind term once per pair (`solver.rhs.upwind_pass` with the reverse slots) against the
+per-slot momentum pass and checks they agree bit for bit. ``... steps STEPS [CASE]`` times
+whole steps (process CPU time per step) and prints a checksum of the state after them;
+``... steps STEPS CASE paired`` with the upwind term once per pair wired in (`_wire_paired`).
 
 Run it from a tree's root with ``PYTHONPATH=.`` and ``NUMBA_NUM_THREADS=1`` (process CPU time is
 then the kernel's own, the figure to read on a loaded machine; wall time is printed beside it
@@ -104,29 +107,125 @@ def kernels(case, reps, rounds=3):
     return out
 
 
-def steps(n, case="plate"):
-    """CPU and wall time per step of ``n`` CFL steps of ``case`` and the state's checksum."""
+def paired(case, reps, rounds=3):
+    """The momentum pass per slot against `upwind_pass` + `momentum_pass` with the reverse
+    slots (`solver.rhs.reverse_slots`), on one step's captured arguments: prints whether the
+    two give the same force bit for bit and the CPU µs per call of each, ``rounds`` times."""
+    import solver.discretisation as D
+    from solver import rhs as R
+
     sim = build(case)
     sim.threads = None
     dt = sim.stable_dt()
+    for _ in range(10):
+        sim.step(dt)
+    cap = []
+    orig = D.momentum_pass
+
+    def capture(*a):
+        if not cap:
+            cap.append(a)
+        return orig(*a)
+
+    D.momentum_pass = capture
+    try:
+        sim.step(dt)
+    finally:
+        D.momentum_pass = orig
+    a = list(cap[0])
+    pairs = a[4]
+    rev = np.empty(pairs.nbr.shape[0], np.int64)
+    found = R.reverse_slots(pairs.indptr, pairs.nbr, pairs.Cn, rev)
+    b = list(a)
+    b[4] = pairs._replace(rev=rev)
+    b[5] = a[5]._replace(D=np.zeros((rev.shape[0], 3)))
+    b[7], b[8] = np.zeros_like(a[7]), np.zeros_like(a[8])
+    orig(*a)
+    R.upwind_pass(*b[:6])
+    orig(*b)
+    same = np.array_equal(a[7], b[7]) and np.array_equal(a[8], b[8])
+    print(case, "pairs", rev.shape[0], "with an exact reverse", found, "bit for bit", same, flush=True)
+    for _ in range(rounds):
+        t0 = time.process_time()
+        for _ in range(reps):
+            R.upwind_pass(*b[:6])
+        t1 = time.process_time()
+        for _ in range(reps):
+            orig(*b)
+        t2 = time.process_time()
+        for _ in range(reps):
+            orig(*a)
+        t3 = time.process_time()
+        us = [1e6 * t / reps for t in (t1 - t0, t2 - t1, t3 - t2)]
+        print(f"upwind_pass {us[0]:.1f} + momentum_pass(rev) {us[1]:.1f} = {us[0] + us[1]:.1f} us; "
+              f"momentum_pass per slot {us[2]:.1f} us", flush=True)
+    return same
+
+
+def _wire_paired(sim):
+    """Give ``sim``'s discretisation the reverse slots and the term array and call
+    `upwind_pass` before each `momentum_pass` (what `Discretisation` would do to use it; here
+    by replacing the module's name, for measuring). Returns the undo function."""
+    import solver.discretisation as D
+    from solver import rhs as R
+
+    d = sim.disc
+    rev = np.empty(d.pairs.nbr.shape[0], np.int64)
+    R.reverse_slots(d.pairs.indptr, d.pairs.nbr, d.pairs.Cn, rev)
+    d.pairs = d.pairs._replace(rev=rev)
+    d.fields = d.fields._replace(D=np.zeros((rev.shape[0], 3)))
+    orig = D.momentum_pass
+
+    def momentum_pass(stab, recon, normal, space, pairs, fields, *rest):
+        R.upwind_pass(stab, recon, normal, space, pairs, fields)
+        return orig(stab, recon, normal, space, pairs, fields, *rest)
+
+    D.momentum_pass = momentum_pass
+
+    def undo():
+        D.momentum_pass = orig
+    return undo
+
+
+def steps(n, case="plate", paired_upwind=False):
+    """CPU and wall time per step of ``n`` CFL steps of ``case`` and the state's checksum
+    (with ``paired_upwind`` the upwind term once per pair, `_wire_paired`)."""
+    sim = build(case)
+    sim.threads = None
+    undo = _wire_paired(sim) if paired_upwind else (lambda: None)
+    try:
+        return _timed_steps(sim, n, case)
+    finally:
+        undo()
+
+
+def _timed_steps(sim, n, case):
+    dt = sim.stable_dt()
     for _ in range(3):
         sim.step(dt)
+    _callgrind("-i", "on")
+    _callgrind("-z")
     t0, w0 = time.process_time(), time.perf_counter()
     for _ in range(n):
         sim.step(dt)
     cpu, wall = (time.process_time() - t0) / n, (time.perf_counter() - w0) / n
+    _callgrind("-d", "steps")
+    _callgrind("-i", "off")
     digest = hashlib.sha1(np.ascontiguousarray(sim.U).tobytes()).hexdigest()[:16]
     print(case, f"cpu {1e6 * cpu:.1f} us/step wall {1e6 * wall:.1f} us/step checksum {digest}", flush=True)
     return cpu, wall, digest
 
 
 def main(argv):
-    usage = "usage: python -m solver.benchmarks.pair_kernels {kernels CASE REPS [ROUNDS] | steps STEPS [CASE]}"
+    usage = ("usage: python -m solver.benchmarks.pair_kernels {kernels CASE REPS [ROUNDS] | paired CASE REPS [ROUNDS]"
+             " | steps STEPS [CASE [paired]]}")
     try:
         if argv[0] == "kernels":
             kernels(argv[1], int(argv[2]), int(argv[3]) if len(argv) > 3 else 3)
+        elif argv[0] == "paired":
+            paired(argv[1], int(argv[2]), int(argv[3]) if len(argv) > 3 else 3)
         elif argv[0] == "steps":
-            steps(int(argv[1]), argv[2] if len(argv) > 2 else "plate")
+            steps(int(argv[1]), argv[2] if len(argv) > 2 else "plate", argv[3:4] == ["paired"])
         else:
             raise ValueError(argv[0])
     except (IndexError, ValueError) as e:
