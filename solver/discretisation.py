@@ -38,6 +38,8 @@ from solver.rhs import (
     limiter_pass,
     momentum_pass,
     particle_pass,
+    reverse_slots,
+    upwind_pass,
     volumetric_stress_pass,
 )
 
@@ -146,6 +148,18 @@ class Discretisation:
         # bundles of the arrays above and of the reference's (updated in place, never replaced)
         self.pairs = Pairs(ref.indptr, ref.nbr, ref.Xab, ref.Xba, ref.Cn, ref.Xall, ref.volume)
         self.fields = StageFields(self.v_ext, self.P_ext, self.G_ext, self.Hn_ext, self.phi)
+        # 2-D: each real pair's upwind term formed once (`upwind_pass`), read by both ends
+        # in `momentum_pass` (bit for bit: the term is exactly antisymmetric; plate step 0.85-0.92,
+        # docs/benchmarks.md 7.9). Not in 3-D (its (M,3) term array costs more than it saves:
+        # block 1.25-1.33x) nor with fracture (cuts change the pairs and Cn mid-run).
+        self.paired = False
+        if (sim.dim == 2 and sim.scene.fracture is None and st.kind == "upwind"
+                and ref.nbr.shape[0] > 0):
+            rev = np.empty(ref.nbr.shape[0], np.int64)
+            if reverse_slots(ref.indptr, ref.nbr, ref.Cn, rev) > 0:
+                self.pairs = self.pairs._replace(rev=rev)
+                self.fields = self.fields._replace(D=np.zeros((rev.shape[0], 3)))
+                self.paired = True
         self.angular = bool(sim.scene.angular_projection) and st.kind == "upwind"
         # without reconstruction the momentum pass reads no G: the gradient's sums are done
         # in its pair loop (one sweep over the pairs instead of two; bit for bit the same)
@@ -217,6 +231,8 @@ class Discretisation:
             fext = sim._external_forces(t)
         else:
             fext = self.fext
+        if self.paired:
+            upwind_pass(self.stab, self.recon, self.normal, self.space, self.pairs, self.fields)
         momentum_pass(self.stab, self.recon, self.normal, self.space, self.pairs, self.fields,
                       fext, self.force, self.fdiss, geo)
         if self.fused:  # G is formed inside momentum_pass here (no reconstruction reads it)

@@ -26,7 +26,9 @@ def _args(dim, model, held, **stab):
     d = sim.disc
     geo = R.Rates(np.zeros((sim.n, 3, 3))) if d.fused else d._no_rates
     fdiss = np.zeros((sim.n, 3))  # the upwind part alone, kept
-    return [d.stab, d.recon, d.normal, d.space, d.pairs, d.fields, d.fext, np.zeros((sim.n, 3)), fdiss, geo]
+    # the pass that forms every slot's term itself (2-D simulations carry the reverse slots)
+    pairs, fields = d.pairs._replace(rev=R.NO_REVERSE), d.fields._replace(D=R.NO_TERMS)
+    return [d.stab, d.recon, d.normal, d.space, pairs, fields, d.fext, np.zeros((sim.n, 3)), fdiss, geo]
 
 
 @pytest.mark.parametrize("dim,model,held,stab", [
@@ -74,3 +76,32 @@ def test_reverse_slots_refuses_a_normal_that_is_not_the_reverse():
     rows = np.arange(pairs.indptr[k], pairs.indptr[k + 1])
     back = rows[pairs.nbr[rows] == 0]
     assert back.size == 1 and rev[back[0]] == -1
+
+
+@pytest.mark.parametrize("model,held,stab", [
+    ("saint_venant_kirchhoff", True, {}),
+    ("neo_hookean", False, dict(limiter=True)),
+    ("neo_hookean", True, dict(reconstruction=False)),
+])
+def test_2d_simulation_uses_it_and_steps_bit_for_bit(model, held, stab):
+    """A 2-D `Simulation` without fracture forms each pair's upwind term once
+    (`Discretisation.paired`); 40 steps give the state of the per-slot pass bit for bit."""
+    X, vol = box_particles([0, 0], [1, 0.5], 0.1, 2)
+    v0 = np.c_[np.sin(np.pi * X[:, 1]), np.cos(np.pi * X[:, 0]), 0 * X[:, 0]]
+    bcs = [Velocity(region=lambda X: X[:, 0] < 0.1, name="clamp")] if held else []
+
+    def sim():
+        return Simulation(Scene(X, vol, 0.1, 2, make_material(model, 1100.0, 17e6, 0.45), bcs,
+                                initial_velocity=v0, stabilisation=Stabilisation(**stab)))
+
+    on, off = sim(), sim()
+    assert on.disc.paired
+    off.disc.paired = False
+    off.disc.pairs = off.disc.pairs._replace(rev=R.NO_REVERSE)
+    off.disc.fields = off.disc.fields._replace(D=R.NO_TERMS)
+    for _ in range(40):
+        dt = on.stable_dt()
+        on.step(dt)
+        off.step(dt)
+    assert np.array_equal(on.U, off.U)
+    assert np.abs(on.U - sim().U).max() > 0  # it moved
