@@ -87,10 +87,13 @@ class Fracture:
     ``sigma_max`` and, with ``fracture_energy`` ``G_f > 0``, the energy-release estimate
     ``G ≈ π (Δx/2) σ1² / E'`` of a crack tip resolved by one particle reaches ``G_f`` (so
     the critical tip stress grows like ``Δx^-1/2``, as the singular field does, and
-    propagation does not hinge on the spacing). At insertion ``G_f`` times the particle's
-    share of crack area (``Δx^(d-1)``) is dissipated; the rest of the released strain
-    energy becomes the face's velocity jump. ``sigma_max`` and ``fracture_energy`` may be
-    edited while a run is paused between two steps.
+    propagation does not hinge on the spacing). The crack runs between the particle and
+    its mate across it and only pairs are cut, both faces alike (with ``cohesive`` the
+    opening then pays ``G_f`` times the share of crack area ``Δx^(d-1)``); with
+    ``fracture_energy > 0`` and ``cohesive`` off, the particle gets the traction-free jump
+    state instead, whose release pays ``G_f Δx^(d-1)`` and whose rest becomes the face's
+    velocity jump (`solver.fracture`). ``sigma_max`` and ``fracture_energy`` may be edited
+    while a run is paused between two steps.
 
     Parameters
     ----------

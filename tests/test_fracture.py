@@ -84,10 +84,11 @@ def test_jump_state_is_traction_free_and_releases_energy(model, dim):
 
 
 # ----------------------------------------------------------------------------- pair cutting
-def _expected_cuts(sim, a, N, side, half):
-    """Brute force over every slot: endpoints on opposite sides, crossing inside the square."""
+def _expected_cuts(sim, a, N, side, half, P=None):
+    """Brute force over every slot: endpoints on opposite sides of the plane through ``P``
+    (default ``X_a``), crossing inside the square round ``P``."""
     ref = sim.ref
-    Xa = ref.X[a]
+    Xa = ref.X[a] if P is None else P
     tol = 1e-9 * half
     exp = np.zeros(ref.n_pairs, bool)
     for b in range(sim.n):
@@ -103,23 +104,55 @@ def _expected_cuts(sim, a, N, side, half):
     return exp
 
 
+def _mate(sim, a, N, side):
+    """Brute force: the nearest particle within the support with ``side N·(X_b − X_a) >
+    Δx/4`` (ties: the smaller offset along the plane, then the lower index)."""
+    X = sim.X
+    r = X - X[a]
+    s = side * r @ N
+    d2 = np.round(np.sum(r * r, axis=1) / sim.ref.dx**2, 9)
+    lat = np.round(np.linalg.norm(r - np.outer(r @ N, N), axis=1) / sim.ref.dx, 9)
+    ok = (s > 0.25 * sim.ref.dx) & (d2 <= (2 * sim.ref.h / sim.ref.dx) ** 2)
+    cand = np.nonzero(ok)[0]
+    return int(min(cand, key=lambda b: (d2[b], lat[b], b)))
+
+
 @pytest.mark.parametrize("angle,dim", [(0.0, 2), (30.0, 2), (45.0, 2), (73.0, 2), (30.0, 3)])
-def test_cut_pairs_are_exactly_those_crossing_the_crack_plane(angle, dim):
-    sim = _plate(dx=1e-3, W=0.012, Hh=0.012, dim=dim)
+@pytest.mark.parametrize("rule", ["between", "jump"])
+def test_cut_pairs_are_exactly_those_crossing_the_crack_plane(angle, dim, rule):
+    """The two-face rule (G_f = 0 or cohesive): the plane midway between the particle and
+    its mate across it, the state untouched. The jump rule (G_f > 0 paid by the release
+    alone): the plane through the particle, which stays with the side where it has more
+    intact neighbours."""
+    fr = (Fracture(sigma_max=math.inf) if rule == "between"
+          else Fracture(sigma_max=math.inf, fracture_energy=1e-3))
+    sim = _plate(dx=1e-3, W=0.012, Hh=0.012, dim=dim, fracture=fr)
     a = int(np.argmin(np.linalg.norm(sim.X - [0.0065, 0.0055, 0.0025 if dim == 3 else 0], axis=1)))
     th = math.radians(angle)
     N = np.array([math.sin(th), math.cos(th), 0.3 if dim == 3 else 0.0])
     N /= np.linalg.norm(N)
     normals = np.zeros((sim.n, 3))
     normals[a] = N
+    F0 = sim.F.copy()
     sim.insert_cracks_at([a], normals, forced=True)
-    # a stays with the side where it has more intact neighbours (ties: +N)
-    plus = sum(1 for b in sim.ref.nbr[sim.ref.indptr[a]:sim.ref.indptr[a + 1]]
-               if N @ (sim.ref.Xall[b] - sim.X[a]) > 1e-12)
-    minus = sum(1 for b in sim.ref.nbr[sim.ref.indptr[a]:sim.ref.indptr[a + 1]]
-                if N @ (sim.ref.Xall[b] - sim.X[a]) < -1e-12)
-    side = 1.0 if plus >= minus else -1.0
-    exp = _expected_cuts(sim, a, N, side, 0.75 * sim.ref.dx)
+    if rule == "between":
+        # an unstressed plate: both candidate mates at zero stress, the tie goes to +N
+        b = _mate(sim, a, N, 1.0)
+        P = 0.5 * (sim.X[a] + sim.X[b])
+        exp = _expected_cuts(sim, a, N, -1.0, 0.75 * sim.ref.dx, P)
+        assert sim.cracks.face_mate[b] == a and sim.cracks.face_mate[a] == -1
+        np.testing.assert_array_equal(sim.F, F0)
+        # the two particles are now on opposite faces
+        k = sim.ref.indptr[a] + np.searchsorted(sim.ref.nbr[sim.ref.indptr[a]:sim.ref.indptr[a + 1]], b)
+        assert sim.cut[k] == 1
+    else:
+        # a stays with the side where it has more intact neighbours (ties: +N)
+        plus = sum(1 for b in sim.ref.nbr[sim.ref.indptr[a]:sim.ref.indptr[a + 1]]
+                   if N @ (sim.ref.Xall[b] - sim.X[a]) > 1e-12)
+        minus = sum(1 for b in sim.ref.nbr[sim.ref.indptr[a]:sim.ref.indptr[a + 1]]
+                    if N @ (sim.ref.Xall[b] - sim.X[a]) < -1e-12)
+        side = 1.0 if plus >= minus else -1.0
+        exp = _expected_cuts(sim, a, N, side, 0.75 * sim.ref.dx)
     assert exp.sum() > 0
     np.testing.assert_array_equal(sim.cut.astype(bool), exp)
     # symmetric: slot (a, b) is cut iff slot (b, a) is
@@ -234,15 +267,25 @@ def test_a_small_fragment_cut_free_gets_no_gradient():
 # ----------------------------------------------------------------------------- energy
 @pytest.mark.parametrize("G_f", [0.0, 1e-3, 50.0])
 def test_energy_is_accounted_for_at_insertion(G_f):
+    """G_f = 0 (two-face rule): nothing is touched but the pairs, so nothing is released and
+    the ballistic energy is unchanged. G_f > 0 without the cohesive rule (jump rule): the
+    release pays min(release, G_f dx), the rest is the face's kinetic energy, the face is
+    traction-free."""
     sim = _plate(dx=1e-3, W=0.012, Hh=0.012, stress=_uniaxial_F(1e-4, 3e-4, 5e-5),
                  fracture=Fracture(sigma_max=math.inf, fracture_energy=G_f))
     sim.p[:] = 2450.0 * np.array([0.3, -0.2, 0.0])  # a moving body: the jump sees v·n
     B0, K0 = O.ballistic_energy(sim), O.kinetic_energy(sim)
+    F0, p0 = sim.F.copy(), sim.p.copy()
     a = int(np.argmin(np.linalg.norm(sim.X - [0.0065, 0.0065, 0], axis=1)))
     normals = np.zeros((sim.n, 3))
     normals[a] = [0.0, 1.0, 0.0]
     sim.insert_cracks_at([a], normals, forced=True)
     released, diss, kin = sim.fracture_energies
+    if G_f == 0.0:
+        assert released == diss == kin == 0.0 and sim.cut.sum() > 0
+        assert np.array_equal(sim.F, F0) and np.array_equal(sim.p, p0)
+        assert O.ballistic_energy(sim) == pytest.approx(B0, rel=1e-14)
+        return
     assert released > 0
     assert diss == pytest.approx(min(released, G_f * sim.ref.dx), rel=1e-12)
     assert released == pytest.approx(diss + kin, rel=1e-12)
@@ -254,9 +297,10 @@ def test_energy_is_accounted_for_at_insertion(G_f):
 
 
 def test_cohesive_debt_is_paid_from_the_opening_and_only_what_is_owed():
-    """Cohesive rule: the insertion owes G_f dx less its dissipation; each payment keeps the
-    momentum, lowers the kinetic energy by exactly what it pays, never reverses an opening
-    and never pays more than owed (pay_cohesive_debts)."""
+    """Cohesive rule: the insertion (two-face rule: nothing released) owes G_f dx, half on
+    each face's particle; each payment keeps the momentum, lowers the kinetic energy by
+    exactly what it pays, never reverses an opening and never pays more than owed
+    (pay_cohesive_debts)."""
     from solver.fracture import pay_cohesive_debts
     from solver.fracture.crack import pair_graph
 
@@ -268,8 +312,10 @@ def test_cohesive_debt_is_paid_from_the_opening_and_only_what_is_owed():
     normals[a] = [0.0, 1.0, 0.0]
     sim.insert_cracks_at([a], normals, forced=True)
     released, diss, _ = sim.fracture_energies
-    assert diss == pytest.approx(released) and released < G_f * sim.ref.dx
-    assert sim.crack_debt[a] == pytest.approx(G_f * sim.ref.dx - diss, rel=1e-12)
+    assert released == diss == 0.0
+    b = int(np.nonzero(sim.cracks.face_mate == a)[0][0])
+    assert sim.crack_debt[a] == sim.crack_debt[b] == pytest.approx(G_f * sim.ref.dx / 2, rel=1e-12)
+    assert np.count_nonzero(sim.crack_debt) == 2
     ref = sim.ref
     rho = sim.material.rho
     # the faces open: the rows above the particle move up, those below down, its own row stands
@@ -521,7 +567,13 @@ def test_a_crack_tip_grows_along_the_cracking_particles_plane(theta):
     normals[a] = N
     sim.insert_cracks_at([a], normals, forced=True)
     d = np.array([math.cos(th), -math.sin(th)])  # along the plane, forwards
-    ell = np.clip((sim.X[a, :2] - p1) @ d + 0.5 * dx, 0.5 * dx, 1.5 * dx)
+    # the mate is the particle across the tip's line through a's plane (below for 0, 20
+    # deg, above for -35 deg); the segment passes a by TIP_PAST spacings
+    from solver.fracture.crack import TIP_PAST
+
+    b = _mate(sim, a, N, -math.copysign(1.0, N[:2] @ (sim.X[a, :2] - p1)))
+    assert sim.cracks.face_mate[b] == a
+    ell = np.clip((sim.X[a, :2] - p1) @ d + TIP_PAST * dx, 0.5 * dx, 1.5 * dx)
     q1 = p1 + ell * d
     np.testing.assert_allclose(tip["pos"][:2], q1, atol=1e-15)
     ref = sim.ref
@@ -557,9 +609,12 @@ def test_a_3d_bar_in_tension_cracks_and_stays_finite(cohesive):
     assert np.median(np.abs(sim.crack_normal[c, 2])) > 0.95 and np.all(np.abs(sim.crack_normal[c, 2]) > 0.5)
     assert np.all(np.abs(sim.X[c, 2] - 0.006) < 0.003)
     assert O.ballistic_energy(sim) + sim.fracture_dissipation <= sim.external_work * (1 + 1e-9)
-    if cohesive:  # the faces opened and paid more than the releases (2.2x measured)
-        released, diss, _ = sim.fracture_energies
-        assert diss > 1.5 * released
+    released, diss, kin = sim.fracture_energies
+    assert released == kin == 0.0  # the two-face rule: the state is not touched at insertion
+    if cohesive:  # the faces opened and paid their debts
+        assert diss > 0.0 and diss <= 3.0 * c.size * dx**2 * (1 + 1e-12)
+    else:
+        assert diss == 0.0
 
 
 def test_critical_stress_against_its_formula():

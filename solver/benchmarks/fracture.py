@@ -606,3 +606,170 @@ def crack_face_case(resolution, speed=6000.0, prestress=1e6, t_end=None):
                sigma_error=math.nan if st is None else st["sigma_error"],
                v_error=math.nan if st is None else st["v_error"])
     return out
+
+
+# ----------------------------------------------------------------------------- stress-driven faces
+def mirror_index(X, y0, dx):
+    """Index of each particle's mirror image about the line ``y = y0`` (−1 where none):
+    particles on a lattice, matched by column and ``2 (y − y0) / Δx`` rounded."""
+    ix = np.rint(X[:, 0] / (0.5 * dx)).astype(np.int64)
+    iy = np.rint(2.0 * (X[:, 1] - y0) / dx).astype(np.int64)
+    key = {(int(i), int(j)): p for p, (i, j) in enumerate(zip(ix, iy))}
+    return np.array([key.get((int(i), -int(j)), -1) for i, j in zip(ix, iy)], np.int64)
+
+
+def symmetry_measure(sim, y0, load, mirror=None):
+    """Mirror symmetry of a mode I state about ``y = y0`` (the plate's mid-line).
+
+    ``stress``: ``max |σ_xx(m) − σ_xx|, |σ_yy(m) − σ_yy|, |σ_xy(m) + σ_xy|`` over every
+    particle and its mirror ``m``, over ``load`` (Pa); ``v_y``: ``max |v_y(m) + v_y|`` (and
+    ``|v_x(m) − v_x|``) over ``max |v|``; ``cuts``: the number of cut pairs whose mirror
+    image is not cut (the crack's connectivity mirrored); ``flags``: cracked particles
+    whose mirror image is neither cracked nor a face mate (`CrackState.face_mate`).
+    """
+    from solver.observers import cauchy_stress
+
+    m = mirror_index(sim.X, y0, sim.ref.dx) if mirror is None else mirror
+    ok = m >= 0
+    s = cauchy_stress(sim)
+    i, j = np.nonzero(ok)[0], m[ok]
+    stress = max(np.abs(s[i, 0, 0] - s[j, 0, 0]).max(), np.abs(s[i, 1, 1] - s[j, 1, 1]).max(),
+                 np.abs(s[i, 0, 1] + s[j, 0, 1]).max()) / load
+    v = sim.v
+    vmax = max(float(np.abs(v).max()), 1e-300)
+    vel = max(np.abs(v[i, 1] + v[j, 1]).max(), np.abs(v[i, 0] - v[j, 0]).max()) / vmax
+    cs = sim.cracks
+    k = np.nonzero(cs.cut)[0]
+    a, b = cs.owner[k], sim.ref.nbr[k]
+    real = b < sim.n
+    cut = {(int(p), int(q)) for p, q in zip(a[real], b[real])}
+    bad = sum(1 for p, q in cut if m[p] < 0 or m[q] < 0 or (int(m[p]), int(m[q])) not in cut)
+    face = (cs.crack != 0) | (cs.face_mate >= 0) if hasattr(cs, "face_mate") else cs.crack != 0
+    c = np.nonzero(cs.crack)[0]
+    flags = int(sum(1 for p in c if m[p] < 0 or not face[m[p]]))
+    return dict(stress=float(stress), v=float(vel), cuts=int(bad), flags=flags)
+
+
+def line_face_measure(sim, y0, x_start, load, wake=TIP_WAKE, normal_rows=4, mirror=None):
+    """Crack-face quality of a crack grown along ``y = y0`` (between two particle rows) from
+    ``x_start`` (the notch tip), one snapshot.
+
+    A column is open where the pair from its first row above the line to its mirror below
+    is cut; the open columns from ``x_start`` on, contiguous, end at the tip ``x_tip``. The
+    window: ``x_start + 2 Δx < x < x_tip − wake Δx``. Over it, on each face (rows ``k =
+    1, 2, …`` at ``y0 ± (k − ½) Δx``): ``traction_*`` ``max |σ_yy|`` and ``shear_*``
+    ``max |σ_xy|`` on rows 1–2, ``row1_*`` the mean ``σ_yy`` of row 1, ``odd_even_*``
+    ``max |σ_k − 2σ_{k+1} + σ_{k+2}| / 4`` of ``σ_yy`` over rows 1–``normal_rows``, column by
+    column; all over ``load`` (Pa). Returns None while the window is empty.
+    """
+    from solver.observers import cauchy_stress
+
+    dx = sim.ref.dx
+    X = sim.X
+    m = mirror_index(X, y0, dx) if mirror is None else mirror
+    row1 = np.nonzero(np.abs(X[:, 1] - (y0 + 0.5 * dx)) < 0.25 * dx)[0]
+    row1 = row1[np.argsort(X[row1, 0])]
+    cs = sim.cracks
+    ref = sim.ref
+    open_x = []
+    for a in row1:
+        b = m[a]
+        if b < 0:
+            continue
+        lo, hi = ref.indptr[a], ref.indptr[a + 1]
+        k = lo + np.searchsorted(ref.nbr[lo:hi], b)
+        if k < hi and ref.nbr[k] == b and cs.cut[k]:
+            open_x.append(X[a, 0])
+    open_x = np.array(open_x)
+    run = open_x[open_x > x_start]
+    if run.size == 0:
+        return None
+    gaps = np.nonzero(np.diff(run) > 1.5 * dx)[0]
+    x_tip = run[gaps[0]] if gaps.size else run[-1]
+    x_lo, x_hi = x_start + 2 * dx, x_tip - wake * dx
+    if x_hi <= x_lo:
+        return None
+    s = cauchy_stress(sim)
+    syy, sxy = s[:, 1, 1] / load, s[:, 0, 1] / load
+    ix = np.rint(X[:, 0] / dx - 0.5).astype(np.int64)
+    col = (X[:, 0] > x_lo) & (X[:, 0] < x_hi) & np.isin(np.round(X[:, 0] / dx, 6),
+                                                         np.round(open_x / dx, 6))
+    out = dict(dx_mm=dx * 1e3, t_us=sim.t * 1e6, tip_mm=x_tip * 1e3, window_mm=(x_lo * 1e3, x_hi * 1e3))
+    for name, sgn in (("upper", 1.0), ("lower", -1.0)):
+        on = [col & (np.abs(X[:, 1] - (y0 + sgn * (r + 0.5) * dx)) < 0.25 * dx)
+              for r in range(normal_rows)]
+        r12 = on[0] | on[1]
+        out[f"traction_{name}"] = float(np.abs(syy[r12]).max())
+        out[f"shear_{name}"] = float(np.abs(sxy[r12]).max())
+        out[f"row1_{name}"] = float(np.mean(syy[on[0]]))
+        rows = [dict(zip(ix[o], syy[o])) for o in on]
+        cols = sorted(set(rows[0]).intersection(*rows[1:]))
+        S = np.array([[r[c] for r in rows] for c in cols])
+        out[f"odd_even_{name}"] = float(np.abs(S[:, :-2] - 2 * S[:, 1:-1] + S[:, 2:]).max() / 4)
+    return out
+
+
+FACE_KEYS = ("traction", "shear", "odd_even")
+
+
+def stress_crack_face_case(resolution, traction=1e6, t_end=36e-6, frames=10, sigma_max=None,
+                           fracture_energy=None, cohesive=None, wake=TIP_WAKE, guided=False):
+    """The crack faces of a crack the principal-stress criterion grows (issue 13 item 3).
+
+    `presets/crack_branching.py` (its pre-crack between two rows on the mid-line ``y0``; a
+    step traction on the long edges, mode I: mirror-symmetric about ``y0``) up to
+    ``t_end`` (default 36 µs, before the arms leave the line at 1 MPa at Δx = 1 mm); with
+    ``guided`` only the two rows beside the line may crack (a straight crack, for a long
+    face; the criterion still decides when). At ``frames`` times
+    `symmetry_measure` and `line_face_measure` (over the traction); the maxima over the
+    frames are returned (``sym_stress``, ``sym_v``, ``sym_cuts``, ``sym_flags``, and for each
+    face ``traction_*``, ``shear_*``, ``odd_even_*``, ``row1_*`` the largest in magnitude),
+    with the last frame's tip (mm) and the frames' rows (``frames_out``).
+    """
+    from solver import presets
+    from solver.simulation import Callback, Simulation
+
+    pr = presets.load("crack_branching")
+    ov = {"resolution": resolution, "traction": traction, "t_end": t_end}
+    for k, v in (("fracture.sigma_max", sigma_max), ("fracture.fracture_energy", fracture_energy),
+                 ("fracture.cohesive", cohesive)):
+        if v is not None:
+            ov[k] = v
+    P = pr.resolve(ov)
+    scene = pr.build(P)
+    y0 = 0.5 * (scene.X[:, 1].min() + scene.X[:, 1].max())
+    if guided:
+        import dataclasses
+
+        scene.fracture = dataclasses.replace(
+            scene.fracture, region=lambda X: np.abs(X[:, 1] - y0) < scene.dx)
+    sim = Simulation(scene)
+    mirror = mirror_index(sim.X, y0, sim.ref.dx)
+    x_start = 0.05
+    rows = []
+
+    def rec(s):
+        r = dict(t_us=s.t * 1e6, **{f"sym_{k}": v for k, v in
+                                    symmetry_measure(s, y0, traction, mirror).items()})
+        f = line_face_measure(s, y0, x_start, traction, wake=wake, mirror=mirror)
+        if f is not None:
+            r.update(f)
+        rows.append(r)
+
+    t0 = time.process_time()
+    sim.run(t_end, [Callback(fn=rec, times=np.linspace(t_end / frames, t_end, frames))])
+    out = dict(resolution=resolution, dx_mm=sim.ref.dx * 1e3, traction=traction,
+               sigma_c=sim.crack_threshold, cohesive=bool(sim.fracture.cohesive), guided=guided,
+               G_f=float(sim.fracture.fracture_energy), cpu_s=time.process_time() - t0,
+               steps=sim.step_count, cracked=int(np.count_nonzero(sim.crack)),
+               frames_out=rows, energies=sim.fracture_energies.tolist())
+    for k in ("sym_stress", "sym_v", "sym_cuts", "sym_flags"):
+        out[k] = max(r[k] for r in rows)
+    faced = [r for r in rows if "traction_upper" in r]
+    out["face_frames"] = len(faced)
+    out["tip_mm"] = faced[-1]["tip_mm"] if faced else math.nan
+    for side in ("upper", "lower"):
+        for k in FACE_KEYS:
+            out[f"{k}_{side}"] = max((r[f"{k}_{side}"] for r in faced), default=math.nan)
+        out[f"row1_{side}"] = max((r[f"row1_{side}"] for r in faced), key=abs, default=math.nan)
+    return out

@@ -22,7 +22,19 @@ update):
    an active tip, not behind it, extends that crack from the tip along its own plane
    (`cut_by_segment_local`; `solver.fracture.crack.tip_segment`), so paths are not tied to the
    lattice's 0/45/90° directions.
-3. **Jump state.** ``F_a⁺ = F_a − β ⊗ N_X`` with ``β`` solved (Newton, finite-difference
+3. **Both faces alike** (`solver.fracture.crack.insert_between`; the rule whenever the
+   cohesive rule is on or ``G_f = 0``, so in every preset). The crack runs midway between
+   ``a`` and its mate ``b``, the nearest particle across the plane (`face_mate`; the side
+   across the tip's line, or that of the more stressed candidate), with the normal
+   ``N ∝ σ1_a N_a + σ1_b N_b``; only pairs are cut, ``F`` and ``p`` are untouched, so the
+   faces are released by the scheme's own waves like any free surface (no jump state on one
+   face: issue 13 item 3). ``a`` is flagged cracked, ``b`` its face mate; neither cracks
+   again. Nothing is released at insertion: with the cohesive rule each owes half of
+   ``G_f Δx^(d−1)``, paid from the opening (step 5). Neighbours whose principal stresses tie
+   within ``1e-8`` crack in the same step (`select_local_maxima`), and a tip two of them
+   extend in one step branches from where it was: a mirror-symmetric problem stays so.
+   **Jump state** (only with ``G_f > 0`` and the cohesive rule off, where the release alone
+   must pay ``G_f``): ``F_a⁺ = F_a − β ⊗ N_X`` with ``β`` solved (Newton, finite-difference
    Jacobian; one step for linear elasticity) from the traction-free condition
    ``P(F_a⁺) N_X = 0``; ``H⁺ = cof F⁺`` and ``J⁺ = det F⁺`` when the material carries them.
    The released strain energy ``Ω_a (W(F_a) − W(F_a⁺))`` pays the fracture energy
@@ -30,10 +42,11 @@ update):
    velocity jump ``Δv n_a`` with ``½ ρ0 Ω_a (|v + Δv n_a|² − |v|²)`` equal to it, directed away
    from the opening (``n_a ∝ cof(F⁺) N_X``). When the release is smaller than
    ``G_f Δx^(d−1)`` all of it is dissipated and ``Δv = 0``.
-4. **Connectivity.** ``a`` stays with the side of the plane where it has more intact
-   neighbours (particles on the plane count with it); a pair ``(b, c)`` is cut when its
+4. **Connectivity.** Jump rule: ``a`` stays with the side of the plane where it has more
+   intact neighbours (particles on the plane count with it); a pair ``(b, c)`` is cut when its
    endpoints lie on opposite sides and its segment crosses the plane inside the square
-   (cube) of half-size ``face_extent · Δx`` around ``X_a``. Cut pairs get zero pair
+   (cube) of half-size ``face_extent · Δx`` around ``X_a`` (two-face rule: round the
+   midpoint of ``a`` and ``b``, `cut_by_plane_at`). Cut pairs get zero pair
    vectors, so they contribute nothing to any stage kernel (a scene without fracture runs
    exactly the same kernels). The correction matrices ``L`` of the particles that lost a
    pair, their pair vectors (and the mates' that use them), the upwind normals and the
@@ -42,7 +55,8 @@ update):
 
 5. **Cohesive rule** (``Fracture.cohesive``, the presets' default). What the release leaves
    of ``G_f Δx^(d−1)`` is owed and paid, after each step, from the opening of the new faces
-   by a momentum-conserving impulse of at most ``σ_c Δx^(d−1) Δt`` (`pay_cohesive_debts`):
+   by a momentum-conserving impulse of at most ``σ_c Δx^(d−1) Δt`` (`pay_cohesive_debts`;
+   all impulses of a step from the same velocities, so the order of the debtors does not matter):
    the dissipation is then ``G_f`` times the crack area, not the 16–27 % one particle's release
    pays. Rebuilt stencils get an eigenvalue floor and small fragments ``L = 0`` (`_masked_L`,
    `rebuild_local`).
@@ -58,8 +72,8 @@ Mirror ghosts: pairs to ghosts are cut like any other, but a ghost's own stencil
 source's mirror image; a crack reaching a mirror plane is not mirrored (the presets keep
 cracks away from their symmetry planes).
 
-Energy: every insertion lowers the ballistic energy by exactly the dissipated share
-(tests/test_fracture.py); the global balance is ``B + D_frac + D_num = B0 + W_ext`` with
+Energy: every insertion lowers the ballistic energy by exactly the dissipated share (zero
+for the two-face rule, whose insertion changes no state; tests/test_fracture.py); the global balance is ``B + D_frac + D_num = B0 + W_ext`` with
 ``D_num ≥ 0`` the upwind dissipation.
 """
 
@@ -73,6 +87,7 @@ from solver.fracture.cutting import (  # noqa: F401
     FLOOR,
     SPLINTER,
     cut_by_plane,
+    cut_by_plane_at,
     cut_by_segment,
     cut_by_segment_local,
     mate_slots,

@@ -4,8 +4,9 @@
 cut-pair mask, the energy ledger, the cohesive debts, the tips of 2-D cracks); `setup`
 makes it on the reference (notches and pre-cracks cut, the prescribed crack's path) and
 `fracture_step` runs once after every time step: cohesive payments, then the insertions
-that the prescribed path and the principal-stress criterion call for, then one local
-rebuild of the corrections. The kernels are in `solver.fracture.kernels`, the physics in
+that the prescribed path and the principal-stress criterion call for (`insert_at`: both
+faces alike, `insert_between`, or the jump state), then one local rebuild of the
+corrections. The kernels are in `solver.fracture.kernels`, the physics in
 the package docstring (`solver.fracture`).
 """
 
@@ -23,6 +24,7 @@ from solver.fracture.analytic import critical_stress
 from solver.fracture.cutting import (
     Corrections,
     PairGraph,
+    cut_by_plane_at,
     cut_by_segment,
     cut_by_segment_local,
     mate_slots,
@@ -48,7 +50,8 @@ class CrackState:
     crack (N,) int8: 1 where cracked; crack_normal (N,3): reference crack normals;
     crack_time (N,): insertion times (s, NaN where intact); cut (M,) int8: cut pair slots;
     energies (3,): released, dissipated, kinetic at insertions (J or J m-1);
-    debt (N or 1,): cohesive rule, fracture energy still owed per particle (J or J m-1);
+    face_mate (N,) int64: for the particle across a stress-driven crack from the particle
+    that failed (its face mate, `insert_between`) that particle, −1 elsewhere; debt (N or 1,): cohesive rule, fracture energy still owed per particle (J or J m-1);
     log: (step, t, particles inserted, pairs cut, slots rebuilt); tips: 2-D crack tips
     ``{"pos", "dir", "active"}`` in the reference; E_prime: ``E/(1−ν²)`` (Pa).
     """
@@ -62,6 +65,7 @@ class CrackState:
     energies: np.ndarray
     debt: np.ndarray
     allowed: np.ndarray
+    face_mate: np.ndarray
     visited: np.ndarray
     E_prime: float
     log: list = field(default_factory=list)
@@ -118,7 +122,8 @@ def setup(sim) -> CrackState:
         crack=np.zeros(N, np.int8), crack_normal=np.zeros((N, 3)), crack_time=np.full(N, np.nan),
         cut=np.zeros(ref.n_pairs, np.int8), mate=mate_slots(ref.indptr, ref.nbr, N),
         owner=slot_owners(ref.indptr), energies=np.zeros(3),
-        debt=np.zeros(N if fr.cohesive else 1), allowed=allowed, visited=np.zeros(N, bool),
+        debt=np.zeros(N if fr.cohesive else 1), allowed=allowed, face_mate=np.full(N, -1, np.int64),
+        visited=np.zeros(N, bool),
         E_prime=plane_strain_modulus(mat))
     sim.cracks = cs
     affected = np.zeros(N, bool)
@@ -194,16 +199,29 @@ def threshold(sim) -> float:
     return critical_stress(fr.sigma_max, fr.fracture_energy, sim.cracks.E_prime, sim.ref.dx)
 
 
+def faces_alike(fr) -> bool:
+    """Whether stress-driven insertions use the two-face rule (`insert_between`): always
+    with the cohesive rule or without a fracture energy. The jump state (`insert_cracks`)
+    is kept only where ``G_f > 0`` must be paid at insertion by the release alone (cohesive
+    rule off): there no opening pays it later (docs/method-decisions.md, "Crack faces,
+    stress-driven")."""
+    return bool(fr.cohesive) or not fr.fracture_energy > 0.0
+
+
 def insert_at(sim, indices, normals, forced=False, affected=None, track=None):
-    """Insert cracks at particles ``indices`` now (jump state, velocity jump, pair cuts).
+    """Insert cracks at particles ``indices`` now (pair cuts; the jump state only where
+    `faces_alike` is false).
 
     ``normals`` (N,3): spatial principal directions (the reference normal is ``Fᵀn``
     normalised) or, with ``forced``, the reference crack normals themselves. ``track``
     (default: the scene's ``Fracture.tip_tracking``, 2-D only): a particle within
     ``1.5 Δx`` of an active crack tip, not behind it, extends that crack from the tip
-    along its own crack plane (`tip_segment`); any other starts a crack through itself
-    with two tips. Without ``affected`` the corrections are rebuilt at once; with it (a
-    (N,) bool array) the caller rebuilds. Returns the number of pairs cut.
+    along its own crack plane (`tip_segment`); any other starts a crack with two tips.
+    With `faces_alike` (the presets' cohesive rule, or ``G_f = 0``) the crack runs between
+    the particle and its mate across it, both faces alike (`insert_between`); otherwise
+    through the particle, which gets the traction-free jump state (`insert_cracks`).
+    Without ``affected`` the corrections are rebuilt at once; with it (a (N,) bool array)
+    the caller rebuilds. Returns the number of pairs cut.
     """
     fr = sim.fracture
     cs = sim.cracks
@@ -219,30 +237,187 @@ def insert_at(sim, indices, normals, forced=False, affected=None, track=None):
     if sim.dim == 2:
         nrm[:, 2] = 0.0
     nrm /= np.linalg.norm(nrm, axis=1)[:, None]
-    Nref = np.zeros((N, 3))
-    Nref[idx] = nrm
-    segs = np.zeros((idx.size, 2, 3))
-    use = np.zeros(idx.size, bool)
     if track is None:
         track = fr.tip_tracking
-    if track and sim.dim == 2:
-        for q, a in enumerate(idx):
-            seg = tip_segment(sim, int(a), nrm[q])
-            if seg is not None:
-                segs[q] = seg
-                use[q] = True
-    state = Kinematics(sim.F, sim._views.get("H", sim._dummy3x3), sim._views.get("J", sim._dummy1),
-                       sim.p, sim.carry_H, sim.carry_J)
-    rule = InsertionRule(sim.dim, ref.dx, fr.face_extent * ref.dx, float(fr.fracture_energy),
-                         sim.material.rho, bool(fr.cohesive))
-    ncut = insert_cracks(sim.material, idx, Nref, True, state, pair_graph(sim), cs.arrays(), rule,
-                         affected, segs, use)
-    cs.crack_time[idx] = sim.t
+    track = bool(track) and sim.dim == 2
+    if faces_alike(fr):
+        ncut = insert_between(sim, idx, nrm, not forced, affected, track)
+    else:
+        Nref = np.zeros((N, 3))
+        Nref[idx] = nrm
+        segs = np.zeros((idx.size, 2, 3))
+        use = np.zeros(idx.size, bool)
+        if track:
+            for q, a in enumerate(idx):
+                seg = tip_segment(sim, int(a), nrm[q])
+                if seg is not None:
+                    segs[q] = seg
+                    use[q] = True
+        state = Kinematics(sim.F, sim._views.get("H", sim._dummy3x3),
+                           sim._views.get("J", sim._dummy1), sim.p, sim.carry_H, sim.carry_J)
+        rule = InsertionRule(sim.dim, ref.dx, fr.face_extent * ref.dx, float(fr.fracture_energy),
+                             sim.material.rho, bool(fr.cohesive))
+        ncut = insert_cracks(sim.material, idx, Nref, True, state, pair_graph(sim), cs.arrays(),
+                             rule, affected, segs, use)
+    cs.crack_time[idx[cs.crack[idx] == 1]] = sim.t  # not a tie's mirror made a face mate
     if own and idx.size:
         n_slots = rebuild(sim, affected)
         cs.log.append((sim.step_count, sim.t, int(idx.size), int(ncut), n_slots))
         sim._scan_cache = None
     return ncut
+
+
+#: relative difference of principal stresses below which neighbours crack in the same step
+#: (`select_local_maxima`): round-off of a mirror-symmetric state is ~1e-11
+TIE_RTOL = 1e-8
+#: spacings the tip passes the failed pair's midpoint by (`insert_between`, `tip_segment`)
+TIP_PAST = 0.625
+
+
+def _principal(sim, which):
+    """Largest principal Cauchy stress (N,) and its spatial direction (N,3) of the particles
+    ``which`` (bool (N,)); ``−inf`` and zeros elsewhere (`principal_pass`, no threshold)."""
+    N = sim.n
+    sig1 = np.full(N, -np.inf)
+    nrm = np.zeros((N, 3))
+    principal_pass(sim.material, sim.dim, sim.F, sim._views.get("H", sim._dummy3x3),
+                   sim._views.get("J", sim._dummy1), sim.carry_H, sim.carry_J, which, 0.0, sig1,
+                   nrm)
+    return sig1, nrm
+
+
+def face_mate(sim, a, N, side):
+    """The particle across the crack plane of ``a`` (reference normal ``N``) on the side
+    ``side · N``: of ``a``'s real neighbours still joined to it with ``s = side N·(X_b − X_a)
+    > Δx/4`` the nearest, ties broken by the smaller offset along the plane, then the lower
+    index; −1 if none. On a lattice with ``N`` along a lattice direction it is the next
+    particle of the row across (the crack then lies midway between the two rows)."""
+    ref = sim.ref
+    cut = sim.cracks.cut
+    X = ref.Xall
+    best, key = -1, None
+    for k in range(ref.indptr[a], ref.indptr[a + 1]):
+        b = int(ref.nbr[k])
+        if b >= sim.n or cut[k]:
+            continue
+        r = X[b] - X[a]
+        s = side * float(r @ N)
+        if s <= 0.25 * ref.dx:
+            continue
+        dist = float(r @ r)
+        lat = float(np.linalg.norm(r - (r @ N) * N))
+        kk = (round(dist / ref.dx**2, 9), round(lat / ref.dx, 9), b)
+        if key is None or kk < key:
+            best, key = b, kk
+    return best
+
+
+def insert_between(sim, idx, nrm, average, affected, track):
+    """Stress-driven cracks with both faces alike (issue 13 item 3): at each failed
+    particle ``a`` (``idx``, reference normals ``nrm`` (n,3)) the crack runs midway between
+    ``a`` and its mate ``b`` across it (`face_mate`), and only pairs are cut: ``F``, ``p``
+    (and ``H``, ``J``) are not touched, so the faces are released by the scheme's own waves,
+    like any free surface and like the prescribed crack (`open_path`), with no jump state
+    on one face. Returns the number of pairs cut.
+
+    * Side: with an active crack tip near ``a`` (`tip_segment`'s rule), the mate lies across
+      the tip's line through ``a``'s plane; otherwise on the side whose candidate mate has the
+      larger principal stress (the mirror image of ``a`` in a symmetric problem).
+    * Normal: with ``average`` (a normal from the stress, not forced) ``N ∝ σ1_a N_a + σ1_b
+      N_b`` (each ``N ∝ Fᵀ n`` of its own principal direction, ``σ1_b > 0`` only), the same
+      whichever of the two failed: mirror images give the mirror line's normal.
+    * Cut: 2-D with a tip, the segment from the tip along the plane to ``TIP_PAST`` spacings
+      past ``X_a`` (`tip_segment`; in a mode I problem ``X_a`` and ``X_b`` project to the same
+      point; measured from the pair's midpoint ``M = (X_a + X_b)/2`` instead, the
+      Kalthoff–Winkler angle fell to 61.7° at Δx = 1 mm and the Δx = 0.5 mm run failed);
+      otherwise the plane through ``M`` within the square (cube) of half-size ``face_extent Δx`` round it
+      (`cut_by_plane_at`), and in 2-D with tracking two tips at its ends.
+    * Flags: ``a`` is cracked (``crack``, ``crack_normal``, the crack length counts it once
+      per insertion, as ``G_f`` is charged); ``b`` becomes ``a``'s face mate
+      (``face_mate[b] = a``, ``crack_normal[b]`` set), and neither is eligible again.
+    * Energy: nothing is released or dissipated at insertion (the state is untouched, so
+      the ballistic energy is unchanged: the cut removes the pairs' fluxes, which is what a
+      free surface has); with the cohesive rule each of ``a`` and ``b`` owes half of
+      ``G_f Δx^(d−1)``, paid from the faces' opening (`pay_cohesive_debts`).
+    """
+    fr = sim.fracture
+    cs = sim.cracks
+    ref = sim.ref
+    n = sim.n
+    dx = ref.dx
+    X = ref.Xall
+    g = pair_graph(sim)
+    half = fr.face_extent * dx
+    share = fr.fracture_energy * dx ** (sim.dim - 1) if fr.cohesive else 0.0
+    which = np.zeros(n, bool)
+    which[idx] = True
+    for a in idx:
+        nb = ref.nbr[ref.indptr[a]:ref.indptr[a + 1]]
+        which[nb[nb < n]] = True
+    sig1, spatial = _principal(sim, which)
+    before = int(cs.cut.sum())
+    # the tips as they were before this step's insertions: a tip two particles extend in one
+    # step (mirror images beside it, say) branches, each arm from where the tip was, so the
+    # result does not depend on which of them comes first
+    snap = [(t, t["pos"].copy(), t["dir"].copy()) for t in cs.tips if t["active"]] if track else []
+    extended = set()
+    for q, a in enumerate(idx):
+        a = int(a)
+        if cs.face_mate[a] >= 0:  # a tie's mirror image, faced by this step's insertion
+            continue
+        Na = nrm[q]
+        tip = _nearest_tip(sim, X[a], snap) if track else None
+        if tip is not None:
+            pos, direction = next((p_, d_) for t_, p_, d_ in snap if t_ is tip)
+            if id(tip) in extended:  # a second arm from the tip's old place
+                tip = {"pos": pos.copy(), "dir": direction.copy(), "active": True}
+                cs.tips.append(tip)
+            extended.add(id(tip))
+        side = 0.0
+        if tip is not None:
+            sg = float(Na @ (X[a] - pos))
+            if abs(sg) > 1e-9 * dx:
+                side = -math.copysign(1.0, sg)
+        if side == 0.0:
+            up, dn = face_mate(sim, a, Na, 1.0), face_mate(sim, a, Na, -1.0)
+            su = sig1[up] if up >= 0 else -np.inf
+            sd = sig1[dn] if dn >= 0 else -np.inf
+            side = 1.0 if su >= sd else -1.0
+        b = face_mate(sim, a, Na, side)
+        Nc = Na.copy()
+        if average and b >= 0 and sig1[b] > 0 and np.isfinite(sig1[a]):
+            Nb = sim.F[b].T @ spatial[b]
+            if sim.dim == 2:
+                Nb[2] = 0.0
+            Nb /= np.linalg.norm(Nb)
+            if Nb @ Na < 0:
+                Nb = -Nb
+            Nc = max(sig1[a], 0.0) * Na + sig1[b] * Nb
+            if np.linalg.norm(Nc) > 0:
+                Nc /= np.linalg.norm(Nc)
+            else:
+                Nc = Na.copy()
+        M = 0.5 * (X[a] + X[b]) if b >= 0 else X[a] + side * 0.5 * dx * Nc
+        # the tip passes X_a by 5/8 Δx: on a lattice line between two rows every pair crosses
+        # at a multiple of Δx/4 from a particle's column, so the tip never ends on a pair's
+        # crossing point, where round-off would decide the cut (and break a mirror symmetry)
+        seg = tip_segment(sim, a, Nc, past=TIP_PAST, tip=tip) if track else None
+        if seg is not None:
+            cut_by_segment_local(seg[0], seg[1], a, g, n, cs.cut, affected, cs.visited)
+        else:
+            cut_by_plane_at(a, M, Nc, -side, g, n, cs.cut, half, sim.dim, affected)
+        cs.crack[a] = 1
+        cs.crack_normal[a] = Nc
+        if b >= 0:
+            if cs.crack[b] == 0:
+                cs.face_mate[b] = a
+                cs.crack_normal[b] = Nc
+            if share > 0:
+                cs.debt[a] += 0.5 * share
+                cs.debt[b] += 0.5 * share
+        elif share > 0:
+            cs.debt[a] += share
+    return int(cs.cut.sum()) - before
 
 
 def open_path(sim, now, affected):
@@ -280,34 +455,46 @@ def open_path(sim, now, affected):
     return int(cs.cut.sum()) - before
 
 
-def tip_segment(sim, a, N):
+def _nearest_tip(sim, point, tips=None):
+    """The nearest active 2-D crack tip within ``1.5 Δx`` of ``point`` and not behind it
+    (``(point − T)·d ≥ −Δx/2``), or None. ``tips``: ``(tip, pos, dir)`` to search (default
+    the crack state's tips where they are now)."""
+    dx = sim.ref.dx
+    if tips is None:
+        tips = [(t, t["pos"], t["dir"]) for t in sim.cracks.tips if t["active"]]
+    best, bd = None, 1.5 * dx + 1e-12
+    for t, pos, direction in tips:
+        r = point - pos
+        dist = float(np.linalg.norm(r[:2]))
+        if dist <= bd and float(r @ direction) >= -0.5 * dx:
+            best, bd = t, dist
+    return best
+
+
+def tip_segment(sim, a, N, at=None, past=0.5, tip=False):
     """The crack of particle ``a`` (reference normal ``N``) as a tip extension, or None.
 
     The nearest active tip within ``1.5 Δx`` of ``X_a`` and not behind it (``(X_a − T)·d ≥
     −Δx/2``) grows along ``a``'s crack plane, forwards: from ``T`` by ``ℓ`` so that it passes
-    ``X_a`` by half a spacing (``Δx/2 ≤ ℓ ≤ 1.5 Δx``); the tip moves to the segment's end.
-    Without such a tip the crack starts at ``a`` (the plane through ``X_a``) and gets two
-    tips at the ends of its face. Tips that leave the body stop.
+    the point ``P`` by ``past`` spacings (``Δx/2 ≤ ℓ ≤ 1.5 Δx``); the tip moves to the
+    segment's end. ``P`` is ``at`` (the midpoint of ``a`` and its face mate,
+    `insert_between`) or ``X_a``. Without such a tip the crack starts at ``P`` (the plane through it) and gets two
+    tips at the ends of its face. Tips that leave the body stop. ``tip``: the tip to extend
+    (None: none, start a crack), found by the caller; False (default): search for it.
     """
     dx = sim.ref.dx
     Xa = sim.X[a]
+    P = Xa if at is None else np.asarray(at, float)
     d = np.array([-N[1], N[0], 0.0])
-    best, bd = None, 1.5 * dx + 1e-12
-    for t in sim.cracks.tips:
-        if not t["active"]:
-            continue
-        r = Xa - t["pos"]
-        dist = float(np.linalg.norm(r[:2]))
-        if dist <= bd and float(r @ t["dir"]) >= -0.5 * dx:
-            best, bd = t, dist
+    best = _nearest_tip(sim, Xa) if tip is False else tip
     if best is None:
         e = sim.fracture.face_extent * dx / max(abs(d[0]), abs(d[1]))
         for sgn in (1.0, -1.0):
-            _add_tip(sim, Xa + sgn * e * d, sgn * d)
+            _add_tip(sim, P + sgn * e * d, sgn * d)
         return None
     if d @ best["dir"] < 0:
         d = -d
-    ell = float(np.clip((Xa - best["pos"]) @ d + 0.5 * dx, 0.5 * dx, 1.5 * dx))
+    ell = float(np.clip((P - best["pos"]) @ d + past * dx, 0.5 * dx, 1.5 * dx))
     p0 = best["pos"].copy()
     p1 = p0 + ell * d
     best["pos"] = p1
@@ -353,7 +540,8 @@ def fracture_step(sim):
         ref = sim.ref
         H = sim._views.get("H", sim._dummy3x3)
         J = sim._views.get("J", sim._dummy1)
-        eligible = (cs.crack == 0) & cs.allowed & sim.free
+        # a face mate (`insert_between`) lies on a face already: not eligible
+        eligible = (cs.crack == 0) & (cs.face_mate < 0) & cs.allowed & sim.free
         sig1 = np.empty(N)
         nrm = np.zeros((N, 3))
         principal_pass(sim.material, sim.dim, sim.F, H, J, sim.carry_H, sim.carry_J, eligible,
@@ -361,7 +549,8 @@ def fracture_step(sim):
         cand = np.nonzero(sig1 >= thr)[0]
         if cand.size:
             order = cand[np.argsort(-sig1[cand], kind="stable")].astype(np.int64)
-            acc = select_local_maxima(order, ref.indptr, ref.nbr, N, np.zeros(N, bool))
+            acc = select_local_maxima(order, ref.indptr, ref.nbr, N, np.full(N, -np.inf), sig1,
+                                      TIE_RTOL)
             ncut += insert_at(sim, acc, nrm, False, affected)
             inserted += acc.size
     if inserted:

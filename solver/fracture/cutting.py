@@ -108,31 +108,42 @@ def slot_owners(indptr):
 
 @njit(nogil=True, cache=True)
 def cut_by_plane(a, N, side, g, n_real, cut, half, dim, affected):
-    """Cut the pairs the crack plane of particle ``a`` crosses (module docstring, step 4).
-    ``g``: `PairGraph`.
+    """Cut the pairs the crack plane of particle ``a`` crosses (module docstring, step 4):
+    `cut_by_plane_at` with the plane through ``X_a``. ``g``: `PairGraph`. Returns the
+    number of particles newly marked in ``affected``."""
+    return cut_by_plane_at(a, g.Xall[a], N, side, g, n_real, cut, half, dim, affected)
+
+
+@njit(nogil=True, cache=True)
+def cut_by_plane_at(a, P, N, side, g, n_real, cut, half, dim, affected):
+    """Cut the pairs that cross the plane through ``P`` with normal ``N`` inside the square
+    (cube) of half-size ``half`` round ``P``; a particle on the plane counts with the side
+    ``side · N``. ``P`` lies within a spacing of ``X_a`` (the plane through ``X_a``, or
+    midway between ``a`` and its mate across the crack, `solver.fracture.crack.insert_at`).
 
     Scans the slots of ``a`` and of its real neighbours: a crossing pair has an endpoint
-    within ``h + half·sqrt(d) < 2h`` of ``X_a``, which these lists hold.
-    Returns the number of particles newly marked in ``affected``.
+    within ``h + half·sqrt(d) + |P − X_a| < 2h`` of ``X_a`` (``h = 1.3 Δx``, ``half ≤ Δx``,
+    ``|P − X_a| ≤ 0.75 Δx`` in 2-D), which these lists hold. ``g``: `PairGraph`. Returns the
+    number of particles newly marked in ``affected``.
     """
     Xall, indptr, nbr, mate, owner_of = g.Xall, g.indptr, g.nbr, g.mate, g.owner
     tol = 1e-9 * half
     n_aff = 0
-    xa0 = Xall[a, 0]
-    xa1 = Xall[a, 1]
-    xa2 = Xall[a, 2]
+    p0 = P[0]
+    p1 = P[1]
+    p2 = P[2]
     for q in range(indptr[a] - 1, indptr[a + 1]):
         b = a if q < indptr[a] else nbr[q]
         if b >= n_real:
             continue
-        sb = side * (N[0] * (Xall[b, 0] - xa0) + N[1] * (Xall[b, 1] - xa1) + N[2] * (Xall[b, 2] - xa2))
+        sb = side * (N[0] * (Xall[b, 0] - p0) + N[1] * (Xall[b, 1] - p1) + N[2] * (Xall[b, 2] - p2))
         for k in range(indptr[b], indptr[b + 1]):
             if cut[k]:
                 continue
             c = nbr[k]
-            sc = side * (N[0] * (Xall[c, 0] - xa0) + N[1] * (Xall[c, 1] - xa1) + N[2] * (Xall[c, 2] - xa2))
+            sc = side * (N[0] * (Xall[c, 0] - p0) + N[1] * (Xall[c, 1] - p1) + N[2] * (Xall[c, 2] - p2))
             if (sb >= -tol) == (sc >= -tol):
-                continue  # same side (the plane itself counts with a's side)
+                continue  # same side (the plane itself counts with the side ``side · N``)
             den = sb - sc
             t = sb / den if den != 0.0 else 0.0
             if sb >= -tol and sb <= tol:
@@ -142,7 +153,7 @@ def cut_by_plane(a, N, side, g, n_real, cut, half, dim, affected):
             inside = True
             for i in range(dim):
                 y = Xall[b, i] + t * (Xall[c, i] - Xall[b, i])
-                if abs(y - Xall[a, i]) > half + tol:
+                if abs(y - P[i]) > half + tol:
                     inside = False
             if inside:
                 n_aff = _cut_slot(k, mate, cut, n_real, owner_of, nbr, affected, n_aff)

@@ -129,21 +129,25 @@ def principal_pass(mat, dim, F, H, J, carry_H, carry_J, eligible, thr, sig1, nrm
 
 
 @njit(nogil=True, cache=True)
-def select_local_maxima(order, indptr, nbr, n_real, blocked):
+def select_local_maxima(order, indptr, nbr, n_real, top, sig1, rtol):
     """Greedy local maxima: walk ``order`` (most stressed first), accept a particle unless a
-    neighbour was accepted before it this step. Returns the accepted indices."""
+    neighbour accepted before it this step is more stressed by more than ``rtol`` (relative):
+    ``sig1[b] > sig1[a] + rtol |sig1[a]|``. Ties within ``rtol`` are all accepted, so two
+    mirror images (equal to round-off in a symmetric problem) crack together and the choice
+    does not hang on the round-off. ``top`` (N,): work array, ``−inf`` on entry (the largest
+    accepted neighbour's stress). Returns the accepted indices."""
     out = np.empty(order.shape[0], np.int64)
     m = 0
     for a in order:
-        if blocked[a]:
+        if top[a] > sig1[a] + rtol * abs(sig1[a]):
             continue
         out[m] = a
         m += 1
-        blocked[a] = True
+        top[a] = max(top[a], sig1[a])
         for k in range(indptr[a], indptr[a + 1]):
             b = nbr[k]
             if b < n_real:
-                blocked[b] = True
+                top[b] = max(top[b], sig1[a])
     return out[:m]
 
 
@@ -151,29 +155,48 @@ def select_local_maxima(order, indptr, nbr, n_real, blocked):
 def pay_cohesive_debts(active, g, c, F, p, rho, free, n_real, cap, dt):
     """Pay the fracture-energy debts from the opening of the crack faces (cohesive rule).
 
-    A particle ``a`` in ``active`` owes ``debt[a]`` (J, J m-1 in 2-D): ``G_f Δx^(d−1)`` less
-    what its insertion dissipated. A cohesive traction of at most ``σ_c`` holds its face to
-    the particles ``b`` across it: over the cut pairs ``(a, b)`` that open along the spatial
-    face normal (``e_b = ±n``, ``n ∝ cof(F_a) N_a``, ``w_b = (v_b − v_a)·e_b > 0``) one impulse
-    ``J`` per step pulls them together, ``+J Σ_b (m_b/M) e_b`` on ``a`` and ``−J (m_b/M) e_b``
-    on each ``b`` (``M = Σ_b m_b``: the far face moves as one), with ``J ≤ cap Δt`` (``cap = σ_c Δx^(d−1)``,
-    the face's share of crack area) and ``J ≤ μ min_b w_b`` (``μ = m_a M/(m_a + M)``: no pair's
-    opening is reversed). Momentum is kept; the kinetic energy falls by
-    ``dE(J) = J α − J² β`` (exact for the impulse pattern, evaluated from the velocities),
-    which is exactly what the debt (and the dissipated energy ``energies[1]``) is paid,
-    never more than owed. A rigid-plastic cohesive law in energy form: the faces part held
-    by at most ``σ_c`` until ``G_f`` per unit crack area is spent, so the dissipated energy is
-    tied to ``G_f`` times the crack area rather than to the share one particle releases
-    (16–27 % at the tip, docs/benchmarks.md §6). Pairs to particles with a prescribed
-    velocity (``free[b]`` False) and to ghosts are left alone. ``g``: `PairGraph`, ``c``:
-    `CrackArrays` (``debt``, ``cut``, ``crack_normal`` read, ``debt``, ``energies`` written).
+    A particle ``a`` in ``active`` owes ``debt[a]`` (J, J m-1 in 2-D): its share of ``G_f
+    Δx^(d−1)`` less what its insertion dissipated. A cohesive traction of at most ``σ_c``
+    holds its face to the particles ``b`` across it: over the cut pairs ``(a, b)`` that open
+    along the spatial face normal (``e_b = ±n``, ``n ∝ cof(F_a) N_a``, ``w_b = (v_b − v_a)·e_b
+    > 0``) one impulse ``J_a`` per step pulls them together, ``+J_a Σ_b (m_b/M) e_b`` on ``a``
+    and ``−J_a (m_b/M) e_b`` on each ``b`` (``M = Σ_b m_b``: the far face moves as one), with
+    ``J_a ≤ cap Δt`` (``cap = σ_c Δx^(d−1)``, the face's share of crack area), ``J_a ≤ μ min_b
+    w_b`` (``μ = m_a M/(m_a + M)``: no pair's opening is reversed) and ``J_a`` no more than
+    pays ``debt[a]`` (``dE_a(J) = J α_a − J² β_a``, exact for the impulse pattern ``u_a`` alone).
+
+    Every ``J_a`` is computed from the velocities at the start of the call and the impulses
+    are applied together, so the result does not depend on the order of ``active`` (the two
+    faces of a crack, each owing half, pay alike: a mirror-symmetric state stays so). Their
+    combined impulse ``δp`` lowers the kinetic energy by ``ΔK(λ) = λ A − λ² B`` (``A = −Σ Ω
+    p·δp/ρ``, ``B = Σ Ω |δp|²/2ρ``, exact) when scaled by ``λ``: ``λ = min(1, A/2B)`` (no
+    overshoot past the largest drop), lowered to the smaller root of ``ΔK = Σ debt`` when that
+    would pay more than is owed in all; nothing is paid when ``A ≤ 0``. One debtor alone never
+    reverses an opening; several that share particles may, together, close one past zero
+    within a step (at most by their number), and the next step pays nothing across it
+    (``w ≤ 0``). Capping each by the overlap (``J_a ≤ μ min w / c_a``) was measured: it
+    paid 72 % of ``G_f`` × length on the test strip against 88 % without
+    (tests/test_fracture.py), so it is not used. ``ΔK`` is what is
+    dissipated (``energies[1]``) and taken from the debts in proportion to the ``dE_a`` (each
+    capped at its debt, the excess passed on to the others). Momentum is kept (each pattern
+    keeps it). A rigid-plastic cohesive law in energy form: the faces part held by at most
+    ``σ_c`` until ``G_f`` per unit crack area is spent, so the dissipated energy is tied to
+    ``G_f`` times the crack area rather than to the share one particle releases (16–27 % at
+    the tip, docs/benchmarks.md §6). Pairs to particles with a prescribed velocity (``free[b]``
+    False) and to ghosts are left alone. ``g``: `PairGraph`, ``c``: `CrackArrays` (``debt``,
+    ``cut``, ``crack_normal`` read, ``debt``, ``energies`` written).
     """
     Xall, vol, indptr, nbr = g.Xall, g.vol, g.indptr, g.nbr
     debt, cut, crack_normal, energies = c.debt, c.cut, c.crack_normal, c.energies
     Hc = np.empty((3, 3))
     nsp = np.empty(3)
     ua = np.empty(3)
-    for q in range(active.shape[0]):
+    nq = active.shape[0]
+    dE = np.zeros(nq)
+    # the touched particles and their summed impulse (momentum density change) δp
+    dp = np.zeros((n_real, 3))
+    touched = np.zeros(n_real, np.bool_)
+    for q in range(nq):
         a = active[q]
         if debt[a] <= 0.0:
             continue
@@ -242,22 +265,68 @@ def pay_cohesive_debts(active, g, c, F, p, rho, free, n_real, cap, dt):
             continue
         mu = ma * M / (ma + M)
         J = min(cap * dt, mu * wmin, alpha / (2.0 * beta))
-        dE = J * alpha - J * J * beta
-        if dE > debt[a]:  # the impulse that pays exactly what is owed (the smaller root)
+        e = J * alpha - J * J * beta
+        if e > debt[a]:  # the impulse that pays exactly what is owed (the smaller root)
             J = (alpha - np.sqrt(max(alpha * alpha - 4.0 * beta * debt[a], 0.0))) / (2.0 * beta)
-            dE = debt[a]
+            e = debt[a]
         if J <= 0.0:
             continue
+        dE[q] = e
+        touched[a] = True
         for i in range(3):
-            p[a, i] += rho * J * ua[i]
+            dp[a, i] += rho * J * ua[i]
         for j in range(n_sel):
             b = sel[j]
+            touched[b] = True
             for i in range(3):
-                p[b, i] -= rho * J / M * sgn[j] * nsp[i]
-        debt[a] -= dE
-        energies[1] += dE
-        if debt[a] < 0.0:
-            debt[a] = 0.0
+                dp[b, i] -= rho * J / M * sgn[j] * nsp[i]
+    # the combined impulse: its exact kinetic-energy drop, scaled to pay no more than owed
+    A = 0.0
+    B = 0.0
+    owed = 0.0
+    for a in range(n_real):
+        if touched[a]:
+            for i in range(3):
+                A -= vol[a] * p[a, i] * dp[a, i] / rho
+                B += 0.5 * vol[a] * dp[a, i] * dp[a, i] / rho
+    if A <= 0.0 or B <= 0.0:
+        return
+    for q in range(nq):
+        if dE[q] > 0.0:
+            owed += debt[active[q]]
+    lam = min(1.0, A / (2.0 * B))
+    drop = lam * A - lam * lam * B
+    if drop > owed:
+        lam = (A - np.sqrt(max(A * A - 4.0 * B * owed, 0.0))) / (2.0 * B)
+        drop = owed
+    if lam <= 0.0 or drop <= 0.0:
+        return
+    for a in range(n_real):
+        if touched[a]:
+            for i in range(3):
+                p[a, i] += lam * dp[a, i]
+    energies[1] += drop
+    # the drop taken from the debts in proportion to dE, each at most its debt
+    left = drop
+    for _sweep in range(nq + 1):
+        tot = 0.0
+        for q in range(nq):
+            if dE[q] > 0.0 and debt[active[q]] > 0.0:
+                tot += dE[q]
+        if left <= 0.0 or tot <= 0.0:
+            break
+        paid = 0.0
+        for q in range(nq):
+            a = active[q]
+            if dE[q] > 0.0 and debt[a] > 0.0:
+                take = min(debt[a], left * dE[q] / tot)
+                debt[a] -= take
+                paid += take
+                if debt[a] <= 1e-15 * take:
+                    debt[a] = 0.0
+        left -= paid
+        if paid <= 1e-14 * drop:
+            break
 
 
 # ----------------------------------------------------------------------------- jump state
@@ -432,4 +501,3 @@ def insert_cracks(mat, accepted, normals, forced, st, g, c, rule, affected, segs
     for k in range(cut.shape[0]):
         ncut1 += cut[k]
     return ncut1 - ncut0
-

@@ -1,0 +1,79 @@
+"""Stress-driven cracks with both faces alike (issue 13 item 3): a crack the principal-stress
+criterion grows in a mirror-symmetric mode I problem stays mirror-symmetric about the crack
+line, and neither face carries a particle in a jump state
+(`solver.fracture.crack.insert_between`; `solver.benchmarks.fracture.stress_crack_face_case`;
+docs/benchmarks.md, "Stress-driven crack faces")."""
+
+import math
+
+import numpy as np
+import pytest
+
+from solver.benchmarks.fracture import (
+    line_face_measure,
+    mirror_index,
+    stress_crack_face_case,
+    symmetry_measure,
+)
+
+
+def test_strength_driven_mode_one_crack_stays_mirror_symmetric_and_its_faces_alike():
+    """crack_branching at dx = 1 mm, G_f = 0 (the strength governs), 1 MPa step, to 36 us:
+    the crack runs 27 mm along the line; stress and velocity mirror images to round-off
+    (measured 1.1e-10 of the load; before: 6.3 times the load, 516 cut pairs without a cut
+    mirror), the two faces' measures equal; nothing released at insertion."""
+    f = stress_crack_face_case(100, fracture_energy=0.0, t_end=36e-6, frames=6)
+    assert f["cracked"] >= 20 and f["face_frames"] >= 1
+    assert f["sym_stress"] < 1e-8 and f["sym_v"] < 1e-8
+    assert f["sym_cuts"] == 0 and f["sym_flags"] == 0
+    for k in ("traction", "shear", "odd_even", "row1"):
+        assert f[f"{k}_upper"] == pytest.approx(f[f"{k}_lower"], rel=1e-6, abs=1e-9)
+    # measured at dx = 1 mm: |syy| 0.086, odd-even 0.096 of the load (1.2 % of the released
+    # critical stress 7.35 MPa); guard against a return of the jump state's +-0.3
+    assert f["traction_upper"] < 0.15 and f["odd_even_upper"] < 0.15
+    assert f["energies"] == [0.0, 0.0, 0.0]
+
+
+def test_the_presets_cohesive_branching_crack_stays_mirror_symmetric():
+    """The preset's own rule (G_f = 3 J/m2, cohesive payments, S_max 7.35 MPa) at dx = 1 mm to
+    80 us, through the branching: mirror images to round-off (measured 3.5e-10 of the load);
+    the cohesive payments are order-independent (both faces owe half, paid together)."""
+    f = stress_crack_face_case(100, t_end=80e-6, frames=4)
+    assert f["cracked"] >= 40
+    assert f["sym_stress"] < 1e-8 and f["sym_v"] < 1e-8 and f["sym_cuts"] == 0
+    released, dissipated, kinetic = f["energies"]
+    assert released == kinetic == 0.0 and dissipated > 0.0
+
+
+def test_symmetry_measure_sees_a_broken_mirror():
+    """The measure can fail: one particle's velocity and one cut pair off the mirror."""
+    from solver import presets
+    from solver.simulation import Simulation
+
+    pr = presets.load("crack_branching")
+    sim = Simulation(pr.build(pr.resolve({"resolution": 40, "t_end": 1e-6})))
+    y0 = 0.5 * (sim.X[:, 1].min() + sim.X[:, 1].max())
+    m = mirror_index(sim.X, y0, sim.ref.dx)
+    assert np.all(m >= 0) and np.all(m[m] == np.arange(sim.n))
+    clean = symmetry_measure(sim, y0, 1e6, m)
+    assert clean["stress"] == 0.0 and clean["cuts"] == 0
+    a = int(np.argmin(np.linalg.norm(sim.X[:, :2] - [0.07, y0 + 0.5 * sim.ref.dx], axis=1)))
+    sim.p[a, 1] += 2450.0 * 0.1
+    k = sim.ref.indptr[a]
+    sim.cracks.cut[k] = 1
+    bad = symmetry_measure(sim, y0, 1e6, m)
+    assert bad["v"] > 0.1 and bad["cuts"] >= 1
+    assert line_face_measure(sim, y0, 0.05, 1e6) is None  # no crack beyond the notch yet
+
+
+@pytest.mark.slow
+def test_strength_driven_mode_one_crack_faces_at_quarter_millimetre():
+    """dx = 0.25 mm (resolution 400), G_f = 0: mirror images to round-off (2.7e-10); faces
+    |syy| 0.094, odd-even 0.086 of the load (before: the crack left the line, symmetry 6.6
+    times the load)."""
+    f = stress_crack_face_case(400, fracture_energy=0.0, t_end=36e-6, frames=6)
+    assert f["sym_stress"] < 1e-8 and f["sym_v"] < 1e-8 and f["sym_cuts"] == 0
+    assert f["face_frames"] >= 3
+    assert f["traction_upper"] == pytest.approx(f["traction_lower"], rel=1e-6)
+    assert f["traction_upper"] < 0.15 and f["odd_even_upper"] < 0.15
+    assert math.isfinite(f["row1_upper"]) and abs(f["row1_upper"]) < 0.08
