@@ -43,31 +43,42 @@ def ramp():
 
 
 def test_branching_plate_step_within_the_reference_bands(branching):
-    """The presets' cohesive rule (docs/benchmarks.md §6, dx = 0.5 mm): initiation about
-    10 us (measured 10), tip below c_R (0.57 c_R), the crack at the right edge in 75-80 us
-    (76 us); and our own energy claims: 92 % of G_f x length dissipated, B + D <= W_ext."""
+    """The presets' cohesive rule (docs/benchmarks.md §6.2, dx = 0.5 mm, both faces alike):
+    initiation about 10 us (measured 10), tip below c_R (0.46 c_R); and our own energy
+    claims: 93 % of G_f x length dissipated, B + D <= W_ext. (The edge time: see the xfail
+    below.)"""
     fine, _ = branching
     assert fine["status"] == "complete"
     assert 8.0 <= fine["initiation_us"] <= 12.0          # reference: about 10 us
     assert fine["branching_us"] is not None
     assert 0.0 < fine["v_max_over_cR"] < 1.0             # reference: below c_R
-    assert fine["edge_us"] is not None and 75.0 <= fine["edge_us"] <= 80.0  # reference 75-80
     assert fine["dissipation_share"] >= 0.8              # G_f x length paid
     assert fine["energy_residual"] <= 1e-6               # B + D_frac <= W_ext
 
 
-@pytest.mark.xfail(strict=True, reason="branching under the 1 MPa step at dx = 0.5 mm: first "
-                   "arms at 36 us (measured, frames every 2 us) against the reference 30-35 us")
 def test_branching_plate_step_branches_in_the_reference_window(branching):
+    """Arms from 32 us at dx = 0.5 mm (frames every 2 us; 36 us while the failed particle
+    carried the jump state): inside the reference 30-35 us."""
     assert 30.0 <= branching[0]["branching_us"] <= 35.0
 
 
+@pytest.mark.xfail(strict=True, reason="no arm reaches the right edge by 80 us at dx = 0.5 mm "
+                   "(step and ramp): the two mirror-image arms end at x = 92.75 / 91.25 mm, "
+                   "2.25 / 3.75 mm from the upper and lower edges; the reference: at the right "
+                   "edge by 75-80 us (76 us while the failed particle carried the jump state)")
+def test_branching_plate_reaches_the_right_edge_in_the_reference_window(branching, ramp):
+    for c in (branching[0], ramp):
+        assert c["edge_us"] is not None and 75.0 <= c["edge_us"] <= 80.0
+
+
 def test_branching_plate_step_branching_time_as_measured(branching):
-    """Regression guard (not the reference band): arms from 36 us at dx = 0.5 mm."""
-    assert 34.0 <= branching[0]["branching_us"] <= 38.0
+    """Regression guard: arms from 32 us at dx = 0.5 mm, at 32.1 deg each to the line."""
+    assert 30.0 <= branching[0]["branching_us"] <= 34.0
+    up, down = branching[0]["arm_angles_deg"]
+    assert up == pytest.approx(down, abs=0.1) and 27.0 <= up <= 37.0
 
 
-@pytest.mark.xfail(strict=True, reason="median tip speed 0.35 c_R (step) and 0.36 c_R (ramp) "
+@pytest.mark.xfail(strict=True, reason="median tip speed 0.31 c_R (step) and 0.29 c_R (ramp) "
                    "measured at dx = 0.5 mm against the phase-field plateaus of 0.5-0.6 c_R")
 def test_branching_plate_tip_speed_plateau_in_the_reference_band(branching, ramp):
     for c in (branching[0], ramp):
@@ -75,47 +86,48 @@ def test_branching_plate_tip_speed_plateau_in_the_reference_band(branching, ramp
 
 
 def test_branching_plate_median_tip_speed_as_measured(branching, ramp):
-    """Regression guard: median running speed 0.352 c_R (step), 0.364 c_R (ramp)."""
+    """Regression guard: median running speed 0.311 c_R (step), 0.294 c_R (ramp) (0.352,
+    0.364 while the failed particle carried the jump state)."""
     for c in (branching[0], ramp):
-        assert 0.3 <= c["v_median_over_cR"] <= 0.42
+        assert 0.25 <= c["v_median_over_cR"] <= 0.36
 
 
-@pytest.mark.xfail(strict=True, reason="only one arm reaches the right edge at dx = 0.5 mm "
-                   "(step and ramp; under the ramp the second arm turns down to the lower edge, "
-                   "under the step the others arrest 10-17 mm short), against the references' "
-                   "two arms at the right edge by 75-80 us")
+@pytest.mark.xfail(strict=True, reason="no arm reaches the right edge at dx = 0.5 mm (step "
+                   "and ramp: two mirror-image arms end 7-9 mm short, near the upper and lower "
+                   "edges), against the references' two arms at the right edge by 75-80 us")
 def test_branching_plate_two_arms_reach_the_right_edge(branching, ramp):
     for c in (branching[0], ramp):
         assert _arms_at_right_edge(c) >= 2
 
 
 def test_branching_plate_under_the_slides_ramp_splits_into_two_arms(ramp):
-    """The slides' ramp loading (1 MPa over t0 = 0.515 us), dx = 0.5 mm: the crack splits at
-    x ~ 62 mm into two arms inside the reference window (arms at 32 us; reference 30-35 us),
-    the tip at the right edge at 76 us (reference 75-80 us). Regression guard of what the
-    arms do (not the reference, see the xfail above): one runs up to the right edge, the other
-    down to the lower edge (measured 1.75 mm = 3.5 dx from it at 80 us), the cracked
-    particles beyond x = 85 mm spread over 32 mm in y."""
+    """The slides' ramp loading (1 MPa over t0 = 0.515 us), dx = 0.5 mm: the crack splits
+    into two arms inside the reference window (arms at 32 us; reference 30-35 us), mirror
+    images of each other at 30.8 deg to the line (reference about 30 deg). Regression guard
+    of what the arms do (not the reference, see the xfails above): by 80 us they reach
+    x = 91.25 mm, 3.75 mm from the upper and lower edges; the cracked particles beyond
+    x = 85 mm spread over 32.5 mm in y, symmetric about the line."""
     c = ramp
     assert c["status"] == "complete"
     assert 30.0 <= c["branching_us"] <= 35.0             # reference: 30-35 us
     assert 0.0 < c["v_max_over_cR"] < 1.0                # reference: below c_R
-    assert c["edge_us"] is not None and 75.0 <= c["edge_us"] <= 80.0  # reference 75-80 us
+    up, down = c["arm_angles_deg"]
+    assert up == pytest.approx(down, abs=0.1) and 25.0 <= up <= 35.0  # reference: about 30
     far = c["crackX"][c["crackX"][:, 0] > 0.085]
     y0 = 0.02
     assert (far[:, 1] > y0 + 5e-3).any() and (far[:, 1] < y0 - 5e-3).any()  # both sides
     assert np.ptp(far[:, 1]) > 0.015
-    assert _arms_at_right_edge(c) == 1
-    assert c["arms_at_edge"] == 2  # the second within 4 dx of the lower edge
+    assert abs((far[:, 1].max() - y0) - (y0 - far[:, 1].min())) < 0.5 * c["dx_mm"] * 1e-3
 
 
 def test_branching_crack_paths_agree_at_two_resolutions(branching):
     fine, coarse = branching
     assert abs(coarse["initiation_us"] - fine["initiation_us"]) <= 2.0
-    assert abs(coarse["edge_us"] - fine["edge_us"]) <= 8.0  # tip at the right edge (72, 76)
+    # the arms' reach at 80 us: 92.75 and 92.5 mm
+    assert abs(coarse["crackX"][:, 0].max() - fine["crackX"][:, 0].max()) <= 2.0e-3
     d = path_distance(fine["crackX"], coarse["crackX"])
-    # branched paths: 1.67 mm measured (0.39-0.81 mm for the straight crack of the release
-    # rule), within two coarse spacings
+    # branched paths: 1.83 mm measured (1.67 mm while the failed particle carried the jump
+    # state), within two coarse spacings
     assert d <= 2.0e-3
 
 

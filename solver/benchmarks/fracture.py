@@ -614,8 +614,8 @@ def mirror_index(X, y0, dx):
     particles on a lattice, matched by column and ``2 (y − y0) / Δx`` rounded."""
     ix = np.rint(X[:, 0] / (0.5 * dx)).astype(np.int64)
     iy = np.rint(2.0 * (X[:, 1] - y0) / dx).astype(np.int64)
-    key = {(int(i), int(j)): p for p, (i, j) in enumerate(zip(ix, iy))}
-    return np.array([key.get((int(i), -int(j)), -1) for i, j in zip(ix, iy)], np.int64)
+    key = {(int(i), int(j)): p for p, (i, j) in enumerate(zip(ix, iy, strict=True))}
+    return np.array([key.get((int(i), -int(j)), -1) for i, j in zip(ix, iy, strict=True)], np.int64)
 
 
 def symmetry_measure(sim, y0, load, mirror=None):
@@ -642,7 +642,7 @@ def symmetry_measure(sim, y0, load, mirror=None):
     k = np.nonzero(cs.cut)[0]
     a, b = cs.owner[k], sim.ref.nbr[k]
     real = b < sim.n
-    cut = {(int(p), int(q)) for p, q in zip(a[real], b[real])}
+    cut = {(int(p), int(q)) for p, q in zip(a[real], b[real], strict=True)}
     bad = sum(1 for p, q in cut if m[p] < 0 or m[q] < 0 or (int(m[p]), int(m[q])) not in cut)
     face = (cs.crack != 0) | (cs.face_mate >= 0) if hasattr(cs, "face_mate") else cs.crack != 0
     c = np.nonzero(cs.crack)[0]
@@ -702,7 +702,7 @@ def line_face_measure(sim, y0, x_start, load, wake=TIP_WAKE, normal_rows=4, mirr
         out[f"traction_{name}"] = float(np.abs(syy[r12]).max())
         out[f"shear_{name}"] = float(np.abs(sxy[r12]).max())
         out[f"row1_{name}"] = float(np.mean(syy[on[0]]))
-        rows = [dict(zip(ix[o], syy[o])) for o in on]
+        rows = [dict(zip(ix[o], syy[o], strict=True)) for o in on]
         cols = sorted(set(rows[0]).intersection(*rows[1:]))
         S = np.array([[r[c] for r in rows] for c in cols])
         out[f"odd_even_{name}"] = float(np.abs(S[:, :-2] - 2 * S[:, 1:-1] + S[:, 2:]).max() / 4)

@@ -50,8 +50,9 @@ class CrackState:
     crack (N,) int8: 1 where cracked; crack_normal (N,3): reference crack normals;
     crack_time (N,): insertion times (s, NaN where intact); cut (M,) int8: cut pair slots;
     energies (3,): released, dissipated, kinetic at insertions (J or J m-1);
-    face_mate (N,) int64: for the particle across a stress-driven crack from the particle
-    that failed (its face mate, `insert_between`) that particle, −1 elsewhere; debt (N or 1,): cohesive rule, fracture energy still owed per particle (J or J m-1);
+    face_mate (N,) int64: at the particle across a stress-driven crack from the one that
+    failed (its face mate, `insert_between`) the failed particle's index, −1 elsewhere;
+    debt (N or 1,): cohesive rule, fracture energy still owed per particle (J or J m-1);
     log: (step, t, particles inserted, pairs cut, slots rebuilt); tips: 2-D crack tips
     ``{"pos", "dir", "active"}`` in the reference; E_prime: ``E/(1−ν²)`` (Pa).
     """
@@ -270,7 +271,7 @@ def insert_at(sim, indices, normals, forced=False, affected=None, track=None):
 #: relative difference of principal stresses below which neighbours crack in the same step
 #: (`select_local_maxima`): round-off of a mirror-symmetric state is ~1e-11
 TIE_RTOL = 1e-8
-#: spacings the tip passes the failed pair's midpoint by (`insert_between`, `tip_segment`)
+#: spacings the tip passes the failed particle by (`insert_between`, `tip_segment`)
 TIP_PAST = 0.625
 
 
@@ -330,8 +331,9 @@ def insert_between(sim, idx, nrm, average, affected, track):
       past ``X_a`` (`tip_segment`; in a mode I problem ``X_a`` and ``X_b`` project to the same
       point; measured from the pair's midpoint ``M = (X_a + X_b)/2`` instead, the
       Kalthoff–Winkler angle fell to 61.7° at Δx = 1 mm and the Δx = 0.5 mm run failed);
-      otherwise the plane through ``M`` within the square (cube) of half-size ``face_extent Δx`` round it
-      (`cut_by_plane_at`), and in 2-D with tracking two tips at its ends.
+      otherwise the plane through ``M`` within the square (cube) of half-size
+      ``face_extent Δx`` round it (`cut_by_plane_at`), and in 2-D with tracking two tips at
+      its ends.
     * Flags: ``a`` is cracked (``crack``, ``crack_normal``, the crack length counts it once
       per insertion, as ``G_f`` is charged); ``b`` becomes ``a``'s face mate
       (``face_mate[b] = a``, ``crack_normal[b]`` set), and neither is eligible again.
