@@ -135,8 +135,9 @@ def test_kalthoff_winkler_crack_angle_and_path_at_two_resolutions():
     a, b = kalthoff_case(100), kalthoff_case(200)
     for c in (a, b):
         assert c["status"] == "complete" and c["cracked"] > 10
-        # reference about 70 deg, read as 65-75 (71.5 measured at dx = 1 and 0.5 mm; the
-        # release rule alone gives 78.0-78.6, outside)
+        # reference about 70 deg, read as 65-75 (65.6 / 69.6 measured at dx = 1 / 0.5 mm
+        # with both faces alike, 71.5 / 71.5 with the jump state; the release rule alone
+        # gives 78.0-78.6, outside)
         assert 65.0 <= c["angle_deg"] <= 75.0
     # the main cracks (from the notch tip) agree: 1.38 mm measured
     assert path_distance(a["mainX"], b["mainX"]) <= 2.5e-3
