@@ -18,6 +18,9 @@
   measured from one snapshot (`mach_case`) against ``asin(c_s / V)`` and ``asin(c_p / V)``;
   the states in the wedges against the exact piecewise-constant solution of the jump
   conditions (`solver.fracture.mach_solution`); the crack tip against ``V t``.
+* **Stress-driven crack faces** (`crack_branching`, 1 MPa step, ``G_f = 0``;
+  `stress_crack_face_case`): mirror symmetry about the pre-crack's line and the faces'
+  ``σ_yy`` and odd–even amplitude over the load (issue 13 item 3, both faces alike).
 * **Crack faces** (mode I at 6000 m/s, 1 MPa; `crack_face_case`, `face_measure`): the
   faces' traction ``max |σ_yy|`` on their first two rows, the odd–even amplitude normal to
   them and the symmetry error about the crack line, all over the pre-stress, where the
@@ -366,6 +369,12 @@ def run(branching_resolutions=(100, 200), branching_loads=(1e6,), kw_resolutions
     for res in mach_resolutions:
         log(f"fracture: prescribed_speed_crack resolution {res}, mode I crack faces")
         faces.append(crack_face_case(res))
+    stress_faces = []
+    for res in mach_resolutions:
+        log(f"fracture: crack_branching resolution {res}, G_f = 0, stress-driven crack faces")
+        f = stress_crack_face_case(res, fracture_energy=0.0, t_end=36e-6, frames=6)
+        f.pop("frames_out")
+        stress_faces.append(f)
     # tables
     br = [c for c in cases if c["case"] == "crack_branching"]
     md = (f"{nthreads} numba threads. Plane strain; `c_R` from the exact Rayleigh equation. "
@@ -447,6 +456,17 @@ def run(branching_resolutions=(100, 200), branching_loads=(1e6,), kw_resolutions
                                                 "odd_even_upper", "odd_even_lower", "wake_upper",
                                                 "wake_lower", "symmetry", "sigma_error",
                                                 "v_error")] + [f["wall_s"]] for f in faces]) + "\n")
+    md += ("\n### Stress-driven crack faces (crack_branching, 1 MPa step, G_f = 0, to 36 us; "
+           "`stress_crack_face_case`): `symmetry`: max |sigma - mirror| over the load; "
+           "`cuts`: cut pairs whose mirror is intact; faces from the notch tip to "
+           f"{TIP_WAKE} dx behind the tip, over the load\n\n" + md_table(
+               ["dx mm", "symmetry", "cuts", "max syy upper", "max syy lower", "max sxy upper",
+                "row 1 upper", "odd-even upper", "odd-even lower", "tip mm", "CPU s"],
+               [[f["dx_mm"], _fmt(f["sym_stress"], 2), f["sym_cuts"]]
+                + [_fmt(f.get(k), 2) for k in ("traction_upper", "traction_lower", "shear_upper",
+                                                "row1_upper", "odd_even_upper", "odd_even_lower",
+                                                "tip_mm")] + [f["cpu_s"]] for f in stress_faces])
+           + "\n")
     fig, ax = figure(1, 3, w=5.0, h=4.0)
     for c in br:
         lab = (f"{c['loading']}, dx {c['dx_mm']:.2g} mm, S {c['sigma_max'] / 1e6:.3g} MPa"
@@ -497,6 +517,7 @@ def run(branching_resolutions=(100, 200), branching_loads=(1e6,), kw_resolutions
         figs["fracture_mach.png"] = f2
     strip = lambda c: {k: v for k, v in c.items() if k not in ("crackX", "mainX", "field")}  # noqa: E731
     data = dict(cases=[strip(c) for c in cases], paths=paths, mach=[strip(m) for m in mach], faces=faces,
+                stress_faces=stress_faces,
                 threads=nthreads)
     return Report("fracture", md, data, figs)
 
