@@ -36,7 +36,7 @@ def test_strength_driven_mode_one_crack_stays_mirror_symmetric_and_its_faces_ali
 
 def test_the_presets_cohesive_branching_crack_stays_mirror_symmetric():
     """The preset's own rule (G_f = 3 J/m2, cohesive payments, S_max 7.35 MPa) at dx = 1 mm to
-    80 us, through the branching: mirror images to round-off (measured 3.5e-10 of the load);
+    80 us, through the branching: mirror images to round-off (measured 2.7e-10 of the load);
     the cohesive payments are order-independent (both faces owe half, paid together)."""
     f = stress_crack_face_case(100, t_end=80e-6, frames=4)
     assert f["cracked"] >= 40
@@ -68,8 +68,8 @@ def test_symmetry_measure_sees_a_broken_mirror():
 
 @pytest.mark.slow
 def test_strength_driven_mode_one_crack_faces_at_quarter_millimetre():
-    """dx = 0.25 mm (resolution 400), G_f = 0: mirror images to round-off (2.7e-10); faces
-    |syy| 0.094, odd-even 0.086 of the load (before: the crack left the line, symmetry 6.6
+    """dx = 0.25 mm (resolution 400), G_f = 0: mirror images to round-off (2.4e-10); faces
+    |syy| 0.090, odd-even 0.086 of the load (before: the crack left the line, symmetry 6.6
     times the load)."""
     f = stress_crack_face_case(400, fracture_energy=0.0, t_end=36e-6, frames=6)
     assert f["sym_stress"] < 1e-8 and f["sym_v"] < 1e-8 and f["sym_cuts"] == 0
