@@ -55,7 +55,7 @@ def add_expected_bands(fig, names, expected, scale: float, unit: str, colours,
     from bokeh.models import BoxAnnotation, LegendItem
 
     out = []
-    for name, colour in zip(names, colours):
+    for name, colour in zip(names, colours, strict=True):
         e = expected.get(name)
         if e is None:
             continue

@@ -560,7 +560,7 @@ def upwind_pass(stab, recon, normal, space, pairs, fields):
     pair's flux, its normal's square root and divisions included, is formed once, not twice.
     Entries of unowned slots and of cut pairs (``|C_ab| = 0``) are not written."""
     indptr, nbr, rev = pairs.indptr, pairs.nbr, pairs.rev
-    v_ext, P_ext, G_ext, Hn_ext, phi = fields.v, fields.P, fields.G, fields.Hn, fields.phi
+    v_ext, G_ext, Hn_ext, phi = fields.v, fields.G, fields.Hn, fields.phi
     Xall = pairs.Xall
     cnf = _flat(pairs.Cn)
     xf = _flat(Xall)

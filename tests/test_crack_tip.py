@@ -98,7 +98,7 @@ def test_prescribed_speed_crack_speed_approaches_the_prescribed_one():
         secant.append((sim.t, d_old))
         if 2e-6 < sim.t and V * sim.t < stop - 2e-3:
             rows.append(((d_old - dp) / (sim.t - tp), O.crack_tip_motion(sim)[1]))
-    old, new = (np.array(c) / V - 1.0 for c in zip(*rows))
+    old, new = (np.array(c) / V - 1.0 for c in zip(*rows, strict=True))
     rms = lambda e: math.sqrt(float(np.mean(e ** 2)))  # noqa: E731
     assert len(rows) > 80
     assert rms(new) < 0.015 and np.max(np.abs(new)) < 0.03, (rms(new), np.max(np.abs(new)))

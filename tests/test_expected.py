@@ -130,7 +130,7 @@ def test_cli_summary_puts_each_probe_beside_its_range_and_says_when_it_is_out(tm
     assert r.returncode == 0, r.stderr
     lines = {m.group(1): m for m in map(LINE.match, r.stdout.splitlines()) if m}
     assert set(lines) == WITH_RANGES["prescribed_speed_crack"], r.stdout
-    for name, m in lines.items():
+    for m in lines.values():
         v, lo, hi, verdict = float(m.group(2)), float(m.group(4)), float(m.group(5)), m.group(7)
         assert verdict == ("in range" if lo <= v <= hi else "OUT of range"), m.group(0)
         assert "docs/benchmarks.md section 6" in m.group(6)
