@@ -40,8 +40,9 @@ OPTIONS = (
 WRAPPED = {
     "solver.discretisation": ("particle_pass", "gradient_pass", "momentum_pass", "limiter_pass",
                               "ghost_vectors", "ghost_tensors", "ghost_scalars",
-                              "angular_projection", "j_dissipation_pass", "assemble_rates", "cofactor_rates"),
-    "solver.integrator": ("scan", "_axpy", "_rk2_final"),
+                              "angular_projection", "j_dissipation_pass", "assemble_rates", "cofactor_rates",
+                              "upwind_pass", "ghost_tensors_permuted"),
+    "solver.integrator": ("scan", "scan_parallel", "_axpy", "_rk2_final"),
 }
 PAIR_KERNELS = ("gradient_pass", "momentum_pass", "limiter_pass")
 
@@ -121,7 +122,12 @@ def dp_peak(reps=4000):
 
 
 def block(particles, model):
-    """The 3-D elastic unit block of ``bench throughput`` (no boundaries, projection off)."""
+    """The 3-D elastic unit block of ``bench throughput`` (no boundaries, projection off).
+
+    Built without the free-face closure: these benches time the step, which the closure does
+    not change (same pairs, same kernels, only the face pairs' vectors differ), while its
+    set-up solve grows steeply in 3-D (32 768 particles: several minutes; docs/benchmarks.md,
+    "Closure set-up")."""
     from solver.materials import make_material
     from solver.reference import box_particles
     from solver.scene import Scene
@@ -137,7 +143,8 @@ def block(particles, model):
     def v0(X):
         return 0.5 * np.sin(k * X[:, [1, 2, 0]]) + 0.01 * rng.standard_normal(X.shape)
 
-    return Simulation(Scene(X, vol, dx, 3, mat, [], initial_velocity=v0, angular_projection=False))
+    return Simulation(Scene(X, vol, dx, 3, mat, [], initial_velocity=v0, angular_projection=False,
+                            close_faces=False))
 
 
 # ----------------------------------------------------------------------------- timing
