@@ -77,3 +77,89 @@ def test_strength_driven_mode_one_crack_faces_at_quarter_millimetre():
     assert f["traction_upper"] == pytest.approx(f["traction_lower"], rel=1e-6)
     assert f["traction_upper"] < 0.15 and f["odd_even_upper"] < 0.15
     assert math.isfinite(f["row1_upper"]) and abs(f["row1_upper"]) < 0.08
+
+
+def test_gradual_release_is_off_by_default_and_keeps_the_symmetry_when_on():
+    """`CrackState.release` (the cut pairs' weight ramped from 1 to 0 over ``release`` acoustic
+    times of dx, `release_step`) is 0 by default: every pair weight stays 1 and the cut mask
+    governs. Switched on (release = 2, dx = 1 mm, to 36 us) the crack still runs, the state
+    stays a mirror image to round-off, nothing is released or dissipated at insertion, and
+    the bookkeeping holds: a slot in release is joined (not cut) at a weight in (0, 1], a cut
+    slot has weight 1. Measured (docs/benchmarks.md §6.3): not quieter than the instantaneous
+    cut (odd-even 0.17 against 0.086 of the load, guided crack to 60 us), hence off."""
+    from solver import presets
+    from solver.simulation import Simulation
+
+    pr = presets.load("crack_branching")
+    sim = Simulation(pr.build(pr.resolve({"resolution": 40, "t_end": 1e-6})))
+    assert sim.cracks.release == 0.0 and np.all(sim.cracks.keep == 1.0)
+    f = stress_crack_face_case(100, fracture_energy=0.0, t_end=36e-6, frames=6, release=2.0)
+    assert f["cracked"] >= 15
+    assert f["sym_stress"] < 1e-8 and f["sym_v"] < 1e-8 and f["sym_cuts"] == 0
+    assert f["energies"] == [0.0, 0.0, 0.0]
+
+
+def test_release_step_ramps_a_held_cut_and_then_cuts_it():
+    """`release_step` on a held slot: linear weight 1 - s at s = (t - t0)/tau, then cut with
+    weight 1 once s >= 1; its particles are marked for the rebuild."""
+    from solver import presets
+    from solver.fracture.crack import _hold, release_step
+    from solver.simulation import Simulation
+
+    pr = presets.load("crack_branching")
+    sim = Simulation(pr.build(pr.resolve({"resolution": 40, "t_end": 1e-6})))
+    cs = sim.cracks
+    cs.release = 2.0
+    k = int(np.nonzero(cs.cut == 0)[0][0])
+    m = int(cs.mate[k])
+    slots = np.array([k, m])
+    cs.cut[slots] = 1
+    _hold(sim, slots)
+    assert np.all(cs.cut[slots] == 0) and np.all(cs.release_t0[slots] == sim.t)
+    tau = 2.0 * sim.ref.dx / sim.cp
+    t0 = sim.t
+    sim.t = t0 + 0.25 * tau
+    aff = np.zeros(sim.n, bool)
+    assert release_step(sim, aff) == 2
+    assert cs.keep[slots] == pytest.approx(0.75, rel=1e-12) and np.all(cs.cut[slots] == 0)
+    assert aff[cs.owner[k]] and aff[cs.owner[m]]
+    sim.t = t0 + 1.01 * tau
+    release_step(sim, aff)
+    assert np.all(cs.cut[slots] == 1) and np.all(cs.keep[slots] == 1.0)
+    assert np.all(np.isnan(cs.release_t0[slots]))
+    assert release_step(sim, np.zeros(sim.n, bool)) == 0
+
+
+def test_make_compatible_leaves_an_uncut_body_as_it_is():
+    """On an uncut body `make_compatible` reproduces F (F advanced with fixed pair vectors is
+    the discrete gradient of the positions, method.md section 4): after 30 loaded steps of the
+    branching plate at dx = 2.5 mm the reset moves F by round-off only and changes no energy."""
+    from solver import presets
+    from solver.fracture.crack import make_compatible
+    from solver.simulation import Simulation
+
+    pr = presets.load("crack_branching")
+    sim = Simulation(pr.build(pr.resolve({"resolution": 40, "t_end": 1e-5})))
+    for _ in range(30):
+        sim.step_towards(1e-5)
+    F0 = sim.F.copy()
+    strain = np.abs(F0 - np.eye(3)).max()
+    assert strain > 1e-6  # the load has arrived: a test that can fail
+    aff = np.ones(sim.n, bool)
+    dW = make_compatible(sim, aff)
+    assert np.abs(sim.F - F0).max() < 1e-9 * strain + 1e-14
+    assert dW <= 0.0 and abs(dW) < 1e-9
+
+
+def test_compatible_reset_quiets_the_stress_driven_faces():
+    """With `CrackState.compatible` (F of the rebuilt particles reset to the gradient of the
+    positions on the new stencil at each insertion, `make_compatible`) the odd-even
+    oscillation normal to the faces goes: measured at dx = 1 mm, 36 us, 0.016 of the load
+    (0.096 with F kept); still mirror images to round-off, the strain energy the reset
+    removes booked as released (> 0), none added (each particle's W does not rise)."""
+    f = stress_crack_face_case(100, fracture_energy=0.0, t_end=36e-6, frames=6, compatible=True)
+    assert f["face_frames"] >= 1 and f["cracked"] >= 20
+    assert f["odd_even_upper"] < 0.03 and f["odd_even_upper"] == pytest.approx(
+        f["odd_even_lower"], rel=1e-6, abs=1e-9)
+    assert f["sym_stress"] < 1e-8 and f["sym_cuts"] == 0
+    assert f["energies"][0] > 0.0 and f["energies"][1] == 0.0

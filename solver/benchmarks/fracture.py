@@ -679,7 +679,9 @@ def line_face_measure(sim, y0, x_start, load, wake=TIP_WAKE, normal_rows=4, mirr
     is cut; the open columns from ``x_start`` on, contiguous, end at the tip ``x_tip``. The
     window: ``x_start + 2 Δx < x < x_tip − wake Δx``. Over it, on each face (rows ``k =
     1, 2, …`` at ``y0 ± (k − ½) Δx``): ``traction_*`` ``max |σ_yy|`` and ``shear_*``
-    ``max |σ_xy|`` on rows 1–2, ``row1_*`` the mean ``σ_yy`` of row 1, ``odd_even_*``
+    ``max |σ_xy|`` on rows 1–2, ``row1_*`` the mean ``σ_yy`` of row 1, ``face_*`` ``max
+    |1.5 σ_1 − 0.5 σ_2|`` of ``σ_yy`` (rows 1, 2 extrapolated to the face, ``Δx/2`` beyond row
+    1: the traction the face carries, free of the field's own gradient), ``odd_even_*``
     ``max |σ_k − 2σ_{k+1} + σ_{k+2}| / 4`` of ``σ_yy`` over rows 1–``normal_rows``, column by
     column; all over ``load`` (Pa). Returns None while the window is empty.
     """
@@ -726,25 +728,32 @@ def line_face_measure(sim, y0, x_start, load, wake=TIP_WAKE, normal_rows=4, mirr
         rows = [dict(zip(ix[o], syy[o], strict=True)) for o in on]
         cols = sorted(set(rows[0]).intersection(*rows[1:]))
         S = np.array([[r[c] for r in rows] for c in cols])
+        # the face itself lies Δx/2 beyond row 1: rows 1 and 2 extrapolated linearly to it
+        out[f"face_{name}"] = float(np.abs(1.5 * S[:, 0] - 0.5 * S[:, 1]).max())
         out[f"odd_even_{name}"] = float(np.abs(S[:, :-2] - 2 * S[:, 1:-1] + S[:, 2:]).max() / 4)
     return out
 
 
-FACE_KEYS = ("traction", "shear", "odd_even")
+FACE_KEYS = ("traction", "shear", "odd_even", "face")
 
 
 def stress_crack_face_case(resolution, traction=1e6, t_end=36e-6, frames=10, sigma_max=None,
-                           fracture_energy=None, cohesive=None, wake=TIP_WAKE, guided=False):
+                           fracture_energy=None, cohesive=None, wake=TIP_WAKE, guided=False,
+                           release=0.0, release_shape="linear", compatible=False):
     """The crack faces of a crack the principal-stress criterion grows (issue 13 item 3).
 
     `presets/crack_branching.py` (its pre-crack between two rows on the mid-line ``y0``; a
     step traction on the long edges, mode I: mirror-symmetric about ``y0``) up to
     ``t_end`` (default 36 µs, before the arms leave the line at 1 MPa at Δx = 1 mm); with
     ``guided`` only the two rows beside the line may crack (a straight crack, for a long
-    face; the criterion still decides when). At ``frames`` times
+    face; the criterion still decides when). ``release``, ``release_shape``: the gradual
+    release of the cut pairs (`solver.fracture.crack.release_step`; 0: at once);
+    ``compatible``: ``F`` reset to the new stencil's gradient of the positions at each
+    insertion (`solver.fracture.crack.make_compatible`). At ``frames`` times
     `symmetry_measure` and `line_face_measure` (over the traction); the maxima over the
     frames are returned (``sym_stress``, ``sym_v``, ``sym_cuts``, ``sym_flags``, and for each
-    face ``traction_*``, ``shear_*``, ``odd_even_*``, ``row1_*`` the largest in magnitude),
+    face ``traction_*``, ``shear_*``, ``odd_even_*``, ``face_*``, ``row1_*`` the largest in
+    magnitude),
     with the last frame's tip (mm) and the frames' rows (``frames_out``).
     """
     from solver import presets
@@ -765,6 +774,9 @@ def stress_crack_face_case(resolution, traction=1e6, t_end=36e-6, frames=10, sig
         scene.fracture = dataclasses.replace(
             scene.fracture, region=lambda X: np.abs(X[:, 1] - y0) < scene.dx)
     sim = Simulation(scene)
+    sim.cracks.release = float(release)
+    sim.cracks.release_shape = release_shape
+    sim.cracks.compatible = bool(compatible)
     mirror = mirror_index(sim.X, y0, sim.ref.dx)
     x_start = 0.05
     rows = []
@@ -782,6 +794,7 @@ def stress_crack_face_case(resolution, traction=1e6, t_end=36e-6, frames=10, sig
     out = dict(resolution=resolution, dx_mm=sim.ref.dx * 1e3, traction=traction,
                sigma_c=sim.crack_threshold, cohesive=bool(sim.fracture.cohesive), guided=guided,
                G_f=float(sim.fracture.fracture_energy), cpu_s=time.process_time() - t0,
+               release=float(release), release_shape=release_shape, compatible=bool(compatible),
                steps=sim.step_count, cracked=int(np.count_nonzero(sim.crack)),
                frames_out=rows, energies=sim.fracture_energies.tolist())
     for k in ("sym_stress", "sym_v", "sym_cuts", "sym_flags"):

@@ -53,6 +53,12 @@ class CrackState:
     face_mate (N,) int64: at the particle across a stress-driven crack from the one that
     failed (its face mate, `insert_between`) the failed particle's index, −1 elsewhere;
     debt (N or 1,): cohesive rule, fracture energy still owed per particle (J or J m-1);
+    keep (M,): each pair slot's weight in the corrections (1; below 1 while a stress-driven
+    cut is released gradually, `release_step`); release_t0 (M,): when that release began (s,
+    NaN elsewhere); release: its duration in acoustic times of Δx (``τ = release Δx / c_p``;
+    0, the default: the pairs are cut at once); release_shape: "linear" or "cosine" ramp;
+    compatible: after a stress-driven insertion, reset ``F`` of the rebuilt particles to the
+    discrete gradient of the positions on the new stencil (`make_compatible`; off: F kept);
     log: (step, t, particles inserted, pairs cut, slots rebuilt); tips: 2-D crack tips
     ``{"pos", "dir", "active"}`` in the reference; E_prime: ``E/(1−ν²)`` (Pa).
     """
@@ -69,6 +75,11 @@ class CrackState:
     face_mate: np.ndarray
     visited: np.ndarray
     E_prime: float
+    keep: np.ndarray | None = None
+    release_t0: np.ndarray | None = None
+    release: float = 0.0
+    release_shape: str = "linear"
+    compatible: bool = False
     log: list = field(default_factory=list)
     tips: list = field(default_factory=list)
     path: tuple | None = None
@@ -125,7 +136,8 @@ def setup(sim) -> CrackState:
         owner=slot_owners(ref.indptr), energies=np.zeros(3),
         debt=np.zeros(N if fr.cohesive else 1), allowed=allowed, face_mate=np.full(N, -1, np.int64),
         visited=np.zeros(N, bool),
-        E_prime=plane_strain_modulus(mat))
+        E_prime=plane_strain_modulus(mat), keep=np.ones(ref.n_pairs),
+        release_t0=np.full(ref.n_pairs, np.nan), compatible=COMPATIBLE)
     sim.cracks = cs
     affected = np.zeros(N, bool)
     for seg in fr.precracks:
@@ -183,13 +195,13 @@ def rebuild(sim, affected):
     N = ref.n
     g = PairGraph(ref.Xall, ref.vol_all, ref.indptr, ref.nbr, cs.mate, cs.owner)
     corr = Corrections(ref.L, ref.Xab, ref.Xba, ref.A, ref.Cn)
-    n_slots = rebuild_local(affected, g, cs.cut, ref.h, sim.dim, N, corr)
+    n_slots = rebuild_local(affected, g, cs.cut, cs.keep, ref.h, sim.dim, N, corr)
     src = ref.ghost_src
     if src.shape[0] and affected[src].any():
         # a ghost's stencil mirrors its source's: refresh them and every pair vector
         T = ref.ghost_T
         ref.L[N:] = np.einsum("gij,gjk,glk->gil", T, ref.L[src], T)
-        rebuild_all_pairs(g, cs.cut, ref.h, sim.dim, corr)
+        rebuild_all_pairs(g, cs.cut, cs.keep, ref.h, sim.dim, corr)
         n_slots = ref.n_pairs
     return n_slots
 
@@ -271,6 +283,8 @@ def insert_at(sim, indices, normals, forced=False, affected=None, track=None):
 #: relative difference of principal stresses below which neighbours crack in the same step
 #: (`select_local_maxima`): round-off of a mirror-symmetric state is ~1e-11
 TIE_RTOL = 1e-8
+#: whether new crack states reset F at insertions (`make_compatible`); off by default
+COMPATIBLE = False
 #: spacings the tip passes the failed particle by (`insert_between`, `tip_segment`)
 TIP_PAST = 0.625
 
@@ -358,6 +372,7 @@ def insert_between(sim, idx, nrm, average, affected, track):
         which[nb[nb < n]] = True
     sig1, spatial = _principal(sim, which)
     before = int(cs.cut.sum())
+    held = cs.cut.copy() if cs.release > 0 else None
     # the tips as they were before this step's insertions: a tip two particles extend in one
     # step (mirror images beside it, say) branches, each arm from where the tip was, so the
     # result does not depend on which of them comes first
@@ -419,7 +434,51 @@ def insert_between(sim, idx, nrm, average, affected, track):
                 cs.debt[b] += 0.5 * share
         elif share > 0:
             cs.debt[a] += share
-    return int(cs.cut.sum()) - before
+    ncut = int(cs.cut.sum()) - before
+    if held is not None:
+        _hold(sim, np.nonzero(cs.cut != held)[0])
+    return ncut
+
+
+def _hold(sim, slots):
+    """The just-cut ``slots`` are kept joined, at full weight, and released from the next
+    step on (`release_step`); a slot already being released keeps its start."""
+    cs = sim.cracks
+    cs.cut[slots] = 0
+    fresh = slots[np.isnan(cs.release_t0[slots])]
+    cs.release_t0[fresh] = sim.t
+
+
+def release_step(sim, affected):
+    """Advance the gradual release of stress-driven cuts (``CrackState.release > 0``).
+
+    A pair slot cut at ``t0`` keeps a weight ``w(s)`` in the corrections (its moments in
+    ``L`` and its pair vectors, `solver.fracture.cutting.rebuild_local`), ``s = (t − t0)/τ``,
+    ``τ = release Δx / c_p``: ``w = 1 − s`` (linear) or ``(1 + cos π s)/2`` (cosine), cut
+    (``w`` back to 1, the cut mask governing) once ``s ≥ 1``. The pair's flux fades instead
+    of vanishing in one step: a cohesive zone a few acoustic times of Δx long, in place of
+    the instantaneous release whose ringing is the faces' odd–even (docs/benchmarks.md
+    §6.3). Energy: the scheme's pair vectors at each step still pair momentum and
+    deformation alike (both read the same weighted ``X_ab``), so no energy is created or
+    released by the fade; the ledger's insertion terms stay 0. Marks the particles whose
+    corrections must be rebuilt in ``affected``; returns the number of slots in release.
+    """
+    cs = sim.cracks
+    k = np.nonzero(np.isfinite(cs.release_t0))[0]
+    if k.size == 0:
+        return 0
+    tau = cs.release * sim.ref.dx / sim.cp
+    s_ = (sim.t - cs.release_t0[k]) / tau
+    done = s_ >= 1.0 - 1e-12
+    w = 1.0 - s_ if cs.release_shape == "linear" else 0.5 * (1.0 + np.cos(np.pi * s_))
+    cs.keep[k] = np.where(done, 1.0, np.clip(w, 0.0, 1.0))
+    cs.cut[k[done]] = 1
+    cs.release_t0[k[done]] = np.nan
+    owners = cs.owner[k]
+    nb = sim.ref.nbr[k]
+    affected[owners[owners < sim.n]] = True
+    affected[nb[nb < sim.n]] = True
+    return int(k.size)
 
 
 def open_path(sim, now, affected):
@@ -532,6 +591,7 @@ def fracture_step(sim):
     affected = np.zeros(N, bool)
     inserted = 0
     ncut = 0
+    releasing = release_step(sim, affected) if cs.release > 0 else 0
     if cs.path is not None:
         now = (cs.path[1] <= sim.t * (1 + 1e-12)) & (cs.crack[cs.path[0]] == 0)
         if now.any():
@@ -555,10 +615,81 @@ def fracture_step(sim):
                                       TIE_RTOL)
             ncut += insert_at(sim, acc, nrm, False, affected)
             inserted += acc.size
-    if inserted:
+    if inserted or releasing:
         n_slots = rebuild(sim, affected)
-        cs.log.append((sim.step_count, sim.t, inserted, ncut, n_slots))
+        if cs.compatible:
+            make_compatible(sim, affected)
+        if inserted:
+            cs.log.append((sim.step_count, sim.t, inserted, ncut, n_slots))
         sim._scan_cache = None
+
+
+def make_compatible(sim, affected):
+    """Reset ``F`` of the ``affected`` particles to the discrete gradient of the current
+    positions on their rebuilt stencils, ``F̂_a = I + Ω_a⁻¹ Σ_b (u_b − u_a) ⊗ X_ab`` (the
+    initial state's `_discrete_gradient`; ``u = x − X``), where every neighbour is a real
+    particle (``H``, ``J`` from ``F̂`` where carried).
+
+    Why: ``F`` advanced by ``G_a = Ω_a⁻¹ Σ_b (v_b − v_a) ⊗ X_ab`` stays the gradient of the
+    positions only while the pair vectors are fixed (method.md §4); a cut changes the
+    stencil of its particles, and the part of ``F`` the new one-sided stencil does not see
+    is an incompatible strain no wave relaxes (the candidate for the faces' odd–even).
+    Energy: a particle is reset only where ``W(F̂_a) ≤ W(F_a)`` (and ``det F̂_a > 0``), so an
+    insertion never adds energy; the drop ``Σ Ω_a (W(F_a) − W(F̂_a)) ≥ 0`` is booked as
+    released at insertion (``energies[0]``) and settles, up to what they owe, the cohesive
+    debts of the rebuilt particles. Returns the change ``Σ Ω_a (W(F̂_a) − W(F_a))``
+    (J, J m⁻¹ in 2-D; ≤ 0).
+    """
+    ref = sim.ref
+    n = sim.n
+    idx = np.nonzero(affected)[0]
+    if idx.size == 0:
+        return 0.0
+    W0 = sim.strain_energy_density()[idx]
+    saved = (sim.F[idx].copy(), sim.H[idx].copy() if sim.carry_H else None,
+            sim.J[idx].copy() if sim.carry_J else None)
+    u = sim.x - ref.X
+    for a in idx:
+        lo, hi = ref.indptr[a], ref.indptr[a + 1]
+        nb = ref.nbr[lo:hi]
+        if np.any(nb >= n):
+            continue
+        Fh = np.eye(3) + np.einsum("ki,kj->ij", u[nb] - u[a], ref.Xab[lo:hi]) / ref.volume[a]
+        if sim.dim == 2:
+            Fh[2, :2] = Fh[:2, 2] = 0.0
+            Fh[2, 2] = sim.F[a, 2, 2]
+        if not np.linalg.det(Fh) > 0:  # an inverted stencil gradient: keep F
+            continue
+        sim.F[a] = Fh
+        if sim.carry_H:
+            sim.H[a] = np.linalg.det(Fh) * np.linalg.inv(Fh).T
+        if sim.carry_J:
+            sim.J[a] = np.linalg.det(Fh)
+    W1 = sim.strain_energy_density()[idx]
+    # only where the reset lowers the strain energy: the insertion then never adds energy
+    # (the ballistic energy's certificate); measured without this guard, a step on the
+    # Kalthoff-Winkler plate gained 15 J/m, the cohesive branching plate 0.013 J/m
+    up = W1 > W0
+    if up.any():
+        r = idx[up]
+        sim.F[r] = saved[0][up]
+        if sim.carry_H:
+            sim.H[r] = saved[1][up]
+        if sim.carry_J:
+            sim.J[r] = saved[2][up]
+        W1[up] = W0[up]
+    dW = float(np.dot(ref.volume[idx], W1 - W0))
+    cs = sim.cracks
+    cs.energies[0] -= dW
+    if cs.debt.shape[0] == n and dW < 0.0:
+        # the drop is released fracture energy: it settles the cohesive debts of the rebuilt
+        # particles (in proportion, at most what they owe), so G_f is not charged twice
+        own = idx[cs.debt[idx] > 0.0]
+        total = float(cs.debt[own].sum())
+        if total > 0.0:
+            cs.debt[own] -= min(-dW, total) * cs.debt[own] / total
+    sim.cracks.compat_gain = max(getattr(sim.cracks, "compat_gain", -np.inf), dW)
+    return dW
 
 
 #: fields of the `Fracture` record a live edit may change (read at every step)

@@ -233,7 +233,7 @@ def cut_by_segment_local(p0, p1, a, g, n_real, cut, affected, visited):
 
 # ----------------------------------------------------------------------------- rebuild
 @njit(inline="always", nogil=True, cache=True)
-def _masked_L(a, Xall, vol, indptr, nbr, cut, h, dim, L):
+def _masked_L(a, Xall, vol, indptr, nbr, cut, keep, h, dim, L):
     m = np.zeros((3, 3))
     for k in range(indptr[a], indptr[a + 1]):
         if cut[k]:
@@ -243,7 +243,8 @@ def _masked_L(a, Xall, vol, indptr, nbr, cut, h, dim, L):
         d1 = Xall[b, 1] - Xall[a, 1]
         d2 = Xall[b, 2] - Xall[a, 2]
         r = np.sqrt(d0 * d0 + d1 * d1 + d2 * d2)
-        w = -vol[b] * wendland_c2_dr(r, h, dim) / r
+        # keep[k] < 1: a pair being released (the crack's cohesive zone, `release_step`)
+        w = -vol[b] * wendland_c2_dr(r, h, dim) / r * keep[k]
         g = (w * d0, w * d1, w * d2)
         dd = (d0, d1, d2)
         for i in range(3):
@@ -285,7 +286,7 @@ def _masked_L(a, Xall, vol, indptr, nbr, cut, h, dim, L):
 
 
 @njit(inline="always", nogil=True, cache=True)
-def _pair(a, k, Xall, vol, L, nbr, cut, h, dim, Xab, Xba, Cn):
+def _pair(a, k, Xall, vol, L, nbr, cut, keep, h, dim, Xab, Xba, Cn):
     if cut[k]:
         for i in range(3):
             Xab[k, i] = 0.0
@@ -294,6 +295,10 @@ def _pair(a, k, Xall, vol, L, nbr, cut, h, dim, Xab, Xba, Cn):
             Cn[k, i] = 0.0
         return
     pair_vector_one(a, nbr[k], k, Xall, vol, L, h, dim, Xab, Xba)
+    if keep[k] != 1.0:  # a pair being released: its share scaled, as in the moments
+        for i in range(3):
+            Xab[k, i] *= keep[k]
+            Xba[k, i] *= keep[k]
     pair_normal_one(Xab, Xba, Cn, k)
 
 
@@ -341,9 +346,11 @@ def _fragment(a, indptr, nbr, cut, n_real, members):
 
 
 @njit(nogil=True, cache=True)
-def rebuild_local(affected, g, cut, h, dim, n_real, c):
+def rebuild_local(affected, g, cut, keep, h, dim, n_real, c):
     """Rebuild ``L`` of the ``affected`` particles, every pair vector that reads one of them,
     and the area vectors of their neighbourhoods. Returns the number of slots rewritten.
+    ``keep`` (M,): each intact pair's weight in the moments and pair vectors (1; below 1
+    while a cut pair is released gradually, `solver.fracture.crack.release_step`).
     ``g``: `PairGraph` (with the volumes of particles and ghosts); ``c``: `Corrections`."""
     Xall, vol, indptr, nbr, mate = g.Xall, g.vol, g.indptr, g.nbr, g.mate
     L, Xab, Xba, A, Cn = c.L, c.Xab, c.Xba, c.A, c.Cn
@@ -372,15 +379,15 @@ def rebuild_local(affected, g, cut, h, dim, n_real, c):
                     for j in range(3):
                         L[a, i, j] = 0.0
             else:
-                _masked_L(a, Xall, vol, indptr, nbr, cut, h, dim, L)
+                _masked_L(a, Xall, vol, indptr, nbr, cut, keep, h, dim, L)
     for a in range(n_real):
         if affected[a]:
             for k in range(indptr[a], indptr[a + 1]):
-                _pair(a, k, Xall, vol, L, nbr, cut, h, dim, Xab, Xba, Cn)
+                _pair(a, k, Xall, vol, L, nbr, cut, keep, h, dim, Xab, Xba, Cn)
                 n_slots += 1
                 m = mate[k]
                 if m >= 0:
-                    _pair(nbr[k], m, Xall, vol, L, nbr, cut, h, dim, Xab, Xba, Cn)
+                    _pair(nbr[k], m, Xall, vol, L, nbr, cut, keep, h, dim, Xab, Xba, Cn)
                     n_slots += 1
     for a in range(n_real):
         if affected[a]:
@@ -393,7 +400,7 @@ def rebuild_local(affected, g, cut, h, dim, n_real, c):
 
 
 @njit(parallel=True, nogil=True, cache=True)
-def rebuild_all_pairs(g, cut, h, dim, c):
+def rebuild_all_pairs(g, cut, keep, h, dim, c):
     """Every pair vector and area vector from ``L`` and the cut mask (ghost ``L`` changed).
     ``g``: `PairGraph` (volumes of particles and ghosts); ``c``: `Corrections`."""
     Xall, vol, indptr, nbr = g.Xall, g.vol, g.indptr, g.nbr
@@ -401,7 +408,7 @@ def rebuild_all_pairs(g, cut, h, dim, c):
     n = indptr.shape[0] - 1
     for a in prange(n):
         for k in range(indptr[a], indptr[a + 1]):
-            _pair(a, k, Xall, vol, L, nbr, cut, h, dim, Xab, Xba, Cn)
+            _pair(a, k, Xall, vol, L, nbr, cut, keep, h, dim, Xab, Xba, Cn)
     for a in prange(n):
         _area(a, indptr, Xab, Xba, A)
 
