@@ -357,7 +357,34 @@ def main(argv=None):
 
         os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stdout.fileno())
         status = 141  # 128 + SIGPIPE, as a tool killed by the broken pipe would end
+    if status == EXIT_SIGINT:
+        exit_interrupted()
     sys.exit(status)
+
+
+def exit_interrupted():
+    """End the process with status 130 after a handled Ctrl-C, the outputs already closed.
+
+    Not `sys.exit(130)`: ``python -m solver check …`` interrupted 0.27–0.35 s after Python
+    installed its SIGINT handler (during the imports) printed "interrupted" from the handler
+    below and still ended with status −2 (killed by SIGINT) in 2 of 9 tries, and once in a
+    CI run (tests/test_faults.py::test_ctrl_c_during_start_up_is_exit_130_without_traceback).
+    CPython ends the interpreter by re-raising SIGINT on itself at exit when it believes a
+    KeyboardInterrupt went unhandled (``_Py_UnhandledKeyboardInterrupt``); both tracebacks
+    passed through an ``exec``/``eval`` of a string (``collections.namedtuple``, scipy's
+    ``clone_module``), which sets that flag on its own path; a plain caught ``exec`` does not
+    reproduce it, so the exact trigger is not pinned down. With this exit: 12 of 12 tries
+    gave 130. Flushing stdio and ``os._exit`` skips only the interpreter's finalisation; a
+    run's files are closed by its own handler before this.
+    """
+    import os
+
+    for stream in (sys.stdout, sys.stderr):
+        try:
+            stream.flush()
+        except (OSError, ValueError):
+            pass
+    os._exit(EXIT_SIGINT)
 
 
 if __name__ == "__main__":

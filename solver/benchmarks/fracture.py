@@ -583,7 +583,7 @@ def face_measure(sim, prestress, band=8, wake=TIP_WAKE, normal_rows=4):
                rows_lower=(y_mid - first["lower"][0]) / dx)
     for name, (y1, sgn) in first.items():
         on_row = [np.abs(X[:, 1] - (y1 + sgn * r * dx)) < 0.25 * dx for r in range(band)]
-        rows = [dict(zip(ix[col & m], syy[col & m])) for m in on_row[:normal_rows]]
+        rows = [dict(zip(ix[col & m], syy[col & m], strict=True)) for m in on_row[:normal_rows]]
         out[f"traction_{name}"] = float(max(np.abs(syy[col & (on_row[0] | on_row[1])])))
         out[f"traction_row1_{name}"] = float(np.mean(syy[col & on_row[0]]))
         w = wake_col & (on_row[0] | on_row[1])
@@ -594,7 +594,7 @@ def face_measure(sim, prestress, band=8, wake=TIP_WAKE, normal_rows=4):
     # mirror pairs about the mid-line: (column, 2 (y − y₀)/Δx) and (column, −that)
     near = np.nonzero(col & (np.abs(X[:, 1] - y_mid) < (band + 0.5) * dx))[0]
     iy = np.rint(2 * (X[near, 1] - y_mid) / dx).astype(np.int64)
-    key = {(int(i), int(j)): p for p, i, j in zip(near, ix[near], iy)}
+    key = {(int(i), int(j)): p for p, i, j in zip(near, ix[near], iy, strict=True)}
     pairs = np.array([(p, key[(i, -j)]) for (i, j), p in key.items() if j > 0 and (i, -j) in key])
     out["symmetry"] = out["symmetry_vy"] = math.nan
     if pairs.size:

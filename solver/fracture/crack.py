@@ -506,7 +506,7 @@ def open_path(sim, now, affected):
         return insert_at(sim, due, normals, True, affected, track=False)
     g = pair_graph(sim)
     before = int(cs.cut.sum())
-    for a, seg in zip(due, segs[now]):
+    for a, seg in zip(due, segs[now], strict=True):
         cut_by_segment_local(seg[0], seg[1], int(a), g, sim.n, cs.cut, affected, cs.visited)
     cs.crack[due] = 1
     cs.crack_normal[due] = nX
