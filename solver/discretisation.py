@@ -15,6 +15,8 @@ from numba import njit
 
 from solver import materials as M
 from solver.rhs import (
+    NO_REVERSE,
+    NO_TERMS,
     Constant,
     NoRates,
     NoUpwind,
@@ -152,14 +154,7 @@ class Discretisation:
         # in `momentum_pass` (bit for bit: the term is exactly antisymmetric; plate step 0.85-0.92,
         # docs/benchmarks.md 7.9). Not in 3-D (its (M,3) term array costs more than it saves:
         # block 1.25-1.33x) nor with fracture (cuts change the pairs and Cn mid-run).
-        self.paired = False
-        if (sim.dim == 2 and sim.scene.fracture is None and st.kind == "upwind"
-                and ref.nbr.shape[0] > 0):
-            rev = np.empty(ref.nbr.shape[0], np.int64)
-            if reverse_slots(ref.indptr, ref.nbr, ref.Cn, rev) > 0:
-                self.pairs = self.pairs._replace(rev=rev)
-                self.fields = self.fields._replace(D=np.zeros((rev.shape[0], 3)))
-                self.paired = True
+        self.set_paired(sim.dim == 2 and sim.scene.fracture is None and st.kind == "upwind")
         self.angular = bool(sim.scene.angular_projection) and st.kind == "upwind"
         # without reconstruction the momentum pass reads no G: the gradient's sums are done
         # in its pair loop (one sweep over the pairs instead of two; bit for bit the same)
@@ -265,6 +260,23 @@ class Discretisation:
         if last is not None:
             power += fp + vr  # as its `reactions` sums them
         return power
+
+    def set_paired(self, on):
+        """Form each real pair's upwind term once (`upwind_pass` before `momentum_pass`,
+        with the reverse slots of `reverse_slots` and an (M,3) term array) when ``on`` and
+        some pair has an exact reverse, else every slot its own; returns whether it is on.
+        Bit for bit the same either way (tests/test_upwind_pairs.py)."""
+        self.paired = False
+        self.pairs = self.pairs._replace(rev=NO_REVERSE)
+        self.fields = self.fields._replace(D=NO_TERMS)
+        p = self.pairs
+        if on and p.nbr.shape[0] > 0:
+            rev = np.empty(p.nbr.shape[0], np.int64)
+            if reverse_slots(p.indptr, p.nbr, p.Cn, rev) > 0:
+                self.pairs = p._replace(rev=rev)
+                self.fields = self.fields._replace(D=np.zeros((rev.shape[0], 3)))
+                self.paired = True
+        return self.paired
 
     def _ghost_tensors(self, N, src, S, T, A, which):
         """``A_g = S_g A_src T_gᵀ`` for the ghost rows (``which``: 0 for ``(S, T)`` = the

@@ -61,15 +61,25 @@ class Callback:
 
 
 @njit(inline="always")
-def _stretch2(Fa):
-    """Smallest principal stretch (<= 1) of the in-plane 2x2 block of ``C = FᵀF`` (plane
-    strain, ``F33 = 1``; closed form, no trigonometry)."""
+def _eig2_min(Fa):
+    """Smaller eigenvalue of the in-plane 2x2 block of ``C = FᵀF`` (plane strain,
+    ``F33 = 1``; closed form, no trigonometry)."""
     c00 = Fa[0, 0] ** 2 + Fa[1, 0] ** 2
     c11 = Fa[0, 1] ** 2 + Fa[1, 1] ** 2
     c01 = Fa[0, 0] * Fa[0, 1] + Fa[1, 0] * Fa[1, 1]
-    m = 0.5 * (c00 + c11)
-    r = np.sqrt(0.25 * (c00 - c11) ** 2 + c01 * c01)
-    return min(np.sqrt(max(m - r, 0.0)), 1.0)
+    return 0.5 * (c00 + c11) - np.sqrt(0.25 * (c00 - c11) ** 2 + c01 * c01)
+
+
+@njit(inline="always")
+def _stretch_of(y):
+    """The principal stretch (<= 1) of the eigenvalue ``y`` of ``C`` (negative round-off: 0)."""
+    return min(np.sqrt(max(y, 0.0)), 1.0)
+
+
+@njit(inline="always")
+def _stretch2(Fa):
+    """Smallest principal stretch (<= 1) of the in-plane block (`_eig2_min`)."""
+    return _stretch_of(_eig2_min(Fa))
 
 
 @njit(parallel=True, nogil=True, cache=True)
@@ -122,16 +132,12 @@ def scan(U, F, J, carry_J, dim):
         ymin = np.inf
         seen = 0
         for a in range(F.shape[0]):
-            Fa = F[a]
-            c00 = Fa[0, 0] ** 2 + Fa[1, 0] ** 2
-            c11 = Fa[0, 1] ** 2 + Fa[1, 1] ** 2
-            c01 = Fa[0, 0] * Fa[0, 1] + Fa[1, 0] * Fa[1, 1]
-            y = 0.5 * (c00 + c11) - np.sqrt(0.25 * (c00 - c11) ** 2 + c01 * c01)
+            y = _eig2_min(F[a])
             if y < ymin:
                 ymin = y
             seen += y == y
         if seen:
-            smin = min(np.sqrt(max(ymin, 0.0)), 1.0)
+            smin = _stretch_of(ymin)
     else:
         for a in range(F.shape[0]):
             s = min_stretch(F[a])

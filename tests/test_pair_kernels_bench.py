@@ -27,6 +27,6 @@ def test_steps_with_the_paired_upwind_reach_the_same_state():
     import solver.discretisation as D
 
     before = D.momentum_pass
-    _, _, plain = pair_kernels.steps(2, "block:216")
+    _, _, plain = pair_kernels.steps(2, "block:216", paired_upwind=False)
     _, _, paired = pair_kernels.steps(2, "block:216", paired_upwind=True)
-    assert plain == paired and D.momentum_pass is before  # the same state; the wiring undone
+    assert plain == paired and D.momentum_pass is before  # the same state; nothing patched

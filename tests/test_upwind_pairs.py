@@ -96,9 +96,7 @@ def test_2d_simulation_uses_it_and_steps_bit_for_bit(model, held, stab):
 
     on, off = sim(), sim()
     assert on.disc.paired
-    off.disc.paired = False
-    off.disc.pairs = off.disc.pairs._replace(rev=R.NO_REVERSE)
-    off.disc.fields = off.disc.fields._replace(D=R.NO_TERMS)
+    assert not off.disc.set_paired(False)
     for _ in range(40):
         dt = on.stable_dt()
         on.step(dt)

@@ -10,7 +10,8 @@ two trees must share to be bit for bit the same. ``... paired CASE REPS [ROUNDS]
 upwind term once per pair (`solver.rhs.upwind_pass` with the reverse slots) against the
 per-slot momentum pass and checks they agree bit for bit. ``... steps STEPS [CASE]`` times
 whole steps (process CPU time per step) and prints a checksum of the state after them;
-``... steps STEPS CASE paired`` with the upwind term once per pair wired in (`_wire_paired`).
+``... steps STEPS CASE paired|perslot`` with the upwind term once per pair / per slot
+(`Discretisation.set_paired`; without it, the scene's own choice).
 
 Run it from a tree's root with ``PYTHONPATH=.`` and ``NUMBA_NUM_THREADS=1`` (process CPU time is
 then the kernel's own, the figure to read on a loaded machine; wall time is printed beside it
@@ -133,6 +134,8 @@ def paired(case, reps, rounds=3):
     finally:
         D.momentum_pass = orig
     a = list(cap[0])
+    # the per-slot pass (a 2-D simulation captures the reverse slots: set_paired)
+    a[4], a[5] = a[4]._replace(rev=R.NO_REVERSE), a[5]._replace(D=R.NO_TERMS)
     pairs = a[4]
     rev = np.empty(pairs.nbr.shape[0], np.int64)
     found = R.reverse_slots(pairs.indptr, pairs.nbr, pairs.Cn, rev)
@@ -162,41 +165,16 @@ def paired(case, reps, rounds=3):
     return same
 
 
-def _wire_paired(sim):
-    """Give ``sim``'s discretisation the reverse slots and the term array and call
-    `upwind_pass` before each `momentum_pass` (what `Discretisation` would do to use it; here
-    by replacing the module's name, for measuring). Returns the undo function."""
-    import solver.discretisation as D
-    from solver import rhs as R
-
-    d = sim.disc
-    rev = np.empty(d.pairs.nbr.shape[0], np.int64)
-    R.reverse_slots(d.pairs.indptr, d.pairs.nbr, d.pairs.Cn, rev)
-    d.pairs = d.pairs._replace(rev=rev)
-    d.fields = d.fields._replace(D=np.zeros((rev.shape[0], 3)))
-    orig = D.momentum_pass
-
-    def momentum_pass(stab, recon, normal, space, pairs, fields, *rest):
-        R.upwind_pass(stab, recon, normal, space, pairs, fields)
-        return orig(stab, recon, normal, space, pairs, fields, *rest)
-
-    D.momentum_pass = momentum_pass
-
-    def undo():
-        D.momentum_pass = orig
-    return undo
-
-
-def steps(n, case="plate", paired_upwind=False):
-    """CPU and wall time per step of ``n`` CFL steps of ``case`` and the state's checksum
-    (with ``paired_upwind`` the upwind term once per pair, `_wire_paired`)."""
+def steps(n, case="plate", paired_upwind=None):
+    """CPU and wall time per step of ``n`` CFL steps of ``case`` and the state's checksum;
+    ``paired_upwind`` True / False forms the upwind term once per pair / per slot
+    (`solver.discretisation.Discretisation.set_paired`), None keeps the scene's choice
+    (once per pair in 2-D without fracture)."""
     sim = build(case)
     sim.threads = None
-    undo = _wire_paired(sim) if paired_upwind else (lambda: None)
-    try:
-        return _timed_steps(sim, n, case)
-    finally:
-        undo()
+    if paired_upwind is not None:
+        sim.disc.set_paired(paired_upwind)
+    return _timed_steps(sim, n, case)
 
 
 def _timed_steps(sim, n, case):
@@ -218,14 +196,17 @@ def _timed_steps(sim, n, case):
 
 def main(argv):
     usage = ("usage: python -m solver.benchmarks.pair_kernels {kernels CASE REPS [ROUNDS] | paired CASE REPS [ROUNDS]"
-             " | steps STEPS [CASE [paired]]}")
+             " | steps STEPS [CASE [paired|perslot]]}")
     try:
         if argv[0] == "kernels":
             kernels(argv[1], int(argv[2]), int(argv[3]) if len(argv) > 3 else 3)
         elif argv[0] == "paired":
             paired(argv[1], int(argv[2]), int(argv[3]) if len(argv) > 3 else 3)
         elif argv[0] == "steps":
-            steps(int(argv[1]), argv[2] if len(argv) > 2 else "plate", argv[3:4] == ["paired"])
+            mode = {"paired": True, "perslot": False}
+            if len(argv) > 3 and argv[3] not in mode:
+                raise ValueError(argv[3])
+            steps(int(argv[1]), argv[2] if len(argv) > 2 else "plate", mode.get(argv[3]) if len(argv) > 3 else None)
         else:
             raise ValueError(argv[0])
     except (IndexError, ValueError) as e:
