@@ -66,6 +66,16 @@ def assemble_rates(force, vol, v, dp, dx, ridx, rcomp):
     return power
 
 
+@njit(nogil=True, cache=True)
+def velocities_into(p, rho, v_ext):
+    """``v_a = p_a / ρ0`` into ``v_ext[:N]`` (m s-1), as `solver.rhs.particle_pass` forms
+    them (the same product by ``1/ρ0``, bit for bit) without the stresses; ``p`` (N,3)."""
+    rinv = 1.0 / rho
+    for a in range(p.shape[0]):
+        for i in range(3):
+            v_ext[a, i] = p[a, i] * rinv
+
+
 def signed_permutation(M):
     """``(perm, ok)`` for matrices ``M`` (G,3,3): ``perm[g, i]`` the column of row ``i``'s one
     nonzero entry, and whether every row of every matrix has exactly one nonzero entry and it
@@ -161,6 +171,8 @@ class Discretisation:
         self.fused = isinstance(self.recon, Constant)
         self._no_rates = NoRates(sim._dummy3x3)
         self.fdiss = np.zeros((1, 3))
+        self._no_reaction = np.zeros(0)
+        self._scratch = None  # `verlet_shadow_terms`' force arrays, made on use
         # mirror ghosts of planes normal to an axis: the tensor copies need one product per
         # entry (`ghost_tensors_permuted`), else the general `ghost_tensors`
         pS, okS = signed_permutation(ref.ghost_S)
@@ -216,12 +228,7 @@ class Discretisation:
             geo = self._no_rates
             gradient_pass(self.space, self.pairs, self.v_ext, self.G_ext, R["F"])
             self._boundary_gradients(sim, S, t, R, dH, dJ)
-            if has_ghosts:
-                self._ghost_tensors(N, src, Sg, Tg, self.G_ext, 0)
-            if self.phi.shape[0] > 1:
-                limiter_pass(ref.indptr, ref.nbr, ref.Xall, self.v_ext, self.G_ext, self.phi)
-                if has_ghosts:
-                    ghost_scalars(N, src, self.phi)
+            self._gradient_ghosts(sim)
         if sim._has_fext:
             fext = sim._external_forces(t)
         else:
@@ -260,6 +267,127 @@ class Discretisation:
         if last is not None:
             power += fp + vr  # as its `reactions` sums them
         return power
+
+    def gradient_rates(self, sim, U, t, dU):
+        """The geometric rates alone: ``G_a = Ω_a⁻¹ Σ_b (v_b − v_a) ⊗ X_ab`` (s-1) of the
+        velocities ``v = p/ρ0`` of state ``U`` into ``G_ext`` (ghost rows and the limiter
+        included, for a reconstructing momentum pass that reads them) and ``dF = G`` into
+        ``dU``, with the Dirichlet faces' penalty at time ``t`` (`_boundary_gradients`).
+
+        Half of `rhs` for a split integrator (`solver.integrator.verlet_step`): the same
+        `gradient_pass` over the pairs, no stress. ``U``, ``dU`` flat buffers laid out like
+        ``sim.U``; ``H``, ``J`` rates are not formed (the Verlet integrator refuses
+        materials that carry them). Writes ``v_ext`` (real and ghost rows).
+        """
+        N = sim.n
+        ref = sim.ref
+        S = sim._views_of(U)
+        R = sim._views_of(dU)
+        velocities_into(S["p"], float(sim.material.rho), self.v_ext)
+        if ref.ghost_src.shape[0] > 0:
+            ghost_vectors(N, ref.ghost_src, ref.ghost_S, self.v_ext)
+        gradient_pass(self.space, self.pairs, self.v_ext, self.G_ext, R["F"])
+        self._boundary_gradients(sim, S, t, R, sim._dummy3x3, sim._dummy1)
+        self._gradient_ghosts(sim)
+
+    def _gradient_ghosts(self, sim):
+        """The ghost rows of ``G`` and, with the limiter, ``φ`` of the real rows (after the
+        gradient and its boundary terms; shared by `rhs` and `gradient_rates`)."""
+        ref = sim.ref
+        N = sim.n
+        src = ref.ghost_src
+        has_ghosts = src.shape[0] > 0
+        if has_ghosts:
+            self._ghost_tensors(N, src, ref.ghost_S, ref.ghost_T, self.G_ext, 0)
+        if self.phi.shape[0] > 1:
+            limiter_pass(ref.indptr, ref.nbr, ref.Xall, self.v_ext, self.G_ext, self.phi)
+            if has_ghosts:
+                ghost_scalars(N, src, self.phi)
+
+    def momentum_rates(self, sim, U, t, dU):
+        """The momentum and position rates alone: ``dp = Ω⁻¹ [Σ_b (P_a X_ab − P_b X_ba) +
+        Σ_b D_ab + fext]`` and ``dx = v`` at state ``U`` into ``dU`` (the other half of `rhs`,
+        for `solver.integrator.verlet_step`). The stress is that of ``U``'s ``F``; the upwind
+        jump reads ``U``'s velocities and, with reconstruction, the ``G_ext`` that
+        `gradient_rates` left (of the same velocities); loads and the faces' prescribed
+        velocities at ``t``. No gradient is formed (`momentum_pass` with `NoRates`).
+
+        Returns ``(power_v, power_t, fext, R)``: the power (W) of the loads and of the
+        strong entries' reactions at ``U``'s velocities (linear in the velocities at fixed
+        forces: the integrator averages it with the end-of-step velocities), the power of
+        the rest (the Dirichlet faces' traction ``t*·v̄(t)``, other reactors) taken at
+        ``t``, the loads (N,3) N and the strong entries' internal forces ``R`` (E,) N that
+        the constraint took (`assemble_rates`), for that average.
+        """
+        ref = sim.ref
+        N = sim.n
+        S = sim._views_of(U)
+        Rv = sim._views_of(dU)
+        self._stage_stresses(sim, S)
+        fext = sim._external_forces(t) if sim._has_fext else self.fext
+        power_v = 0.0
+        if sim._has_fext:
+            power_v = float(np.einsum("ij,ij->", self.v_ext[:N], fext))
+        if self.paired:
+            upwind_pass(self.stab, self.recon, self.normal, self.space, self.pairs, self.fields)
+        momentum_pass(self.stab, self.recon, self.normal, self.space, self.pairs, self.fields,
+                      fext, self.force, self.fdiss, self._no_rates)
+        power_t = 0.0
+        for b in sim._reactors_head:
+            power_t += b.reactions(sim, S, t)
+        last = sim._reaction_kind
+        if last is not None:
+            power_t += last.face_reactions(sim, S, t)
+        ridx, rcomp = sim._reaction_idx
+        R = self.force[ridx, rcomp] if ridx.shape[0] else self._no_reaction
+        power_v += assemble_rates(self.force, ref.volume, self.v_ext, Rv["p"], Rv["x"], ridx, rcomp)
+        return power_v, power_t, fext, R
+
+    def _stage_stresses(self, sim, S):
+        """``v``, ``P`` (and the spatial normal's factor) of the state views ``S`` into the
+        stage fields, ghost rows included, for a material without carried ``H``/``J``."""
+        N = sim.n
+        ref = sim.ref
+        particle_pass(sim.material, self.normal, S["p"], S["F"], sim._dummy3x3, sim._dummy1,
+                      sim.Cp_inv, sim.eps_p, self.v_ext, self.P_ext, self.Hn_ext)
+        src, Sg, Tg = ref.ghost_src, ref.ghost_S, ref.ghost_T
+        if src.shape[0] > 0:
+            ghost_vectors(N, src, Sg, self.v_ext)
+            self._ghost_tensors(N, src, Sg, Tg, self.P_ext, 0)
+            if self.Hn_ext.shape[0] > 1:
+                self._ghost_tensors(N, src, Tg, Tg, self.Hn_ext, 1)
+
+    def verlet_shadow_terms(self, sim, dt):
+        """``(k, d)`` (J; J m-1 in 2-D): ``k = (Δt²/8) Σ_a Ω_a G_a : 𝒞₀ : G_a`` and
+        ``d = (Δt/4) vᵀ C v``, the two terms by which the Störmer–Verlet step's shadow energy
+        ``Ê = K + W − k − d`` differs from the ballistic energy (docs/method-decisions.md,
+        "Störmer–Verlet"; ``Ê`` decays exactly for the linear scheme at a constant step).
+
+        ``G`` the velocity gradient the step left (`gradient_rates` of the present
+        velocities, the Dirichlet faces' penalty included), ``𝒞₀`` the material's isotropic
+        tangent at ``F = I`` (``G:𝒞₀:G = λ (tr G)² + μ (G:G + G:Gᵀ)``, ``λ = ρ0 (c_p² − 2 c_s²)``,
+        ``μ = ρ0 c_s²``), ``vᵀCv = −Σ_a v_a · D_a(v) >= 0`` the upwind dissipation rate (W)
+        of the present velocities (one momentum pass into scratch arrays; the step's own
+        arrays are left as they are). ``dt`` the step (s).
+        """
+        N = sim.n
+        rho = float(sim.material.rho)
+        mu = rho * self.cs ** 2
+        lam = rho * self.cp ** 2 - 2.0 * mu
+        G = self.G_ext[:N]
+        tr = np.trace(G, axis1=1, axis2=2)
+        gg = np.einsum("aij,aij->a", G, G) + np.einsum("aij,aji->a", G, G)
+        k = 0.125 * dt * dt * float(np.sum(sim.ref.volume * (lam * tr * tr + mu * gg)))
+        if self._scratch is None:
+            self._scratch = (np.zeros((N, 3)), np.zeros((N, 3)))
+        force, fd = self._scratch
+        self._stage_stresses(sim, sim._views)
+        if self.paired:
+            upwind_pass(self.stab, self.recon, self.normal, self.space, self.pairs, self.fields)
+        momentum_pass(self.stab, self.recon, self.normal, self.space, self.pairs, self.fields,
+                      self.fzero, force, fd, self._no_rates)
+        d = -0.25 * dt * float(np.einsum("ij,ij->", self.v_ext[:N], fd))
+        return k, d
 
     def set_paired(self, on):
         """Form each real pair's upwind term once (`upwind_pass` before `momentum_pass`,

@@ -4,7 +4,9 @@ TVD (SSP) Runge–Kutta 2 on the flat state buffer ``U``:
 
     U* = U^n + Δt R(U^n),   U** = U* + Δt R(U*),   U^{n+1} = ½(U^n + U**),
 
-with the boundary conditions imposed after each stage, and forward Euler for tests. The
+with the boundary conditions imposed after each stage, forward Euler for tests, and the
+Störmer–Verlet (drift–kick–drift) step of the p–F form with one gradient and one momentum
+pass per step (`verlet_step`). The
 step is ``Δt = cfl · h / max_a(c_p / λ_min,a)`` (``λ_min`` the smallest principal stretch of
 ``F``). Nothing here knows a material or a boundary kind: a system offers
 
@@ -22,7 +24,10 @@ step is ``Δt = cfl · h / max_a(c_p / λ_min,a)`` (``λ_min`` the smallest prin
     a hook: each call from Python costs microseconds, and a small scene's step is a few
     hundred microseconds);
 ``midpoint_positions(U0, U, dt)``
-    positions at the step's midpoint for the stage-2 right-hand side, or None.
+    positions at the step's midpoint for the stage-2 right-hand side, or None;
+``gradient_rates(U, t, dU)``, ``momentum_rates(U, t, dU)``
+    the two halves of ``rhs`` for the Störmer–Verlet step (`verlet_step`, one of each per
+    step), with ``_verlet_layout`` (offsets of ``x``, ``p``, ``F``, ``n``, ``1/ρ0``).
 
 ``rhs`` reads ``U`` and never writes it (the first sweep saves ``U^n`` after it).
 """
@@ -192,7 +197,86 @@ def euler_step(sys, dt) -> float:
     return dt * w1 + sys.impose(U, sys.t + dt)
 
 
-INTEGRATORS = {"rk2": rk2_step, "euler": euler_step}
+@njit(nogil=True, cache=True)
+def _drift(U, dU, h, ox, op, oF, n, rinv):
+    """Half a Verlet drift in place: ``x += h p/ρ0`` and ``F += h dF`` (``dF`` the rate
+    `gradient_rates` left in ``dU``); ``ox``, ``op``, ``oF`` the fields' offsets in the
+    flat buffers, ``n`` particles, ``rinv = 1/ρ0``."""
+    for i in range(3 * n):
+        U[ox + i] += h * (U[op + i] * rinv)
+    for i in range(9 * n):
+        U[oF + i] += h * dU[oF + i]
+
+
+@njit(nogil=True, cache=True)
+def _kick(U, dU, dt, op, n, idx, val):
+    """The Verlet kick ``p += dt dp`` in place, then the strong entries ``U[idx] = val``."""
+    for i in range(3 * n):
+        U[op + i] += dt * dU[op + i]
+    for e in range(idx.shape[0]):
+        U[idx[e]] = val[e]
+
+
+@njit(nogil=True, cache=True)
+def _end_power(v, fext, has_fext, R, ridx, rcomp):
+    """The power (W) of the loads ``fext`` (N,3) and of the strong entries' reactions ``R``
+    (E,) at the velocities ``v`` (N+G,3): ``Σ fext·v − Σ_e v[ridx_e, rcomp_e] R_e``."""
+    power = 0.0
+    if has_fext:
+        for a in range(fext.shape[0]):
+            for c in range(3):
+                power += fext[a, c] * v[a, c]
+    for e in range(ridx.shape[0]):
+        power -= v[ridx[e], rcomp[e]] * R[e]
+    return power
+
+
+def verlet_step(sys, dt) -> float:
+    """One Störmer–Verlet step of size ``dt`` in the p–F form (drift–kick–drift, the
+    deformation ``F`` and the positions ``x`` as the "positions"); returns the work done on
+    the system (J). With ``G(v) = ∇₀v`` (`gradient_rates`) and the momentum rate ``f``
+    (`momentum_rates`: stress of ``F``, upwind of ``v``):
+
+        F^{n+½} = F^n + ½Δt G(v^n),               x^{n+½} = x^n + ½Δt v^n,
+        p^{n+1} = p^n + Δt f(F^{n+½}, v^n; t^{n+½})  (strong entries at t^{n+1}),
+        F^{n+1} = F^{n+½} + ½Δt G(v^{n+1}),       x^{n+1} = x^{n+½} + ½Δt v^{n+1}.
+
+    One stress/momentum pass and one gradient pass per step: ``G(v^{n+1})`` is the next
+    step's ``G(v^n)`` (first same as last), kept in ``sys._dU``'s ``F`` rows and
+    ``sys.disc.G_ext`` and marked with ``sys._fsal = (step_count + 1, t + dt, dt)``; any other
+    change to the state between steps must clear ``sys._fsal`` (the step then forms it
+    again). Second order in time; the energy argument (a quadratic shadow energy that the
+    upwind term makes decay below a Δt bound) is in docs/method-decisions.md and
+    ``solver.session.EnergyCertificate``.
+
+    The work: the loads' and strong reactions' power with the trapezoidal average of the
+    velocities ``½(v^n + v^{n+1})`` at the mid-step forces (the discrete energy identity's
+    weights); the Dirichlet faces' traction power at ``t^{n+½}`` (midpoint rule); the
+    constraints' own work as in `rk2_step`.
+    """
+    U, dU = sys.U, sys._dU
+    t = sys.t
+    fsal = getattr(sys, "_fsal", None)
+    # the clock may have been snapped onto an output time after the last step (`step_towards`)
+    if fsal is None or fsal[0] != sys.step_count or abs(fsal[1] - t) > 1e-9 * max(abs(t), dt):
+        sys.gradient_rates(U, t, dU)
+    ox, op, oF, n, rinv = sys._verlet_layout
+    h = 0.5 * dt
+    _drift(U, dU, h, ox, op, oF, n, rinv)
+    tm = t + h
+    pv, pt, fext, R = sys.momentum_rates(U, tm, dU)
+    idx, val = sys.strong_entries(t + dt)
+    _kick(U, dU, dt, op, n, idx, val)
+    work = sys.impose(U, t + dt, False)
+    sys.gradient_rates(U, t + dt, dU)  # v_ext now holds v^{n+1}
+    ridx, rcomp = sys._reaction_idx
+    pv1 = _end_power(sys._v_ext, fext, sys._has_fext, R, ridx, rcomp)
+    _drift(U, dU, h, ox, op, oF, n, rinv)
+    sys._fsal = (sys.step_count + 1, t + dt, dt)
+    return h * (pv + pv1) + dt * pt + work
+
+
+INTEGRATORS = {"rk2": rk2_step, "euler": euler_step, "verlet": verlet_step}
 
 
 def run(sim, t_end, callbacks: Sequence[Callback] = ()):

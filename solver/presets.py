@@ -28,7 +28,7 @@ PRESET_DIR = Path(__file__).resolve().parent.parent / "presets"
 
 def standard_parameters(*, resolution, resolution_help, t_end, frames=21, cfl=0.3,
                         resolution_lo=4, resolution_hi=512, angular_projection=True,
-                        reconstruction=True, limiter=False, j_dissipation=False):
+                        reconstruction=True, limiter=False, j_dissipation=False, integrator="rk2"):
     """The parameters every preset accepts (``interfaces.md``), with this preset's defaults."""
     return [
         Param("resolution", resolution, "int", "", resolution_help, lo=resolution_lo, hi=resolution_hi),
@@ -54,8 +54,11 @@ def standard_parameters(*, resolution, resolution_help, t_end, frames=21, cfl=0.
               "summation-by-parts closure of free faces on lattice bodies without fracture "
               "(second order in stress up to the face); its one-off set-up solve grows "
               "steeply with a 3-D body's size (cached on disk): off for very large bodies"),
-        Param("integrator", "rk2", "choice", "", "TVD Runge-Kutta 2 or forward Euler (tests only)",
-              choices=("rk2", "euler")),
+        Param("integrator", integrator, "choice", "",
+              "TVD Runge-Kutta 2, Stormer-Verlet (one force evaluation per step; elastic "
+              "scenes without carried H/J, plasticity, fracture, angular projection or walls) "
+              "or forward Euler (tests only)",
+              choices=("rk2", "verlet", "euler")),
     ]
 
 

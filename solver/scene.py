@@ -231,7 +231,7 @@ def validate(scene: Scene) -> None:
     if not (math.isfinite(scene.dx) and scene.dx > 0):
         bad("dx", scene.dx, "value > 0")
     if scene.integrator not in INTEGRATORS:
-        bad("integrator", scene.integrator, "'rk2' or 'euler'")
+        bad("integrator", scene.integrator, "'rk2', 'verlet' or 'euler'")
     if scene.stabilisation.kind not in ("upwind", "none"):
         bad("stabilisation.kind", scene.stabilisation.kind, "'upwind' or 'none'")
     if not M.is_material(scene.material):

@@ -623,6 +623,20 @@ class EnergyCertificate:
     integration error: a `NumericalFailure` ends the run (exit 3).
 
     ``margin``: the smallest ``(allowed − rise) / S`` over the frames (negative: violated).
+
+    With the Störmer–Verlet step (``integrator = verlet``) the ballistic energy oscillates
+    by ``O((ω Δt)²)`` about a shadow energy that decays (docs/method-decisions.md,
+    "Störmer–Verlet"): for the linear scheme at a constant step
+
+        Ê = B − (Δt²/8) Σ_a Ω_a G_a:𝒞₀:G_a − (Δt/4) vᵀCv,
+        Ê^{n+1} − Ê^n = −(Δt/4) (v^n + v^{n+1})ᵀ C (v^n + v^{n+1}) <= 0,
+
+    (``G = ∇₀v``, ``𝒞₀`` the tangent at ``F = I``, ``vᵀCv`` the upwind dissipation rate,
+    `solver.discretisation.Discretisation.verlet_shadow_terms`), so the balance is checked
+    with ``Ê`` in place of ``B``, within the same allowance (here it covers the material's
+    nonlinearity and the shortened landing steps, which the identity leaves out; measured
+    rises of ``Ê`` on the plate: none). An instability makes ``Ê`` grow like ``B``: it is
+    caught the same way (tests/test_verlet.py).
     """
 
     GROSS = 1.0
@@ -630,11 +644,21 @@ class EnergyCertificate:
 
     def __init__(self, sim):
         self.cp, self.h = float(sim.cp), float(sim.ref.h)
+        self.shadow = sim.scene.integrator == "verlet"
         self.E0 = self.B0 = None
         self.scale = 0.0
         self.dt_max = 0.0
         self.margin = math.inf
         self.failed_at = None  # (t, rise / S, allowed / S) of the first violation
+
+    @staticmethod
+    def shadow_terms(sim):
+        """The Verlet shadow energy's two terms ``(k, d)`` (J) at the present state, for the
+        next CFL step (the step's velocity gradient formed first where the state has none)."""
+        if sim._fsal is None or sim._fsal[0] != sim.step_count:
+            sim.gradient_rates(sim.U, sim.t, sim._dU)
+            sim._fsal = (sim.step_count, sim.t, 0.0)
+        return sim.disc.verlet_shadow_terms(sim, float(sim.stable_dt()))
 
     def tolerance(self):
         """The allowed rise relative to ``S``: ``(c_p Δt_max / h)⁴ / 4 + 1e-9``."""
@@ -647,6 +671,8 @@ class EnergyCertificate:
         parts = [float(fr.get(k, 0.0)) for k in ("ballistic_energy", "plastic_work",
                                                   "fracture_dissipation", "external_work")]
         E = parts[0] + parts[1] + parts[2] - parts[3]
+        if self.shadow:
+            E -= sum(self.shadow_terms(sim))
         if self.E0 is None:
             self.E0, self.B0 = E, abs(parts[0])
         # what entered legitimately: the energy at the start and the work done so far
@@ -661,8 +687,9 @@ class EnergyCertificate:
         if rise > tol and self.failed_at is None:
             self.failed_at = (sim.t, rise, tol)
         if rise > self.GROSS:
+            what = "shadow energy" if self.shadow else "energy balance"
             raise NumericalFailure(
-                f"energy balance B + W_p + D_frac - W_ext rose by {rise:.3g} of its scale "
+                f"{what} B + W_p + D_frac - W_ext rose by {rise:.3g} of its scale "
                 f"({self.scale:.4g} J) above its initial value at t = {sim.t:.6g} s, step "
                 f"{sim.step_count} (allowed {tol:.3g}: an instability, not integration error)",
                 "ballistic_energy", None, sim.t, sim.step_count)

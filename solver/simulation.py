@@ -91,6 +91,28 @@ def _overriding(boundaries, hook):
     return [b for b in boundaries if getattr(type(b), hook) is not base]
 
 
+def _refuse_for_verlet(sim):
+    """`solver.errors.SceneError` (naming ``integrator``) for what the Verlet step does not
+    support yet: carried ``H``/``J`` (their rates, the J dissipation), plasticity, fracture,
+    the angular-momentum projection and rigid walls (their contact is imposed per stage)."""
+    why = []
+    if sim.carry_H or sim.carry_J:
+        why.append(f"material model {M.model_of(sim.material).name} carries H or J")
+    if sim.plastic:
+        why.append("plastic material")
+    if sim.scene.fracture is not None:
+        why.append("fracture")
+    if sim.scene.angular_projection and sim.scene.stabilisation.kind == "upwind":
+        why.append("angular_projection on")
+    if any(getattr(b, "walls", None) for b in sim.boundaries):
+        why.append("rigid walls")
+    if why:
+        raise SceneError(f"parameter 'integrator': value 'verlet' is not allowed with "
+                         f"{', '.join(why)}; allowed: 'rk2' (or verlet on an elastic scene "
+                         f"without carried H/J, plasticity, fracture, angular projection or "
+                         f"rigid walls)")
+
+
 def _as_field(value, X, shape, name):
     if value is None:
         return np.zeros((X.shape[0],) + shape)
@@ -198,6 +220,11 @@ class Simulation:
         self._force, self._v_ext, self._sJ = self.disc.force, self.disc.v_ext, self.disc.sJ
         self._has_fext = bool(self._loads)
         self._step_rule = I.INTEGRATORS[scene.integrator]
+        if scene.integrator == "verlet":
+            _refuse_for_verlet(self)
+        lay = self.layout
+        self._verlet_layout = (lay.offset("x"), lay.offset("p"), lay.offset("F"), N,
+                               1.0 / float(mat.rho))
         self._initial_state(scene)
 
     def _initial_state(self, scene):
@@ -229,6 +256,7 @@ class Simulation:
         self._dt0 = None
         self.stop_requested = False
         self._scan_cache = None
+        self._fsal = None  # the Verlet step's G(v^n), valid for (step_count, t) (`verlet_step`)
         for b in self.boundaries:
             b.initial(self)
 
@@ -322,6 +350,7 @@ class Simulation:
         change (`solver.boundary.Boundary.replace`). Returns the fields changed."""
         kind, i = self.boundary_of(old)
         changed = kind.replace(i, new)
+        self._fsal = None  # the faces' penalty in the Verlet step's G may change
         bcs = self.scene.boundaries
         bcs[next(j for j, r in enumerate(bcs) if r is old)] = new
         return changed
@@ -360,6 +389,8 @@ class Simulation:
         if new.rho != old.rho:
             self.p[:] *= new.rho / old.rho
             self.mass = new.rho * self.ref.volume
+            self._verlet_layout = self._verlet_layout[:4] + (1.0 / float(new.rho),)
+        self._fsal = None  # the Verlet step's G(v^n) is formed again
         self.material = self.scene.material = new
         disc = self.disc
         disc.cp, disc.cs = M.wave_speeds(new)
@@ -414,6 +445,14 @@ class Simulation:
         """Evaluate ``dU/dt`` at state ``U`` and time ``t`` into ``dU``
         (`solver.discretisation.Discretisation.rhs`). Returns the external power (W)."""
         return self.disc.rhs(self, U, t, dU, x_hat)
+
+    def gradient_rates(self, U, t, dU):
+        """``dF = ∇₀v`` of ``U`` into ``dU`` (`solver.discretisation.Discretisation.gradient_rates`)."""
+        self.disc.gradient_rates(self, U, t, dU)
+
+    def momentum_rates(self, U, t, dU):
+        """``dp``, ``dx`` of ``U`` into ``dU`` (`solver.discretisation.Discretisation.momentum_rates`)."""
+        return self.disc.momentum_rates(self, U, t, dU)
 
     # ------------------------------------------------------------------ time stepping
     def stable_dt(self):
