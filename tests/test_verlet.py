@@ -187,3 +187,26 @@ def test_plate_agrees_with_rk2():
         tip = sim.X[:, 0] > 0.2 - sim.ref.dx
         tips.append(float(np.mean(sim.x[tip, 1] - sim.X[tip, 1])))
     assert abs(tips[1] - tips[0]) < 1e-5 * abs(tips[0]), tips
+
+
+def test_driven_strip_dirichlet_face_keeps_the_balance():
+    """The strip driven by a `Velocity` face (a Dirichlet face of the closure, mirror planes
+    at its sides) whose ramp ends 0.95 into a step: ``B − W_ext`` stays below zero at every
+    step (the faces' traction power at the midpoint, the upwind dissipating), as with RK2
+    (tests/test_velocity_work.py): measured −0.32, −0.13, −0.10 of W over the ramp, −0.029
+    at step 40 (RK2 −0.41, −0.19, −0.11, −0.033)."""
+    from solver.benchmarks.boundary_cases import driven_wave_scene
+
+    scene = driven_wave_scene(20, across=2)
+    scene.integrator = "verlet"
+    dt = Simulation(scene).stable_dt()
+    scene.boundaries[-1].time = TimeFunction.ramp_hold(2.95 * dt)
+    sim = Simulation(scene)
+    assert sim.boundaries[-1].faces is not None
+    rise = []
+    for _ in range(40):
+        sim.step()
+        rise.append((O.ballistic_energy(sim) - sim.external_work) / sim.external_work)
+    rise = np.array(rise)
+    assert rise.max() <= 0.25 * (sim.cp * dt / sim.ref.h) ** 4, rise.max()
+    assert rise[3:].min() > -0.15 and rise[-1] > rise[3], rise
