@@ -117,13 +117,14 @@ def test_shadow_energy_decays_at_every_step_linear_elastic():
 
 
 def test_certificate_passes_at_the_default_and_catches_a_blow_up():
-    """CFL 0.6 passes with its margin; CFL 1.0 (beyond the edge, 0.72-0.78 at H/10) rises
-    past the allowance within 0.02 s, and grossly: a `NumericalFailure`."""
+    """CFL 0.6 passes with its margin; beyond the edge (0.79-0.80 at H/10, lower at H/4) the
+    shadow energy rises past the allowance within 0.05 s: recorded at CFL 0.8, and at 0.85
+    grossly, a `NumericalFailure` from the certificate."""
 
-    def run(cfl, t_end):
+    def run(cfl, t_end, frames=11):
         sim = Simulation(plate(cfl=cfl, t_end=t_end))
         cert = EnergyCertificate(sim)
-        frames = np.linspace(0.0, t_end, 11)
+        frames = np.linspace(0.0, t_end, frames)
 
         def frame():
             return {"ballistic_energy": O.ballistic_energy(sim), "external_work": sim.external_work,
@@ -138,8 +139,14 @@ def test_certificate_passes_at_the_default_and_catches_a_blow_up():
 
     ok = run(0.6, 0.01)
     assert ok.failed_at is None and ok.margin > 0.0, (ok.failed_at, ok.margin)
-    with pytest.raises(NumericalFailure):
-        run(1.0, 0.02)
+    # beyond the edge at H/4: the certificate records the violation (measured: a rise of
+    # 0.105 of the scale against 0.032 allowed at t = 6 ms) ...
+    bad = run(0.8, 0.05, 51)
+    assert bad.failed_at is not None and bad.failed_at[1] > bad.failed_at[2], bad.failed_at
+    assert bad.status().startswith("complete: energy check failed")
+    # ... and a gross rise ends the run (the time step has not collapsed yet)
+    with pytest.raises(NumericalFailure, match="shadow energy"):
+        run(0.85, 0.05, 51)
 
 
 def test_refusals_name_the_integrator():
@@ -210,3 +217,15 @@ def test_driven_strip_dirichlet_face_keeps_the_balance():
     rise = np.array(rise)
     assert rise.max() <= 0.25 * (sim.cp * dt / sim.ref.h) ** 4, rise.max()
     assert rise[3:].min() > -0.15 and rise[-1] > rise[3], rise
+
+
+def test_low_dispersion_cube_3d_mirror_ghosts_and_reconstruction():
+    """3-D, symmetry and skew-symmetry ghosts, reconstruction on (the unfused gradient with
+    its ghost rows): the exact-solution errors over half a shear period equal RK2's within
+    2 % (measured at 1/dx = 4: velocity 0.1324 against 0.1340, stress 0.2159 against 0.2171)."""
+    from solver.analysis import cube_convergence
+
+    rk2, = cube_convergence((4,), dim=3)
+    ver, = cube_convergence((4,), dim=3, overrides={"integrator": "verlet"})
+    for key in ("velocity", "stress"):
+        assert abs(ver[key] / rk2[key] - 1.0) < 0.02, (key, ver[key], rk2[key])
