@@ -644,7 +644,8 @@ class EnergyCertificate:
 
     def __init__(self, sim):
         self.cp, self.h = float(sim.cp), float(sim.ref.h)
-        self.shadow = sim.scene.integrator == "verlet"
+        scene = getattr(sim, "scene", None)  # stand-ins without a scene (tests): the RK2 rule
+        self.shadow = getattr(scene, "integrator", "rk2") == "verlet"
         self.E0 = self.B0 = None
         self.scale = 0.0
         self.dt_max = 0.0

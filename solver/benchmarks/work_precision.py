@@ -186,6 +186,9 @@ OPTIONS = (
                                  "downloaded here): run it beside `solidsph run oscillating_plate "
                                  "--set clamp=sphinxsys`, alternating --rounds rounds, whole "
                                  "processes on one core, and print the time ratio")),
+    (("--sphinxsys-set",), dict(action="append", default=None, metavar="KEY=VALUE",
+                                help="a --set for our side of the --sphinxsys runs (repeatable; "
+                                     "e.g. integrator=verlet); default: the preset's defaults")),
 )
 
 
@@ -200,7 +203,8 @@ def from_args(args):
         plate_t_end=0.1 if tiny else args.plate_t_end, peers=not args.no_peers,
         peer_t_end=0.01 if tiny else args.peer_t_end, rounds=args.rounds or (1 if tiny else 2),
         threads=args.threads or 1, peer_names=args.peers, plate_cfls=args.plate_cfls,
-        sphinxsys=args.sphinxsys, sphinxsys_sets=["t_end=0.01", "resolution=4"] if tiny else [])
+        sphinxsys=args.sphinxsys,
+        sphinxsys_sets=(["t_end=0.01", "resolution=4"] if tiny else []) + list(args.sphinxsys_set or []))
 
 
 def run(cube_resolutions_2d=(8, 16, 32, 64), cube_resolutions_3d=(4, 8, 16),
