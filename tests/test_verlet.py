@@ -229,3 +229,20 @@ def test_low_dispersion_cube_3d_mirror_ghosts_and_reconstruction():
     ver, = cube_convergence((4,), dim=3, overrides={"integrator": "verlet"})
     for key in ("velocity", "stress"):
         assert abs(ver[key] / rk2[key] - 1.0) < 0.02, (key, ver[key], rk2[key])
+
+
+def test_plate_runs_in_the_workbench_controller_with_live_edits(tmp_path):
+    """The workbench steps the plate with Verlet, takes a live material edit (which clears
+    the kept gradient) and exports."""
+    from app.controller import RunController
+
+    c = RunController("oscillating_plate", {"resolution": 4, "integrator": "verlet"},
+                      export_dir=tmp_path).ready(300)
+    try:
+        c.step(3).result(120)
+        assert c.set_param("material.youngs_modulus", 2.2e6)["future"].result(60)["step"] == 3
+        c.step(3).result(120)
+        out = c.export(vtk=False)
+        assert out["frames"] >= 2
+    finally:
+        c.close()
