@@ -245,9 +245,11 @@ def verlet_step(sys, dt) -> float:
     step's ``G(v^n)`` (first same as last), kept in ``sys._dU``'s ``F`` rows and
     ``sys.disc.G_ext`` and marked with ``sys._fsal = (step_count + 1, t + dt, dt)``; any other
     change to the state between steps must clear ``sys._fsal`` (the step then forms it
-    again). Second order in time; the energy argument (a quadratic shadow energy that the
-    upwind term makes decay below a Δt bound) is in docs/method-decisions.md and
-    ``solver.session.EnergyCertificate``.
+    again). Second order in time for the conservative part; the upwind term reads ``v^n``
+    (what keeps one momentum pass and an exact energy identity), first order in that term
+    (tests/test_verlet.py). The energy argument (a quadratic shadow energy that decays
+    exactly for the linear scheme, and bounds the motion below a Δt bound) is in
+    docs/method-decisions.md, "Störmer–Verlet", and ``solver.session.EnergyCertificate``.
 
     The work: the loads' and strong reactions' power with the trapezoidal average of the
     velocities ``½(v^n + v^{n+1})`` at the mid-step forces (the discrete energy identity's
