@@ -29,6 +29,12 @@ the CFL number: 0.74-0.79, 0.79-0.84, 0.79-0.84, 0.70-0.74, 0.65-0.70. 0.6 keeps
 8-14 % at H/40 (stable there over 0.05 s, 8905 steps), 14-19 % at H/20, 19 % at H/4; H/80 is
 not measured. It takes 0.83 of the steps of 0.5 at the same period and amplitude
 (docs/benchmarks.md, "Plate time step").
+Integrator: `auto`, i.e. Stormer-Verlet with this elastic material (one gradient and one
+momentum pass per step against RK2's two of each: 0.52-0.56 of RK2's CPU time at H/10, the
+same period to 8 digits and amplitude kept to 5; second order in time in the conservative
+part, first order in the upwind term, which at a fixed CFL still converges at second order
+in dx: docs/method-decisions.md, docs/benchmarks.md 7.11). A model that carries H or J, or a
+plastic one, falls back to RK2; `--set integrator=rk2` gives the figures above exactly.
 Reference: ../shared/reference/benchmarks.md section 6; tip series of the peers in
 ../shared/reference/data/oscillating_plate_tip_*.csv.
 """
@@ -47,6 +53,7 @@ KL = 1.875
 PARAMETERS = standard_parameters(
     resolution=10, resolution_help="particles across the plate thickness H = 0.02 m (H / dx)",
     t_end=1.0, frames=201, cfl=0.6, resolution_lo=4, resolution_hi=80, angular_projection=False,
+    integrator="auto",
 ) + material_parameters(model="saint_venant_kirchhoff", density=1000.0, youngs_modulus=2e6,
                         poisson_ratio=0.3975) + [
     Param("clamp", "pysph", "choice", "", "held region: L/4 behind x = 0 (pysph) or 0.06 m (sphinxsys)",

@@ -56,9 +56,9 @@ def standard_parameters(*, resolution, resolution_help, t_end, frames=21, cfl=0.
               "steeply with a 3-D body's size (cached on disk): off for very large bodies"),
         Param("integrator", integrator, "choice", "",
               "TVD Runge-Kutta 2, Stormer-Verlet (one force evaluation per step; elastic "
-              "scenes without carried H/J, plasticity, fracture, angular projection or walls) "
-              "or forward Euler (tests only)",
-              choices=("rk2", "verlet", "euler")),
+              "scenes without carried H/J, plasticity, fracture, angular projection or walls), "
+              "auto (Verlet where it is supported, else RK2) or forward Euler (tests only)",
+              choices=("rk2", "verlet", "auto", "euler")),
     ]
 
 

@@ -230,8 +230,8 @@ def validate(scene: Scene) -> None:
         bad("h_factor", scene.h_factor, "1.0 <= value <= 2.5")
     if not (math.isfinite(scene.dx) and scene.dx > 0):
         bad("dx", scene.dx, "value > 0")
-    if scene.integrator not in INTEGRATORS:
-        bad("integrator", scene.integrator, "'rk2', 'verlet' or 'euler'")
+    if scene.integrator not in INTEGRATORS and scene.integrator != "auto":
+        bad("integrator", scene.integrator, "'rk2', 'verlet', 'auto' or 'euler'")
     if scene.stabilisation.kind not in ("upwind", "none"):
         bad("stabilisation.kind", scene.stabilisation.kind, "'upwind' or 'none'")
     if not M.is_material(scene.material):

@@ -644,8 +644,9 @@ class EnergyCertificate:
 
     def __init__(self, sim):
         self.cp, self.h = float(sim.cp), float(sim.ref.h)
-        scene = getattr(sim, "scene", None)  # stand-ins without a scene (tests): the RK2 rule
-        self.shadow = getattr(scene, "integrator", "rk2") == "verlet"
+        # the integrator in use (``"auto"`` resolved); stand-ins without one (tests): RK2's rule
+        self.integrator = getattr(sim, "integrator", "rk2")
+        self.shadow = self.integrator == "verlet"
         self.E0 = self.B0 = None
         self.scale = 0.0
         self.dt_max = 0.0
@@ -704,8 +705,11 @@ class EnergyCertificate:
                 f"{rise:.3g} of its scale, allowed {tol:.3g})")
 
     def attributes(self):
-        """Global attributes for the result set: the margin, the tolerance, the verdict."""
-        return {"energy_check": "failed" if self.failed_at is not None else "passed",
+        """Global attributes for the result set: the margin, the tolerance, the verdict, and
+        the integrator in use (``integrator = auto`` resolved; Verlet's check is on its
+        shadow energy)."""
+        return {"integrator": self.integrator,
+                "energy_check": "failed" if self.failed_at is not None else "passed",
                 "energy_margin": float(self.margin if math.isfinite(self.margin) else
                                        self.tolerance()),
                 "energy_tolerance": float(self.tolerance())}

@@ -91,10 +91,10 @@ def _overriding(boundaries, hook):
     return [b for b in boundaries if getattr(type(b), hook) is not base]
 
 
-def _refuse_for_verlet(sim):
-    """`solver.errors.SceneError` (naming ``integrator``) for what the Verlet step does not
-    support yet: carried ``H``/``J`` (their rates, the J dissipation), plasticity, fracture,
-    the angular-momentum projection and rigid walls (their contact is imposed per stage)."""
+def _verlet_obstacles(sim):
+    """What the Verlet step does not support yet in ``sim`` (an empty list: nothing):
+    carried ``H``/``J`` (their rates, the J dissipation), plasticity, fracture, the
+    angular-momentum projection and rigid walls (their contact is imposed per stage)."""
     why = []
     if sim.carry_H or sim.carry_J:
         why.append(f"material model {M.model_of(sim.material).name} carries H or J")
@@ -106,11 +106,29 @@ def _refuse_for_verlet(sim):
         why.append("angular_projection on")
     if any(getattr(b, "walls", None) for b in sim.boundaries):
         why.append("rigid walls")
+    return why
+
+
+def _refuse_for_verlet(sim):
+    """`solver.errors.SceneError` (naming ``integrator``) where `_verlet_obstacles` finds any."""
+    why = _verlet_obstacles(sim)
     if why:
         raise SceneError(f"parameter 'integrator': value 'verlet' is not allowed with "
-                         f"{', '.join(why)}; allowed: 'rk2' (or verlet on an elastic scene "
-                         f"without carried H/J, plasticity, fracture, angular projection or "
-                         f"rigid walls)")
+                         f"{', '.join(why)}; allowed: 'rk2' or 'auto' (or verlet on an elastic "
+                         f"scene without carried H/J, plasticity, fracture, angular projection "
+                         f"or rigid walls)")
+
+
+def resolve_integrator(sim, choice):
+    """The integrator a scene asking for ``choice`` runs with: ``"auto"`` is Störmer–Verlet
+    where it is supported (`_verlet_obstacles` finds nothing: one force evaluation per step,
+    docs/method-decisions.md) and TVD RK2 elsewhere, so a preset defaulting to it still runs
+    when a user picks, say, a J-carrying model; ``"verlet"`` is refused where unsupported."""
+    if choice == "auto":
+        return "rk2" if _verlet_obstacles(sim) else "verlet"
+    if choice == "verlet":
+        _refuse_for_verlet(sim)
+    return choice
 
 
 def _as_field(value, X, shape, name):
@@ -219,9 +237,9 @@ class Simulation:
         # the arrays the boundary hooks read and write (aliases, never reassigned)
         self._force, self._v_ext, self._sJ = self.disc.force, self.disc.v_ext, self.disc.sJ
         self._has_fext = bool(self._loads)
-        self._step_rule = I.INTEGRATORS[scene.integrator]
-        if scene.integrator == "verlet":
-            _refuse_for_verlet(self)
+        #: the integrator in use (``scene.integrator`` with ``"auto"`` resolved)
+        self.integrator = resolve_integrator(self, scene.integrator)
+        self._step_rule = I.INTEGRATORS[self.integrator]
         lay = self.layout
         self._verlet_layout = (lay.offset("x"), lay.offset("p"), lay.offset("F"), N,
                                1.0 / float(mat.rho))

@@ -156,7 +156,7 @@ def test_refusals_name_the_integrator():
         Simulation(plate(**{"material.model": "neo_hookean"}))
     scene = plate()
     scene.integrator = "leapfrog"
-    with pytest.raises(SceneError, match="'rk2', 'verlet' or 'euler'"):
+    with pytest.raises(SceneError, match="'rk2', 'verlet', 'auto' or 'euler'"):
         Simulation(scene)
     assert "verlet" in next(p for p in PLATE.module.PARAMETERS if p.name == "integrator").choices
 
@@ -246,3 +246,25 @@ def test_plate_runs_in_the_workbench_controller_with_live_edits(tmp_path):
         assert out["frames"] >= 2
     finally:
         c.close()
+
+
+def test_auto_picks_verlet_where_supported_and_rk2_elsewhere():
+    """``integrator = auto`` (the plate's default) runs Verlet on the elastic plate and falls
+    back to RK2 for a model Verlet refuses (neo-Hookean carries J), which ``verlet`` itself
+    refuses; the certificate and the result set's attributes name the one in use."""
+    assert PLATE.resolve({})["integrator"] == "auto"
+    sim = Simulation(plate("auto"))
+    assert sim.integrator == "verlet"
+    assert EnergyCertificate(sim).attributes()["integrator"] == "verlet"
+    nh = {"material.model": "neo_hookean"}
+    sim = Simulation(plate("auto", **nh))
+    assert sim.integrator == "rk2"
+    cert = EnergyCertificate(sim)
+    assert not cert.shadow and cert.attributes()["integrator"] == "rk2"
+    with pytest.raises(SceneError, match="integrator"):
+        Simulation(plate("verlet", **nh))
+    a, b = Simulation(plate("auto")), Simulation(plate("verlet"))
+    for _ in range(20):
+        a.step()
+        b.step()
+    assert np.array_equal(a.U, b.U)
