@@ -11,11 +11,11 @@ the G_c rule governs for dx below 0.59 mm (resolution above 170, the default 200
 (`fracture.cohesive`, default on) pays what an insertion's release leaves of G_c dx from
 the opening of the faces. Both crack faces are alike (the crack runs between the failed
 particle and its mate, no jump state), so the plate stays mirror-symmetric about the
-pre-crack's line. Measured (docs/benchmarks.md section 6.2, resolution 200), step: two
-mirror-image arms from 32 us at 32 deg to the line, tip speed at most 0.46 c_R (median
-0.31), 93 % of G_c x crack length dissipated, the arms at x = 92.75 mm, 2.25 mm from the
-upper and lower edges, at 80 us (no arm at the right edge); ramp: arms from 32 us at 31 deg,
-at x = 91.25 mm at 80 us. Without the cohesive rule (the jump state) the crack runs straight
+pre-crack's line. Measured (docs/benchmarks.md section 6.4, resolution 200, the normal
+column of F reset at insertion), step: two mirror-image arms from 32 us at 28 deg to the
+line, tip speed at most 0.48 c_R (median 0.32), 93 % of G_c x crack length dissipated, the
+arms at x = 93.75 mm at 80 us (no arm at the right edge); ramp: arms from 32 us at 32 deg,
+at x = 92.75 mm at 80 us. Without the cohesive rule (the jump state) the crack runs straight
 to the edge by 54 us.
 Cracks may start anywhere except within three
 spacings of the loaded edges (traction edge effects). Plane-strain c_R = 2119 m s-1 (exact

@@ -11,8 +11,9 @@ G_c = 22.13 kJ m-2, plane strain, 80 us. The strength defaults to 1 GPa so that 
 rule (sigma_c = sqrt(E' G_f / (pi dx)), 1.21 GPa at dx = 1 mm) decides.
 Expected: a crack leaves the notch tip at about 70 deg to the notch line (measured here from
 the +x direction, the notch line pointing away from the impact), running away from the
-impacted segment. Probe `crack_angle` (5-25 mm from the tip): 65.6 / 69.6 deg measured at
-resolution 100 / 200 with both crack faces alike (docs/benchmarks.md section 6.2; 71.5 deg
+impacted segment. Probe `crack_angle` (5-25 mm from the tip): 65.3 / 71.5 deg measured at
+resolution 100 / 200 with both crack faces alike and the normal column of F reset at
+insertion (docs/benchmarks.md section 6.4; 65.6 / 69.6 deg with F kept, section 6.2; 71.5 deg
 while the failed particle carried the jump state; 78-79 deg with
 `--set fracture.cohesive=false`, which keeps the jump state).
 Reference: ../shared/reference/benchmarks.md section 9 (Kalthoff & Winkler 1988; the
@@ -74,12 +75,13 @@ def crack_angle(sim):
 PROBES = {"crack_angle": crack_angle}
 
 #: expected final crack angle (`solver.presets.ExpectedRange`): "about 70 deg" in the
-#: reference, read here as 65-75 deg (this preset's tolerance for "about"); measured 65.6 /
-#: 69.6 deg at resolution 100 / 200, 78.0-78.6 deg with fracture.cohesive=false (outside)
+#: reference, read here as 65-75 deg (this preset's tolerance for "about"); measured 65.3 /
+#: 71.5 deg at resolution 100 / 200 (at 100 within about 1 deg of the bound: section 6.4),
+#: 78.0-78.6 deg with fracture.cohesive=false (outside)
 EXPECTED = {
     "crack_angle": {"range": (65.0, 75.0), "unit": "degree",
                     "source": "../shared/reference/benchmarks.md section 9 (about 70 deg); "
-                              "docs/benchmarks.md section 6.2 (65.6 / 69.6 deg measured)"},
+                              "docs/benchmarks.md section 6.4 (65.3 / 71.5 deg measured)"},
 }
 
 

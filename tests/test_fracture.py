@@ -610,7 +610,9 @@ def test_a_3d_bar_in_tension_cracks_and_stays_finite(cohesive):
     assert np.all(np.abs(sim.X[c, 2] - 0.006) < 0.003)
     assert O.ballistic_energy(sim) + sim.fracture_dissipation <= sim.external_work * (1 + 1e-9)
     released, diss, kin = sim.fracture_energies
-    assert released == kin == 0.0  # the two-face rule: the state is not touched at insertion
+    # the two-face rule leaves v and p as they are; the default reset of F N at insertion
+    # (`make_compatible`) only lowers the strain energy and books the drop as released
+    assert released >= 0.0 and kin == 0.0
     if cohesive:  # the faces opened and paid their debts
         assert diss > 0.0 and diss <= 3.0 * c.size * dx**2 * (1 + 1e-12)
     else:

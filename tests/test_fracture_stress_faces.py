@@ -18,11 +18,13 @@ from solver.benchmarks.fracture import (
 
 
 def test_strength_driven_mode_one_crack_stays_mirror_symmetric_and_its_faces_alike():
-    """crack_branching at dx = 1 mm, G_f = 0 (the strength governs), 1 MPa step, to 36 us:
-    the crack runs 27 mm along the line; stress and velocity mirror images to round-off
-    (measured 1.1e-10 of the load; before: 6.3 times the load, 516 cut pairs without a cut
-    mirror), the two faces' measures equal; nothing released at insertion."""
-    f = stress_crack_face_case(100, fracture_energy=0.0, t_end=36e-6, frames=6)
+    """crack_branching at dx = 1 mm, G_f = 0 (the strength governs), 1 MPa step, to 36 us,
+    F kept (`compatible=False`): the crack runs 27 mm along the line; stress and velocity
+    mirror images to round-off (measured 1.1e-10 of the load; before: 6.3 times the load,
+    516 cut pairs without a cut mirror), the two faces' measures equal; nothing released at
+    insertion."""
+    f = stress_crack_face_case(100, fracture_energy=0.0, t_end=36e-6, frames=6,
+                               compatible=False)
     assert f["cracked"] >= 20 and f["face_frames"] >= 1
     assert f["sym_stress"] < 1e-8 and f["sym_v"] < 1e-8
     assert f["sym_cuts"] == 0 and f["sym_flags"] == 0
@@ -34,15 +36,35 @@ def test_strength_driven_mode_one_crack_stays_mirror_symmetric_and_its_faces_ali
     assert f["energies"] == [0.0, 0.0, 0.0]
 
 
+def test_default_reset_makes_the_stress_driven_faces_traction_free():
+    """The default (`COMPATIBLE`: the normal column F N reset at each stress-driven insertion,
+    the particles just ahead of the tip spared) at dx = 1 mm, G_f = 0, to 36 us: the faces'
+    traction extrapolated to the face 0.004 and the odd-even 0.016 of the load (0.096 and
+    0.096 with F kept), both under issue 13's 3 %; still mirror images to round-off, the
+    faces alike; the strain energy the reset removes booked as released (> 0)."""
+    from solver.fracture import crack
+
+    assert crack.COMPATIBLE and crack.COMPATIBLE_PART == "normal"
+    f = stress_crack_face_case(100, fracture_energy=0.0, t_end=36e-6, frames=6)
+    assert f["compatible"] == "normal"
+    assert f["cracked"] >= 20 and f["face_frames"] >= 1
+    assert f["face_upper"] < 0.03 and f["odd_even_upper"] < 0.03
+    for k in ("traction", "shear", "odd_even", "row1", "face"):
+        assert f[f"{k}_upper"] == pytest.approx(f[f"{k}_lower"], rel=1e-6, abs=1e-9)
+    assert f["sym_stress"] < 1e-8 and f["sym_v"] < 1e-8 and f["sym_cuts"] == 0
+    assert f["energies"][0] > 0.0 and f["energies"][1] == 0.0 and f["energies"][2] == 0.0
+
+
 def test_the_presets_cohesive_branching_crack_stays_mirror_symmetric():
     """The preset's own rule (G_f = 3 J/m2, cohesive payments, S_max 7.35 MPa) at dx = 1 mm to
     80 us, through the branching: mirror images to round-off (measured 2.7e-10 of the load);
-    the cohesive payments are order-independent (both faces owe half, paid together)."""
+    the cohesive payments are order-independent (both faces owe half, paid together). The
+    default reset of F N (`make_compatible`) books what it removes as released (>= 0)."""
     f = stress_crack_face_case(100, t_end=80e-6, frames=4)
     assert f["cracked"] >= 40
     assert f["sym_stress"] < 1e-8 and f["sym_v"] < 1e-8 and f["sym_cuts"] == 0
     released, dissipated, kinetic = f["energies"]
-    assert released == kinetic == 0.0 and dissipated > 0.0
+    assert released >= 0.0 and kinetic == 0.0 and dissipated > 0.0
 
 
 def test_symmetry_measure_sees_a_broken_mirror():
@@ -67,16 +89,18 @@ def test_symmetry_measure_sees_a_broken_mirror():
 
 
 @pytest.mark.slow
-def test_strength_driven_mode_one_crack_faces_at_quarter_millimetre():
-    """dx = 0.25 mm (resolution 400), G_f = 0: mirror images to round-off (2.4e-10); faces
-    |syy| 0.090, odd-even 0.086 of the load (before: the crack left the line, symmetry 6.6
-    times the load)."""
-    f = stress_crack_face_case(400, fracture_energy=0.0, t_end=36e-6, frames=6)
-    assert f["sym_stress"] < 1e-8 and f["sym_v"] < 1e-8 and f["sym_cuts"] == 0
+@pytest.mark.parametrize("resolution", [200, 400])
+def test_strength_driven_mode_one_crack_faces_traction_free_when_refined(resolution):
+    """dx = 0.5 / 0.25 mm, G_f = 0, the default reset of F N: mirror images to round-off
+    (measured 1.4e-9 / 1.1e-8 of the load); traction extrapolated to the face 0.027 / 0.022
+    and odd-even 0.011 / 0.014 of the load, under issue 13's 3 % (F kept: 0.104 / 0.100 and
+    0.088 / 0.086)."""
+    f = stress_crack_face_case(resolution, fracture_energy=0.0, t_end=36e-6, frames=6)
+    assert f["sym_stress"] < 1e-7 and f["sym_v"] < 1e-7 and f["sym_cuts"] == 0
     assert f["face_frames"] >= 3
     assert f["traction_upper"] == pytest.approx(f["traction_lower"], rel=1e-6)
-    assert f["traction_upper"] < 0.15 and f["odd_even_upper"] < 0.15
-    assert math.isfinite(f["row1_upper"]) and abs(f["row1_upper"]) < 0.08
+    assert f["face_upper"] < 0.03 and f["odd_even_upper"] < 0.03
+    assert math.isfinite(f["row1_upper"]) and abs(f["row1_upper"]) < 0.03
 
 
 def test_gradual_release_is_off_by_default_and_keeps_the_symmetry_when_on():
@@ -93,7 +117,8 @@ def test_gradual_release_is_off_by_default_and_keeps_the_symmetry_when_on():
     pr = presets.load("crack_branching")
     sim = Simulation(pr.build(pr.resolve({"resolution": 40, "t_end": 1e-6})))
     assert sim.cracks.release == 0.0 and np.all(sim.cracks.keep == 1.0)
-    f = stress_crack_face_case(100, fracture_energy=0.0, t_end=36e-6, frames=6, release=2.0)
+    f = stress_crack_face_case(100, fracture_energy=0.0, t_end=36e-6, frames=6, release=2.0,
+                               compatible=False)
     assert f["cracked"] >= 15
     assert f["sym_stress"] < 1e-8 and f["sym_v"] < 1e-8 and f["sym_cuts"] == 0
     assert f["energies"] == [0.0, 0.0, 0.0]
@@ -151,13 +176,16 @@ def test_make_compatible_leaves_an_uncut_body_as_it_is():
     assert dW <= 0.0 and abs(dW) < 1e-9
 
 
-def test_compatible_reset_quiets_the_stress_driven_faces():
-    """With `CrackState.compatible` (F of the rebuilt particles reset to the gradient of the
-    positions on the new stencil at each insertion, `make_compatible`) the odd-even
-    oscillation normal to the faces goes: measured at dx = 1 mm, 36 us, 0.016 of the load
-    (0.096 with F kept); still mirror images to round-off, the strain energy the reset
-    removes booked as released (> 0), none added (each particle's W does not rise)."""
-    f = stress_crack_face_case(100, fracture_energy=0.0, t_end=36e-6, frames=6, compatible=True)
+def test_full_compatible_reset_quiets_the_stress_driven_faces():
+    """With the full reset (`compatible="full"`: all of F of the rebuilt particles reset to
+    the gradient of the positions on the new stencil at each insertion, `make_compatible`,
+    §6.3's rule) the odd-even oscillation normal to the faces goes too: measured at dx = 1
+    mm, 36 us, 0.016 of the load (0.096 with F kept); still mirror images to round-off, the
+    strain energy the reset removes booked as released (> 0), none added (each particle's W
+    does not rise)."""
+    f = stress_crack_face_case(100, fracture_energy=0.0, t_end=36e-6, frames=6,
+                               compatible="full")
+    assert f["compatible"] == "full"
     assert f["face_frames"] >= 1 and f["cracked"] >= 20
     assert f["odd_even_upper"] < 0.03 and f["odd_even_upper"] == pytest.approx(
         f["odd_even_lower"], rel=1e-6, abs=1e-9)

@@ -739,7 +739,7 @@ FACE_KEYS = ("traction", "shear", "odd_even", "face")
 
 def stress_crack_face_case(resolution, traction=1e6, t_end=36e-6, frames=10, sigma_max=None,
                            fracture_energy=None, cohesive=None, wake=TIP_WAKE, guided=False,
-                           release=0.0, release_shape="linear", compatible=False):
+                           release=0.0, release_shape="linear", compatible=None):
     """The crack faces of a crack the principal-stress criterion grows (issue 13 item 3).
 
     `presets/crack_branching.py` (its pre-crack between two rows on the mid-line ``y0``; a
@@ -748,8 +748,10 @@ def stress_crack_face_case(resolution, traction=1e6, t_end=36e-6, frames=10, sig
     ``guided`` only the two rows beside the line may crack (a straight crack, for a long
     face; the criterion still decides when). ``release``, ``release_shape``: the gradual
     release of the cut pairs (`solver.fracture.crack.release_step`; 0: at once);
-    ``compatible``: ``F`` reset to the new stencil's gradient of the positions at each
-    insertion (`solver.fracture.crack.make_compatible`). At ``frames`` times
+    ``compatible``: the incompatible ``F`` reset at each insertion
+    (`solver.fracture.crack.make_compatible`): None (the default, ``COMPATIBLE``: the normal
+    column), False (``F`` kept), True (the normal column) or "full" (all of ``F``, §6.3's
+    rule). At ``frames`` times
     `symmetry_measure` and `line_face_measure` (over the traction); the maxima over the
     frames are returned (``sym_stress``, ``sym_v``, ``sym_cuts``, ``sym_flags``, and for each
     face ``traction_*``, ``shear_*``, ``odd_even_*``, ``face_*``, ``row1_*`` the largest in
@@ -776,7 +778,12 @@ def stress_crack_face_case(resolution, traction=1e6, t_end=36e-6, frames=10, sig
     sim = Simulation(scene)
     sim.cracks.release = float(release)
     sim.cracks.release_shape = release_shape
-    sim.cracks.compatible = bool(compatible)
+    if compatible is not None:
+        if compatible not in (True, False, "full"):
+            raise ValueError(f"parameter 'compatible': value {compatible!r} is not allowed; "
+                             "allowed: None, True, False, 'full'")
+        sim.cracks.compatible = bool(compatible)
+        sim.cracks.compatible_part = "full" if compatible == "full" else "normal"
     mirror = mirror_index(sim.X, y0, sim.ref.dx)
     x_start = 0.05
     rows = []
@@ -794,7 +801,8 @@ def stress_crack_face_case(resolution, traction=1e6, t_end=36e-6, frames=10, sig
     out = dict(resolution=resolution, dx_mm=sim.ref.dx * 1e3, traction=traction,
                sigma_c=sim.crack_threshold, cohesive=bool(sim.fracture.cohesive), guided=guided,
                G_f=float(sim.fracture.fracture_energy), cpu_s=time.process_time() - t0,
-               release=float(release), release_shape=release_shape, compatible=bool(compatible),
+               release=float(release), release_shape=release_shape,
+               compatible=(sim.cracks.compatible_part if sim.cracks.compatible else False),
                steps=sim.step_count, cracked=int(np.count_nonzero(sim.crack)),
                frames_out=rows, energies=sim.fracture_energies.tolist())
     for k in ("sym_stress", "sym_v", "sym_cuts", "sym_flags"):

@@ -57,8 +57,11 @@ class CrackState:
     cut is released gradually, `release_step`); release_t0 (M,): when that release began (s,
     NaN elsewhere); release: its duration in acoustic times of Δx (``τ = release Δx / c_p``;
     0, the default: the pairs are cut at once); release_shape: "linear" or "cosine" ramp;
-    compatible: after a stress-driven insertion, reset ``F`` of the rebuilt particles to the
-    discrete gradient of the positions on the new stencil (`make_compatible`; off: F kept);
+    compatible: after a stress-driven insertion, reset the normal column ``F N`` of the
+    rebuilt particles (but those just ahead of a crack tip) to the discrete gradient of the
+    positions on the new stencil (`make_compatible`; default on, `COMPATIBLE`; off: F kept);
+    compatible_part: "normal" (the default, ``F N``) or "full" (all of ``F`` and no particle
+    spared ahead of a tip: the rule of docs/benchmarks.md §6.3, for comparison);
     log: (step, t, particles inserted, pairs cut, slots rebuilt); tips: 2-D crack tips
     ``{"pos", "dir", "active"}`` in the reference; E_prime: ``E/(1−ν²)`` (Pa).
     """
@@ -80,6 +83,7 @@ class CrackState:
     release: float = 0.0
     release_shape: str = "linear"
     compatible: bool = False
+    compatible_part: str = "normal"
     log: list = field(default_factory=list)
     tips: list = field(default_factory=list)
     path: tuple | None = None
@@ -137,7 +141,8 @@ def setup(sim) -> CrackState:
         debt=np.zeros(N if fr.cohesive else 1), allowed=allowed, face_mate=np.full(N, -1, np.int64),
         visited=np.zeros(N, bool),
         E_prime=plane_strain_modulus(mat), keep=np.ones(ref.n_pairs),
-        release_t0=np.full(ref.n_pairs, np.nan), compatible=COMPATIBLE)
+        release_t0=np.full(ref.n_pairs, np.nan), compatible=COMPATIBLE,
+        compatible_part=COMPATIBLE_PART)
     sim.cracks = cs
     affected = np.zeros(N, bool)
     for seg in fr.precracks:
@@ -283,8 +288,15 @@ def insert_at(sim, indices, normals, forced=False, affected=None, track=None):
 #: relative difference of principal stresses below which neighbours crack in the same step
 #: (`select_local_maxima`): round-off of a mirror-symmetric state is ~1e-11
 TIE_RTOL = 1e-8
-#: whether new crack states reset F at insertions (`make_compatible`); off by default
-COMPATIBLE = False
+#: whether new crack states reset the incompatible F of stress-driven insertions
+#: (`make_compatible`): on, docs/benchmarks.md §6.4 (faces traction-free to 3 %)
+COMPATIBLE = True
+#: which part of F the reset touches ("normal": the column F N; "full": all of F)
+COMPATIBLE_PART = "normal"
+#: `make_compatible` spares the rebuilt particles within this many spacings ahead of an
+#: active 2-D crack tip: their stress decides the next insertion (the full reset there slowed
+#: the branching plate's median tip speed from 0.311 to 0.295 c_R)
+SPARE_AHEAD = 3.0
 #: spacings the tip passes the failed particle by (`insert_between`, `tip_segment`)
 TIP_PAST = 0.625
 
@@ -351,10 +363,12 @@ def insert_between(sim, idx, nrm, average, affected, track):
     * Flags: ``a`` is cracked (``crack``, ``crack_normal``, the crack length counts it once
       per insertion, as ``G_f`` is charged); ``b`` becomes ``a``'s face mate
       (``face_mate[b] = a``, ``crack_normal[b]`` set), and neither is eligible again.
-    * Energy: nothing is released or dissipated at insertion (the state is untouched, so
-      the ballistic energy is unchanged: the cut removes the pairs' fluxes, which is what a
-      free surface has); with the cohesive rule each of ``a`` and ``b`` owes half of
-      ``G_f Δx^(d−1)``, paid from the faces' opening (`pay_cohesive_debts`).
+    * Energy: nothing is released or dissipated here (the state is untouched, so the
+      ballistic energy is unchanged: the cut removes the pairs' fluxes, which is what a
+      free surface has; `fracture_step` then resets the incompatible normal column of ``F``
+      of the rebuilt particles, `make_compatible`, which only lowers it); with the
+      cohesive rule each of ``a`` and ``b`` owes half of ``G_f Δx^(d−1)``, paid from the
+      faces' opening (`pay_cohesive_debts`).
     """
     fr = sim.fracture
     cs = sim.cracks
@@ -589,6 +603,9 @@ def fracture_step(sim):
                                sim.material.rho, sim.free, N,
                                threshold(sim) * ref.dx ** (sim.dim - 1), sim.dt)
     affected = np.zeros(N, bool)
+    # the particles rebuilt by this step's stress-driven insertions (the prescribed path
+    # keeps F: its faces are free to 1.6 % already, docs/benchmarks.md §6.1)
+    stress_driven = np.zeros(N, bool)
     inserted = 0
     ncut = 0
     releasing = release_step(sim, affected) if cs.release > 0 else 0
@@ -613,22 +630,33 @@ def fracture_step(sim):
             order = cand[np.argsort(-sig1[cand], kind="stable")].astype(np.int64)
             acc = select_local_maxima(order, ref.indptr, ref.nbr, N, np.full(N, -np.inf), sig1,
                                       TIE_RTOL)
-            ncut += insert_at(sim, acc, nrm, False, affected)
+            ncut += insert_at(sim, acc, nrm, False, stress_driven)
             inserted += acc.size
+    affected |= stress_driven
     if inserted or releasing:
         n_slots = rebuild(sim, affected)
-        if cs.compatible:
-            make_compatible(sim, affected)
+        if cs.compatible and stress_driven.any():
+            make_compatible(sim, stress_driven, cs.compatible_part)
         if inserted:
             cs.log.append((sim.step_count, sim.t, inserted, ncut, n_slots))
         sim._scan_cache = None
 
 
-def make_compatible(sim, affected):
-    """Reset ``F`` of the ``affected`` particles to the discrete gradient of the current
-    positions on their rebuilt stencils, ``F̂_a = I + Ω_a⁻¹ Σ_b (u_b − u_a) ⊗ X_ab`` (the
-    initial state's `_discrete_gradient`; ``u = x − X``), where every neighbour is a real
-    particle (``H``, ``J`` from ``F̂`` where carried).
+def make_compatible(sim, affected, part="normal"):
+    """Reset the incompatible part of ``F`` of the ``affected`` particles: towards the
+    discrete gradient of the current positions on their rebuilt stencils, ``F̂_a = I + Ω_a⁻¹
+    Σ_b (u_b − u_a) ⊗ X_ab`` (the initial state's `_discrete_gradient`; ``u = x − X``), where
+    every neighbour is a real particle (``H``, ``J`` from the new ``F`` where carried).
+
+    ``part`` "normal" (default): only the column along the crack's reference normal,
+    ``F ← F + (F̂_a − F_a) P_a``, ``P_a = N Nᵀ`` of the nearest cracked particle or face
+    mate (the mean of ``N Nᵀ`` over ties, so mirror images get mirror projectors), and not
+    at the particles within `SPARE_AHEAD` spacings ahead of an active 2-D crack tip
+    (`_spared_ahead`). The cut removes the pairs across the crack, so what the new stencil
+    can no longer see is the gradient along ``N`` (the opening): the tangential columns,
+    still spanned by the pairs along the face, stay. "full": ``F ← F̂_a`` everywhere (docs/
+    benchmarks.md §6.3; it moved Kalthoff–Winkler's angle at Δx = 1 mm to 64.0° and the
+    branching plate's median tip speed to 0.295 c_R).
 
     Why: ``F`` advanced by ``G_a = Ω_a⁻¹ Σ_b (v_b − v_a) ⊗ X_ab`` stays the gradient of the
     positions only while the pair vectors are fixed (method.md §4); a cut changes the
@@ -637,27 +665,37 @@ def make_compatible(sim, affected):
     Energy: a particle is reset only where ``W(F̂_a) ≤ W(F_a)`` (and ``det F̂_a > 0``), so an
     insertion never adds energy; the drop ``Σ Ω_a (W(F_a) − W(F̂_a)) ≥ 0`` is booked as
     released at insertion (``energies[0]``) and settles, up to what they owe, the cohesive
-    debts of the rebuilt particles. Returns the change ``Σ Ω_a (W(F̂_a) − W(F_a))``
-    (J, J m⁻¹ in 2-D; ≤ 0).
+    debts of the rebuilt particles; the part that settles debts is ``G_f`` paid and booked
+    as dissipated (``energies[1]``, in the ledger ``B + D_frac ≤ W_ext``), the rest leaves
+    the ballistic energy as the upwind dissipation does. Returns the change
+    ``Σ Ω_a (W(F̂_a) − W(F_a))`` (J, J m⁻¹ in 2-D; ≤ 0).
     """
     ref = sim.ref
     n = sim.n
+    if part not in ("normal", "full"):
+        _bad("compatible_part", part, '"normal" or "full"')
     idx = np.nonzero(affected)[0]
     if idx.size == 0:
         return 0.0
+    # every rebuilt particle takes part in the ledger (and its cohesive debt in the
+    # settlement below); the spared ones keep their F
+    use = ~_spared_ahead(sim, idx) if part == "normal" else np.ones(idx.size, bool)
+    proj = _normal_projectors(sim, idx) if part == "normal" else None
     W0 = sim.strain_energy_density()[idx]
     saved = (sim.F[idx].copy(), sim.H[idx].copy() if sim.carry_H else None,
             sim.J[idx].copy() if sim.carry_J else None)
     u = sim.x - ref.X
-    for a in idx:
+    for q, a in enumerate(idx):
         lo, hi = ref.indptr[a], ref.indptr[a + 1]
         nb = ref.nbr[lo:hi]
-        if np.any(nb >= n):
+        if not use[q] or np.any(nb >= n):
             continue
         Fh = np.eye(3) + np.einsum("ki,kj->ij", u[nb] - u[a], ref.Xab[lo:hi]) / ref.volume[a]
         if sim.dim == 2:
             Fh[2, :2] = Fh[:2, 2] = 0.0
             Fh[2, 2] = sim.F[a, 2, 2]
+        if proj is not None:
+            Fh = sim.F[a] + (Fh - sim.F[a]) @ proj[q]
         if not np.linalg.det(Fh) > 0:  # an inverted stencil gradient: keep F
             continue
         sim.F[a] = Fh
@@ -687,9 +725,45 @@ def make_compatible(sim, affected):
         own = idx[cs.debt[idx] > 0.0]
         total = float(cs.debt[own].sum())
         if total > 0.0:
-            cs.debt[own] -= min(-dW, total) * cs.debt[own] / total
+            settled = min(-dW, total)
+            cs.debt[own] -= settled * cs.debt[own] / total
+            # G_f paid: dissipated, as the openings' payments (`pay_cohesive_debts`) book it
+            cs.energies[1] += settled
     sim.cracks.compat_gain = max(getattr(sim.cracks, "compat_gain", -np.inf), dW)
     return dW
+
+
+def _spared_ahead(sim, idx):
+    """(n,) bool: which of the particles ``idx`` lie ahead of an active 2-D crack tip
+    (``(X − T)·d > 0``) within `SPARE_AHEAD` spacings of it (reference positions)."""
+    X = sim.ref.X[idx, :2]
+    out = np.zeros(idx.size, bool)
+    for t in sim.cracks.tips:
+        if t["active"]:
+            r = X - t["pos"][None, :2]
+            out |= (r @ t["dir"][:2] > 0.0) & (np.linalg.norm(r, axis=1) < SPARE_AHEAD * sim.ref.dx)
+    return out
+
+
+def _normal_projectors(sim, idx):
+    """(n,3,3): ``N Nᵀ`` of the crack normal nearest each particle of ``idx`` (cracked
+    particles and face mates, reference positions), averaged over ties (within 1e-6 Δx²),
+    so that mirror images get mirror-image projectors."""
+    cs = sim.cracks
+    X = sim.ref.X
+    src = np.nonzero(((cs.crack == 1) | (cs.face_mate >= 0))
+                     & np.any(cs.crack_normal != 0.0, axis=1))[0]
+    out = np.empty((idx.size, 3, 3))
+    if src.size == 0:  # no crack normal known: the whole F (cannot happen after an insertion)
+        out[:] = np.eye(3)
+        return out
+    Nn = cs.crack_normal[src]
+    for lo in range(0, idx.size, 256):  # blocks: the distance table stays small
+        blk = idx[lo:lo + 256]
+        d2 = ((X[blk, None, :] - X[None, src, :]) ** 2).sum(-1) / sim.ref.dx**2
+        tie = (d2 <= d2.min(axis=1)[:, None] + 1e-6).astype(float)
+        out[lo:lo + 256] = np.einsum("ab,bi,bj->aij", tie, Nn, Nn) / tie.sum(axis=1)[:, None, None]
+    return out
 
 
 #: fields of the `Fracture` record a live edit may change (read at every step)
