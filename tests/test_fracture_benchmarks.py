@@ -95,8 +95,8 @@ def test_branching_plate_median_tip_speed_as_measured(branching, ramp):
 
 
 @pytest.mark.xfail(strict=True, reason="no arm reaches the right edge at dx = 0.5 mm (step "
-                   "and ramp: two mirror-image arms end 7-9 mm short, near the upper and lower "
-                   "edges), against the references' two arms at the right edge by 75-80 us")
+                   "and ramp: two mirror-image arms end 6-8 mm short (7-9 with F kept), near "
+                   "the upper and lower edges), against the references' two arms at the right edge by 75-80 us")
 def test_branching_plate_two_arms_reach_the_right_edge(branching, ramp):
     for c in (branching[0], ramp):
         assert _arms_at_right_edge(c) >= 2

@@ -459,12 +459,15 @@ def run(branching_resolutions=(100, 200), branching_loads=(1e6,), kw_resolutions
     md += ("\n### Stress-driven crack faces (crack_branching, 1 MPa step, G_f = 0, to 36 us; "
            "`stress_crack_face_case`): `symmetry`: max |sigma - mirror| over the load; "
            "`cuts`: cut pairs whose mirror is intact; faces from the notch tip to "
-           f"{TIP_WAKE} dx behind the tip, over the load\n\n" + md_table(
+           f"{TIP_WAKE} dx behind the tip, over the load; `face`: rows 1, 2 extrapolated to "
+           "the face (issue 13: within 3 %)\n\n" + md_table(
                ["dx mm", "symmetry", "cuts", "max syy upper", "max syy lower", "max sxy upper",
-                "row 1 upper", "odd-even upper", "odd-even lower", "tip mm", "CPU s"],
+                "row 1 upper", "face upper", "face lower", "odd-even upper", "odd-even lower",
+                "tip mm", "CPU s"],
                [[f["dx_mm"], _fmt(f["sym_stress"], 2), f["sym_cuts"]]
                 + [_fmt(f.get(k), 2) for k in ("traction_upper", "traction_lower", "shear_upper",
-                                                "row1_upper", "odd_even_upper", "odd_even_lower",
+                                                "row1_upper", "face_upper", "face_lower",
+                                                "odd_even_upper", "odd_even_lower",
                                                 "tip_mm")] + [f["cpu_s"]] for f in stress_faces])
            + "\n")
     fig, ax = figure(1, 3, w=5.0, h=4.0)
