@@ -49,6 +49,7 @@ import hashlib
 import os
 import tempfile
 import warnings
+from functools import partial
 from pathlib import Path
 
 import numpy as np
@@ -57,8 +58,15 @@ from numba import njit, prange
 
 #: the particles whose pair vectors and volumes may change: within BAND h of a face particle
 BAND = 4.0
-#: the solve must satisfy every constraint to this fraction of its scale, else nothing changes
-SOLVE_TOL = 1e-9
+#: an accepted closure's normwise backward error (`backward_error`) may exceed the round-off
+#: floor ``n eps`` of its rows (``n`` the most terms in a row, eps the double precision unit
+#: roundoff; Higham, Thm. 7.1 and §3.1) by at most this factor, else nothing changes
+#: (`solve_tolerance`). Measured: every converged closure is at 3e-20–1.3e-16 (below
+#: ``n eps`` ≈ 1e-14: the rows' cancellation is mild), Craig's method where it stalls at
+#: 1e-7 (the plate at H/20) and 5e-5 (H/40), an inconsistent system at 0.34 (taylor_bar at
+#: R0/dx 2): the factor leaves room for the rounding a long iteration accumulates and
+#: refuses the stalled and the inconsistent by 1e4 or more.
+ROUNDOFF_MARGIN = 1e3
 #: CG iterations without the residual halving after which the solve stops (round-off floor)
 PATIENCE = 20000
 #: a CG residual this many times its start means the system has no solution: stop there
@@ -284,7 +292,100 @@ def _local_solutions(C1, b1, ncol):
     return p, N
 
 
-def least_norm(C, b, tol, local_rows=0, maxiter=200000):
+def _normal_direct(A, b, tol, scale=None, steps=8):
+    """The least-norm solution of the consistent ``A z = b`` as ``z = Aᵀ y`` with
+    ``(A Aᵀ) y = b`` factorised once (SuperLU, COLAMD ordering), then iterative refinement
+    ``z ← z + Aᵀ (A Aᵀ)⁻¹ (b − A z)`` while ``|(b − A z) / scale|_∞`` falls (``scale`` the
+    rows' weights as in `_craig`, default 1), up to ``steps`` times or to ``tol``. Every iterate lies in the range of ``Aᵀ``, so the limit is the least-norm
+    solution (the one Craig's method converges to).
+
+    Why: ``A Aᵀ`` is singular where rows are dependent (the closure's rows are: the sums of
+    every band particle's (c3) rows and the antisymmetric part of its (c2) rows are fixed by
+    the pair rows, d + d(d−1)/2 dependencies; the plate at H/20 has 3 pivots below 1e-12 of
+    the largest and a spread of small ones), and CG on it then stalls far above round-off
+    (the plate at H/20: the residual wanders between 1e-8 and 1e-6 of ``b`` for 3e4
+    iterations); the factorisation does not iterate, and the refinement removes the
+    error its tiny pivots leave (H/20: 1e-10 of ``b`` after the solve, 1e-15 after one
+    step). Its fill is modest in 2-D (7.4e6 entries for the 21 504 rows of H/20) and large
+    in 3-D, which keeps Craig's method. An exactly singular factor gets a shift of 1e-12
+    (the rows are unit rows, so ``diag(A Aᵀ) = 1``), which the refinement removes from every
+    component above it."""
+    import scipy.sparse.linalg as sla
+
+    A = sp.csr_matrix(A)
+    G = (A @ A.T).tocsc()
+    try:
+        lu = sla.splu(G, permc_spec="COLAMD")
+    except RuntimeError:  # an exactly zero pivot (dependent rows to the last bit)
+        lu = sla.splu((G + 1e-12 * sp.identity(G.shape[0], format="csc")).tocsc(),
+                      permc_spec="COLAMD")
+    inv = np.ones(A.shape[0]) if scale is None else 1.0 / scale
+    z = np.zeros(A.shape[1])
+    r = np.asarray(b, float).copy()
+    best = np.abs(r * inv).max() if r.size else 0.0
+    for _ in range(steps):
+        if best <= tol:
+            break
+        z_new = z + A.T @ lu.solve(r)
+        r_new = b - A @ z_new
+        res = np.abs(r_new * inv).max()
+        if not res < best:  # refinement stopped gaining (or a NaN): keep the best iterate
+            break
+        z, r, best = z_new, r_new, res
+    return z
+
+
+def backward_error(C, x, b):
+    """The normwise backward error of ``x`` for ``C x = b`` with the rows scaled to unit
+    2-norm (``W``; an empty row keeps weight 1, so a nonzero right-hand side there counts):
+
+        η = ‖W (C x − b)‖_∞ / (‖W C‖_∞ ‖x‖_∞ + ‖W b‖_∞)
+
+    (Rigal & Gaches, J. ACM 14, 1967; Higham, *Accuracy and Stability of Numerical
+    Algorithms*, 2nd ed., Thm. 7.1): ``x`` solves exactly a system whose matrix and
+    right-hand side differ from ``W C`` and ``W b`` by at most the fraction ``η`` of their
+    norms. A backward-stable solve leaves about (terms per row) × eps; the scaling makes it
+    independent of the rows' units (the closure's (c2) rows are O(Δx^d), its (c1) and (c3)
+    rows O(Δx^(d−1))). Why not the componentwise (Oettli–Prager) error: unknowns that are
+    zero exactly come out as round-off (1e-20 against 1e-3), and a row ``x_a + x_b = 0``
+    with ``x_a = 0`` then has componentwise error 1 although it is met to round-off.
+
+    Parameters
+    ----------
+    C : scipy.sparse matrix, shape (m, n)
+    x : ndarray, shape (n,)
+    b : ndarray, shape (m,)
+
+    Returns
+    -------
+    float
+        η (dimensionless); NaN in ``x`` gives NaN, an empty system 0.
+    """
+    C = sp.csr_matrix(C)
+    if not C.shape[0]:
+        return 0.0
+    norm = np.sqrt(np.asarray(C.multiply(C).sum(axis=1)).ravel())
+    w = np.divide(1.0, norm, out=np.ones_like(norm), where=norm > 0)
+    r = np.abs(w * (C @ x - b)).max()
+    rows = np.asarray(abs(sp.diags(w) @ C).sum(axis=1)).ravel().max()
+    den = rows * np.abs(x).max(initial=0.0) + np.abs(w * b).max()
+    if np.isnan(r) or np.isnan(den):
+        return float("nan")
+    return float(r / den) if den > 0 else (0.0 if r == 0 else float("inf"))
+
+
+def solve_tolerance(C):
+    """The largest backward error (`backward_error`) accepted for ``C x = b``:
+    `ROUNDOFF_MARGIN` × ``n`` × eps with ``n`` the most nonzero entries in a row of ``C``
+    (the round-off floor of one row's inner product, ``γ_n ≈ n eps``). Dimensionless; for
+    the closure's systems 4.0e-12–4.7e-12 in 2-D (18–21 terms a row at h = 1.3 Δx) and
+    1.2e-11–1.8e-11 in 3-D (54–81 terms)."""
+    C = sp.csr_matrix(C)
+    n = int(np.diff(C.indptr).max(initial=1))
+    return ROUNDOFF_MARGIN * max(n, 1) * np.finfo(float).eps
+
+
+def least_norm(C, b, tol, local_rows=0, maxiter=200000, method="craig"):
     """The least-norm solution of the consistent system ``C x = b`` to
     ``|C x − b|_∞ <= tol`` (or the round-off floor; the caller checks the residual).
 
@@ -294,8 +395,14 @@ def least_norm(C, b, tol, local_rows=0, maxiter=200000):
     ``x`` is ``p + N z`` with ``z`` the least-norm solution of the other rows
     ``(C₂ N) z = b₂ − C₂ p``, solved by Craig's method (`_craig`) with unit rows. The
     same solution as Craig on the whole system, on a system with 8–15× fewer rows and far
-    better conditioned (the pair rows were most of the rows and of the iterations)."""
+    better conditioned (the pair rows were most of the rows and of the iterations).
+    ``method="direct"`` solves those rows by a factorisation of their normal matrix
+    instead (`_normal_direct`; for 2-D systems where Craig's method stalls)."""
+    if method not in ("craig", "direct"):
+        raise ValueError(f"method={method!r}; allowed: 'craig', 'direct'")
     if local_rows == 0:
+        if method == "direct":
+            return _normal_direct(C, b, tol)
         return _craig(C, b, tol, maxiter=maxiter)
     C = sp.csr_matrix(C)
     p, N = _local_solutions(C[:local_rows], b[:local_rows], C.shape[1])
@@ -304,7 +411,8 @@ def least_norm(C, b, tol, local_rows=0, maxiter=200000):
     norm = np.sqrt(np.asarray(C2.multiply(C2).sum(axis=1)).ravel())
     w = np.divide(1.0, norm, out=np.zeros_like(norm), where=norm > 1e-12)
     # the residual is measured in the original rows' units (w the rescaling)
-    z = _craig(sp.diags(w) @ C2, w * r2, tol, scale=np.where(w > 0, w, 1.0), maxiter=maxiter)
+    solve = _normal_direct if method == "direct" else partial(_craig, maxiter=maxiter)
+    z = solve(sp.diags(w) @ C2, w * r2, tol, scale=np.where(w > 0, w, 1.0))
     return p + N @ z
 
 
@@ -480,11 +588,20 @@ def _close_free_faces(Xall, vol_all, indptr, nbr, n_real, src, T, Xab, Xba, h, d
     # component along the plane's normal is then 0 = 0)
     norm = np.sqrt(np.asarray(C.multiply(C).sum(axis=1)).ravel())
     w = np.divide(1.0, norm, out=np.zeros_like(norm), where=norm > 0)
-    x = x0 + least_norm(sp.diags(w) @ C, w * res, 1e-15 * np.abs(w * rhs).max(), local_rows=r1)
-    err = np.abs(C @ x - rhs).max()
-    if not err <= SOLVE_TOL * max(np.abs(rhs).max(), scale):
-        warnings.warn(f"free-face closure: constraints not met (residual {err:.3g}); the "
-                      "kernel's pair vectors are kept", RuntimeWarning, stacklevel=3)
+    Cw, bw, tol = sp.diags(w) @ C, w * res, 1e-15 * np.abs(w * rhs).max()
+    x = x0 + least_norm(Cw, bw, tol, local_rows=r1)
+    eta, accept = backward_error(C, x, rhs), solve_tolerance(C)
+    if not eta <= accept and dim == 2:
+        # Craig's method stalled (the plate at H/20 and H/40: backward error 1e-7, 5e-5); in
+        # 2-D the normal matrix factorises cheaply (`_normal_direct`). Only then: a system
+        # Craig's method solves keeps its solution bit for bit
+        x = x0 + least_norm(Cw, bw, tol, local_rows=r1, method="direct")
+        eta = backward_error(C, x, rhs)
+    if not eta <= accept:
+        err = np.abs(C @ x - rhs).max()
+        warnings.warn(f"free-face closure: constraints not met (backward error {eta:.3g}, "
+                      f"accepted up to {accept:.3g}; residual {err:.3g}); the kernel's pair "
+                      "vectors are kept", RuntimeWarning, stacklevel=3)
         return changed
     Xab[slot_free, :dim] = x[: nsl * dim].reshape(nsl, dim)
     Xba[:] = np.einsum("kij,kj->ki", Tm, Xab[mate])
