@@ -15,6 +15,8 @@ from numba import njit
 
 from solver import materials as M
 from solver.rhs import (
+    NO_HALVES,
+    NO_OWNED,
     NO_REVERSE,
     NO_TERMS,
     Constant,
@@ -36,9 +38,11 @@ from solver.rhs import (
     ghost_tensors,
     ghost_vectors,
     gradient_pass,
+    half_offsets,
     j_dissipation_pass,
     limiter_pass,
     momentum_pass,
+    owned_slots,
     particle_pass,
     reverse_slots,
     upwind_pass,
@@ -267,13 +271,15 @@ class Discretisation:
         some pair has an exact reverse, else every slot its own; returns whether it is on.
         Bit for bit the same either way (tests/test_upwind_pairs.py)."""
         self.paired = False
-        self.pairs = self.pairs._replace(rev=NO_REVERSE)
+        self.pairs = self.pairs._replace(rev=NO_REVERSE, own=NO_OWNED, Xh=NO_HALVES)
         self.fields = self.fields._replace(D=NO_TERMS)
         p = self.pairs
         if on and p.nbr.shape[0] > 0:
             rev = np.empty(p.nbr.shape[0], np.int64)
             if reverse_slots(p.indptr, p.nbr, p.Cn, rev) > 0:
-                self.pairs = p._replace(rev=rev)
+                Xh = np.empty((rev.shape[0], 3))
+                half_offsets(p.indptr, p.nbr, p.Xall, Xh)
+                self.pairs = p._replace(rev=rev, own=owned_slots(p.indptr, p.nbr, rev), Xh=Xh)
                 self.fields = self.fields._replace(D=np.zeros((rev.shape[0], 3)))
                 self.paired = True
         return self.paired

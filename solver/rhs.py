@@ -37,6 +37,10 @@ from solver.tensor import cofactor3
 #: defaults of `Pairs.rev` and `StageFields.D`: one-row dummies that leave `momentum_pass`
 #: forming every upwind term itself (never written)
 NO_REVERSE = np.full(1, -1, np.int64)
+#: default of `Pairs.own`: `upwind_pass` tests each slot's ownership itself
+NO_OWNED = np.zeros(1, np.int64)
+#: default of `Pairs.Xh`: the upwind term forms the half offsets from ``Xall`` itself
+NO_HALVES = np.zeros((1, 3))
 NO_TERMS = np.zeros((1, 3))
 
 
@@ -46,7 +50,11 @@ class Pairs(NamedTuple):
     pair vectors ``Xab``, ``Xba`` (M,3) (m²), ``Cn`` (M,4) the upwind normal and ``|C_ab|``,
     ``Xall`` (N+G,3) reference positions of particles and ghosts, ``vol`` (N,) volumes;
     ``rev`` (M,) the reverse slots (`reverse_slots`) to form each real pair's upwind term once
-    (`upwind_pass`), or the one-entry default: every slot forms its own."""
+    (`upwind_pass`), or the one-entry default: every slot forms its own; ``own`` the slots
+    each particle owns in `upwind_pass` (`owned_slots` of ``rev``, (N+1) + M_owned), or the
+    one-entry default: `upwind_pass` tests every slot; ``Xh`` (M,3) the half offsets
+    ``(X_b − X_a)/2`` the reconstruction reads (`half_offsets`, constant in time), or the
+    one-row default: formed per pair and stage from ``Xall``."""
 
     indptr: np.ndarray
     nbr: np.ndarray
@@ -56,6 +64,8 @@ class Pairs(NamedTuple):
     Xall: np.ndarray
     vol: np.ndarray
     rev: np.ndarray = NO_REVERSE
+    own: np.ndarray = NO_OWNED
+    Xh: np.ndarray = NO_HALVES
 
 
 class StageFields(NamedTuple):
@@ -452,12 +462,15 @@ def limiter_pass(indptr, nbr, Xall, v_ext, G_ext, phi, tol=LIMITER_TOL):
 
 
 @njit(inline="always")
-def _upwind_term(stab, recon, normal, D3, k4, bu, b3, b9, cnf, xf, vf, Gf, Hf, phi, va, Xa, pa, ga, ha):
+def _upwind_term(stab, recon, normal, D3, k4, bu, b3, b9, cnf, xf, vf, Gf, Hf, phi, va, Xa, pa, ga, ha,
+                 hf, halves, k3):
     """The upwind term ``D_ab = ½ ρ0 |C_ab| [c_p n⊗n + c_s (I − n⊗n)] ⟦v⟧_ab`` of one pair slot
     (N, three components; the third 0 in plane strain) with ``|C_ab| > 0``: ``k4 = 4 k``,
     ``b3 = 3 b``, ``b9 = 9 b`` (unsigned) its rows in the flat views (`_flat`) of ``Cn``,
     ``Xall``, ``v``, ``G``, ``Hn``; ``va``, ``Xa`` (3-tuples), ``pa`` (``φ_a``), ``ga``, ``ha``
-    (row-major 9-tuples of ``G_a`` and ``Hn_a``) the owner's values, hoisted.
+    (row-major 9-tuples of ``G_a`` and ``Hn_a``) the owner's values, hoisted; ``hf`` the flat
+    half offsets ``(X_b − X_a)/2`` (`half_offsets`) read at ``k3 = 3 k`` when ``halves``, else
+    formed from ``Xall`` (the same numbers).
 
     Exactly antisymmetric: with the reverse slot's data (``N_ba = −N_ab``, ``|C_ba| = |C_ab|``)
     every operation below negates exactly under ``a ↔ b`` in round-to-nearest (differences,
@@ -498,14 +511,19 @@ def _upwind_term(stab, recon, normal, D3, k4, bu, b3, b9, cnf, xf, vf, Gf, Hf, p
     if D3:
         j2 = vf[b3 + _U2] - va2
     if is_reconstructed(recon):
-        d0 = 0.5 * (xf[b3] - Xa0)
-        d1 = 0.5 * (xf[b3 + _U1] - Xa1)
+        if halves:
+            # stored once (`half_offsets`: the same two operations, bit for bit)
+            d0 = hf[k3]
+            d1 = hf[k3 + _U1]
+        else:
+            d0 = 0.5 * (xf[b3] - Xa0)
+            d1 = 0.5 * (xf[b3 + _U1] - Xa1)
         if is_limited(recon):
             pb = phi[bu]
             j0 -= pb * (Gf[b9] * d0 + Gf[b9 + _U1] * d1) + pa * (ga00 * d0 + ga01 * d1)
             j1 -= pb * (Gf[b9 + _U3] * d0 + Gf[b9 + _U4] * d1) + pa * (ga10 * d0 + ga11 * d1)
             if D3:
-                d2 = 0.5 * (xf[b3 + _U2] - Xa2)
+                d2 = hf[k3 + _U2] if halves else 0.5 * (xf[b3 + _U2] - Xa2)
                 j0 -= pb * Gf[b9 + _U2] * d2 + pa * ga02 * d2
                 j1 -= pb * Gf[b9 + _U5] * d2 + pa * ga12 * d2
                 j2 -= pb * (Gf[b9 + _U6] * d0 + Gf[b9 + _U7] * d1 + Gf[b9 + _U8] * d2)
@@ -515,7 +533,7 @@ def _upwind_term(stab, recon, normal, D3, k4, bu, b3, b9, cnf, xf, vf, Gf, Hf, p
             j0 -= (Gf[b9] + ga00) * d0 + (Gf[b9 + _U1] + ga01) * d1
             j1 -= (Gf[b9 + _U3] + ga10) * d0 + (Gf[b9 + _U4] + ga11) * d1
             if D3:
-                d2 = 0.5 * (xf[b3 + _U2] - Xa2)
+                d2 = hf[k3 + _U2] if halves else 0.5 * (xf[b3 + _U2] - Xa2)
                 j0 -= (Gf[b9 + _U2] + ga02) * d2
                 j1 -= (Gf[b9 + _U5] + ga12) * d2
                 j2 -= ((Gf[b9 + _U6] + ga20) * d0 + (Gf[b9 + _U7] + ga21) * d1
@@ -558,10 +576,12 @@ def upwind_pass(stab, recon, normal, space, pairs, fields):
     ``pairs.rev[k] >= 0`` (`reverse_slots`), whose term is ``D_ab`` negated bit for bit
     (`_upwind_term`). `momentum_pass` then reads ``D`` instead of forming the term: each real
     pair's flux, its normal's square root and divisions included, is formed once, not twice.
-    Entries of unowned slots and of cut pairs (``|C_ab| = 0``) are not written."""
-    indptr, nbr, rev = pairs.indptr, pairs.nbr, pairs.rev
+    Entries of unowned slots are not written; those of cut pairs (``|C_ab| = 0``) are 0."""
+    indptr, nbr, rev, own = pairs.indptr, pairs.nbr, pairs.rev, pairs.own
     v_ext, G_ext, Hn_ext, phi = fields.v, fields.G, fields.Hn, fields.phi
     Xall = pairs.Xall
+    hf = _flat(pairs.Xh)
+    halves = pairs.Xh.shape[0] == nbr.shape[0]
     cnf = _flat(pairs.Cn)
     xf = _flat(Xall)
     vf = _flat(v_ext)
@@ -580,20 +600,78 @@ def upwind_pass(stab, recon, normal, space, pairs, fields):
         pa = 1.0
         if is_limited(recon):
             pa = phi[a]
+        if own.shape[0] > n:
+            # the owned slots listed (`owned_slots`): no per-slot ownership test, no
+            # data-dependent branch between a row's two halves
+            for j in range(own[a], own[a + 1]):
+                _upwind_store(stab, recon, normal, D3, np.uint64(own[np.uint64(j)]), nbr, cnf, xf,
+                              vf, Gf, Hf, Df, phi, va, Xa, pa, ga, ha, hf, halves)
+        else:
+            # the prange index is unsigned: ``b < a`` with int64 ``b`` would compare as
+            # float64 (two conversions per slot); compare two int64s
+            ai = np.int64(a)
+            for k in range(indptr[a], indptr[a + 1]):
+                ku = np.uint64(k)
+                if nbr[ku] < ai and rev[ku] >= 0:
+                    continue
+                _upwind_store(stab, recon, normal, D3, ku, nbr, cnf, xf, vf, Gf, Hf, Df, phi, va,
+                              Xa, pa, ga, ha, hf, halves)
+
+
+@njit(inline="always")
+def _upwind_store(stab, recon, normal, D3, ku, nbr, cnf, xf, vf, Gf, Hf, Df, phi, va, Xa, pa, ga, ha,
+                  hf, halves):
+    """`_upwind_term` of slot ``ku`` (unsigned) into ``Df`` (the flat ``D``), or 0 for a cut
+    pair (``|C_ab| = 0``): the body of `upwind_pass`'s two loops."""
+    k4 = ku * _U4
+    k3 = ku * _U3
+    t0 = t1 = t2 = 0.0
+    if cnf[k4 + _U3] > 0.0:
+        bu = np.uint64(nbr[ku])
+        t0, t1, t2 = _upwind_term(stab, recon, normal, D3, k4, bu, bu * _U3, bu * _U9, cnf, xf, vf,
+                                  Gf, Hf, phi, va, Xa, pa, ga, ha, hf, halves, k3)
+    Df[k3] = t0
+    Df[k3 + _U1] = t1
+    Df[k3 + _U2] = t2
+
+
+@njit(parallel=True, nogil=True, cache=True)
+def half_offsets(indptr, nbr, Xall, Xh):
+    """``Xh[k] = (X_b − X_a)/2`` (m) for slot ``k`` of ``a`` with neighbour ``b``: the offset from
+    each particle to the pair's midpoint that the linear reconstruction of the upwind term reads
+    (`_upwind_term`), constant in time, so stored once instead of gathered and formed per pair
+    and stage; the same two operations as there, so bit for bit the same numbers. ``Xh``:
+    (M, 3). Re-run it whenever the pair graph changes."""
+    n = indptr.shape[0] - 1
+    for a in prange(n):
         for k in range(indptr[a], indptr[a + 1]):
-            ku = np.uint64(k)
-            b = nbr[ku]
-            if b < a and rev[ku] >= 0:
-                continue
-            k4 = ku * _U4
-            if cnf[k4 + _U3] > 0.0:
-                bu = np.uint64(b)
-                t0, t1, t2 = _upwind_term(stab, recon, normal, D3, k4, bu, bu * _U3, bu * _U9, cnf, xf, vf,
-                                          Gf, Hf, phi, va, Xa, pa, ga, ha)
-                k3 = ku * _U3
-                Df[k3] = t0
-                Df[k3 + _U1] = t1
-                Df[k3 + _U2] = t2
+            b = nbr[k]
+            for i in range(3):
+                Xh[k, i] = 0.5 * (Xall[b, i] - Xall[a, i])
+
+
+@njit(nogil=True, cache=True)
+def owned_slots(indptr, nbr, rev):
+    """The slots each particle owns in `upwind_pass` (``b >= a``, a ghost, or no exact reverse:
+    ``rev[k] < 0``), as one int64 array: entries ``[0, N]`` the offsets of each particle's list
+    into the array itself (``own[a] .. own[a+1]``), then the slot numbers, each row's in slot
+    order ((N+1) + M_owned,). Re-run it with `reverse_slots` whenever ``rev`` changes."""
+    n = indptr.shape[0] - 1
+    m = 0
+    for a in range(n):
+        for k in range(indptr[a], indptr[a + 1]):
+            if not (nbr[k] < a and rev[k] >= 0):
+                m += 1
+    own = np.empty(n + 1 + m, np.int64)
+    j = n + 1
+    for a in range(n):
+        own[a] = j
+        for k in range(indptr[a], indptr[a + 1]):
+            if not (nbr[k] < a and rev[k] >= 0):
+                own[j] = k
+                j += 1
+    own[n] = j
+    return own
 
 
 @njit(nogil=True, cache=True)
@@ -653,6 +731,8 @@ def momentum_pass(stab, recon, normal, space, pairs, fields, fext, force, fdiss,
     Gf = _flat(G_ext)
     Hf = _flat(Hn_ext)
     Df = _flat(fields.D)
+    hf = _flat(pairs.Xh)
+    halves = pairs.Xh.shape[0] == nbr.shape[0]
     rev = pairs.rev
     n = indptr.shape[0] - 1
     keep_diss = fdiss.shape[0] == n
@@ -683,6 +763,7 @@ def momentum_pass(stab, recon, normal, space, pairs, fields, fext, force, fdiss,
         if is_limited(recon):
             pa = phi[a]
         g = (0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0)
+        ai = np.int64(a)  # int64 against int64 ``b`` (see `upwind_pass`)
         for k in range(indptr[a], indptr[a + 1]):
             ku = np.uint64(k)
             b = nbr[ku]
@@ -712,25 +793,33 @@ def momentum_pass(stab, recon, normal, space, pairs, fields, fext, force, fdiss,
                 f0 += pa00 * xa0 + pa01 * xa1 - Pf[b9] * xb0 - Pf[b9 + _U1] * xb1
                 f1 += pa10 * xa0 + pa11 * xa1 - Pf[b9 + _U3] * xb0 - Pf[b9 + _U4] * xb1
             if is_upwind(stab):
-                # N_ab and |C_ab| made once (reference.pair_normals); 0 for a cut pair
-                if cnf[k4 + _U3] > 0.0:
-                    if sym and b < a and rev[ku] >= 0:
-                        # b owns the pair: its term, negated (exact, see `upwind_pass`)
+                # N_ab and |C_ab| made once (reference.pair_normals); 0 for a cut pair. With
+                # the terms of `upwind_pass` (``sym``) a cut pair's term is stored as +0 and
+                # added without this test (so ``Cn`` is not read): the sums start at +0 and
+                # a round-to-nearest sum is -0 only if both terms are, so they never hold -0
+                # and adding +0 (or subtracting it) leaves them bit for bit as they were
+                if sym or cnf[k4 + _U3] > 0.0:
+                    if sym and b < ai and rev[ku] >= 0:
+                        # b owns the pair: its term, negated (exact, see `upwind_pass`);
+                        # IEEE 754 defines e - x as e + (-x), so subtracting is adding the
+                        # negated term bit for bit, without the sign flips
                         r3 = np.uint64(rev[ku]) * _U3
-                        t0 = -Df[r3]
-                        t1 = -Df[r3 + _U1]
-                        t2 = -Df[r3 + _U2]
-                    elif sym:
-                        t0 = Df[k3]
-                        t1 = Df[k3 + _U1]
-                        t2 = Df[k3 + _U2]
+                        e0 -= Df[r3]
+                        e1 -= Df[r3 + _U1]
+                        if D3:
+                            e2 -= Df[r3 + _U2]
                     else:
-                        t0, t1, t2 = _upwind_term(stab, recon, normal, D3, k4, bu, b3, b9, cnf, xf, vf, Gf,
-                                                  Hf, phi, va, Xa, pa, ga, ha)
-                    e0 += t0
-                    e1 += t1
-                    if D3:
-                        e2 += t2
+                        if sym:
+                            t0 = Df[k3]
+                            t1 = Df[k3 + _U1]
+                            t2 = Df[k3 + _U2]
+                        else:
+                            t0, t1, t2 = _upwind_term(stab, recon, normal, D3, k4, bu, b3, b9, cnf, xf,
+                                                      vf, Gf, Hf, phi, va, Xa, pa, ga, ha, hf, halves, k3)
+                        e0 += t0
+                        e1 += t1
+                        if D3:
+                            e2 += t2
         force[a, 0] = f0 + e0
         force[a, 1] = f1 + e1
         force[a, 2] = f2 + e2

@@ -52,13 +52,39 @@ PAIR_KERNELS = ("gradient_pass", "momentum_pass", "limiter_pass")
 # "gather": the neighbour's rows read (v 24, P 72, G 72, Hn 72, X 24 in 3-D; the in-plane
 # parts in 2-D). Each pass runs twice per RK2 step. The spatial normal is formed as
 # (H_a + H_b) N_ab without the factor 1/2 (exact, it cancels in m/|m|): 5 multiplications fewer
-# in 3-D, 2 in 2-D.
+# in 3-D, 2 in 2-D. These are the per-slot passes (3-D; 2-D scenes that do not pair the upwind).
 PAIR_COUNTS = {
     (3, "gradient_pass"): dict(flops=21, stream=32, gather=24),
     (3, "momentum_pass"): dict(flops=125, stream=88, gather=264),
     (2, "gradient_pass"): dict(flops=10, stream=32, gather=16),
     (2, "momentum_pass"): dict(flops=68, stream=88, gather=128),
 }
+# 2-D with each real pair's upwind term formed once (`Discretisation.paired`, the plate):
+# upwind_pass per *owned pair* (its row's rate is owned pairs/s): s = ½ρ|C| 1, m = (H_a+H_b)N
+# 10, |m| 4, n = m/|m| 2, j = v_b − v_a 2, the reconstruction (G_b+G_a)·Xh 12, j·n (c_p−c_s) 4,
+# the term 8 = 43 flops; streamed: the owned slot 8, nbr 8, Cn 32, the stored half offsets Xh
+# 24, the term D written 24 = 96 bytes; gathered: v 16, G 32, Hn 32 = 80 bytes.
+# momentum_pass per slot: P_a X_ab − P_b X_ba 16, the term ± D 2 = 18 flops; streamed: nbr 8,
+# Xab 24, Xba 24, rev 8, D 24 = 88 bytes (Cn is no longer read); gathered: P_b 32 bytes.
+PAIRED_COUNTS = {
+    (2, "upwind_pass"): dict(flops=43, stream=96, gather=80),
+    (2, "momentum_pass"): dict(flops=18, stream=88, gather=32),
+}
+
+
+def pair_counts(sim, name):
+    """``(counts, pair slots per call)`` of kernel ``name`` in ``sim`` (None if not a pair pass):
+    `PAIRED_COUNTS` when the scene forms each pair's upwind term once, where `upwind_pass`
+    works per owned slot (`solver.rhs.owned_slots`), else `PAIR_COUNTS` per slot."""
+    disc = getattr(sim, "disc", None)
+    if getattr(disc, "paired", False) and (sim.dim, name) in PAIRED_COUNTS:
+        pairs = sim.ref.n_pairs
+        if name == "upwind_pass":
+            own = disc.pairs.own
+            pairs = own.shape[0] - (sim.n + 1) if own.shape[0] > sim.n else sim.ref.n_pairs
+        return PAIRED_COUNTS[(sim.dim, name)], pairs
+    counts = PAIR_COUNTS.get((sim.dim, name))
+    return counts, sim.ref.n_pairs
 
 
 # ----------------------------------------------------------------------------- roofline
@@ -206,16 +232,15 @@ def profile_sim(sim, steps):
             sim.step(dt)
         total = time.perf_counter() - t0
     per_step = total / steps
-    pairs = sim.ref.n_pairs
     rows = []
     for name, s in sorted(timers.s.items(), key=lambda kv: -kv[1]):
         calls = timers.calls[name] / steps
         row = dict(kernel=name, calls_per_step=calls, us_per_step=s / steps * 1e6,
                    share=s / total)
-        counts = PAIR_COUNTS.get((sim.dim, name))
+        counts, pairs = pair_counts(sim, name)
         if counts:
-            rate = pairs * calls * steps / s  # pair slots per second
-            row.update(pairs_per_s=rate, flops=counts["flops"], stream=counts["stream"],
+            rate = pairs * calls * steps / s  # pair slots (upwind_pass paired: owned pairs) per second
+            row.update(pairs=pairs, pairs_per_s=rate, flops=counts["flops"], stream=counts["stream"],
                        gather=counts["gather"], gflops=rate * counts["flops"] * 1e-9,
                        gbytes=rate * counts["stream"] * 1e-9)
         rows.append(row)
@@ -251,8 +276,9 @@ def with_roofline(rows, peak, bandwidth, pairs, llc):
         if "flops" in r:
             by_flops = peak / r["flops"]
             by_memory = bandwidth / r["stream"]
-            r["working_set_MB"] = r["stream"] * pairs / 1e6
-            if r["stream"] * pairs <= llc:
+            m = r.get("pairs", pairs)
+            r["working_set_MB"] = r["stream"] * m / 1e6
+            if r["stream"] * m <= llc:
                 by_memory = np.inf
             r["bound_pairs_per_s"] = min(by_flops, by_memory)
             r["limit"] = "flops" if by_flops <= by_memory else "DRAM"
