@@ -34,6 +34,9 @@ HELP = "kernel-by-kernel profile of the plate step and the 3-D block, against a 
 OPTIONS = (
     (("--steps",), dict(type=int, default=None, help="timed steps per case (default: plate 400, block 6)")),
     (("--particles",), dict(type=int, default=32768, help="particles of the 3-D block")),
+    (("--cpu",), dict(action="store_true",
+                      help="time in process CPU seconds instead of wall seconds (with --threads 1: "
+                           "each kernel's own time on a machine other processes load)")),
 )
 
 #: numba functions a step calls, by the module whose global name the caller looks up
@@ -80,8 +83,13 @@ def pair_counts(sim, name):
     if getattr(disc, "paired", False) and (sim.dim, name) in PAIRED_COUNTS:
         pairs = sim.ref.n_pairs
         if name == "upwind_pass":
-            own = disc.pairs.own
-            pairs = own.shape[0] - (sim.n + 1) if own.shape[0] > sim.n else sim.ref.n_pairs
+            own = getattr(disc.pairs, "own", None)
+            if own is not None and own.shape[0] > sim.n:
+                pairs = own.shape[0] - (sim.n + 1)
+            else:  # each slot tested: the owned ones are those without a reverse or with b > a
+                p = disc.pairs
+                a = np.repeat(np.arange(sim.n), np.diff(p.indptr))
+                pairs = int((~((p.nbr < a) & (p.rev >= 0))).sum())
         return PAIRED_COUNTS[(sim.dim, name)], pairs
     counts = PAIR_COUNTS.get((sim.dim, name))
     return counts, sim.ref.n_pairs
@@ -177,16 +185,20 @@ def block(particles, model):
 
 
 class Timers:
-    """Accumulated seconds and calls per name."""
+    """Accumulated seconds and calls per name, by ``clock`` (`time.perf_counter`, or
+    `time.process_time` for CPU seconds)."""
 
-    def __init__(self):
+    def __init__(self, clock=time.perf_counter):
         self.s, self.calls = {}, {}
+        self.clock = clock
 
     def wrap(self, name, fn):
+        clock = self.clock
+
         def timed(*args, **kw):
-            t0 = time.perf_counter()
+            t0 = clock()
             out = fn(*args, **kw)
-            self.s[name] = self.s.get(name, 0.0) + time.perf_counter() - t0
+            self.s[name] = self.s.get(name, 0.0) + clock() - t0
             self.calls[name] = self.calls.get(name, 0) + 1
             return out
 
@@ -220,17 +232,18 @@ def timed_kernels(sim, timers):
             delattr(b, hook)
 
 
-def profile_sim(sim, steps):
-    """Time ``steps`` CFL steps of ``sim`` kernel by kernel; returns (rows, step seconds)."""
+def profile_sim(sim, steps, clock=time.perf_counter):
+    """Time ``steps`` CFL steps of ``sim`` kernel by kernel by ``clock``; returns (rows, step
+    seconds)."""
     dt = sim.stable_dt()
     for _ in range(3):
         sim.step(dt)  # compiled, caches warm
-    timers = Timers()
+    timers = Timers(clock)
     with timed_kernels(sim, timers):
-        t0 = time.perf_counter()
+        t0 = clock()
         for _ in range(steps):
             sim.step(dt)
-        total = time.perf_counter() - t0
+        total = clock() - t0
     per_step = total / steps
     rows = []
     for name, s in sorted(timers.s.items(), key=lambda kv: -kv[1]):
@@ -308,13 +321,14 @@ def _table(rows):
                      "bound by", "of roofline"], out)
 
 
-def run(steps_plate=400, steps_block=6, particles=32768, threads=None):
+def run(steps_plate=400, steps_block=6, particles=32768, threads=None, cpu=False):
     nthreads = set_threads(threads)
+    clock = time.process_time if cpu else time.perf_counter
     log("profile: roofline (triad bandwidth, FMA peak)")
     bw = memory_bandwidth(n=1 << 22 if particles < 10000 else None)
     peak = dp_peak()
     llc = last_level_cache()
-    data = {"threads": nthreads, "bandwidth_B_per_s": bw, "dp_peak_flop_per_s": peak,
+    data = {"threads": nthreads, "clock": "cpu" if cpu else "wall", "bandwidth_B_per_s": bw, "dp_peak_flop_per_s": peak,
             "last_level_cache_B": llc, "cases": []}
     md = [f"Roofline of this machine at {nthreads} thread(s): memory bandwidth {bw * 1e-9:.1f} GB/s "
           f"(triad), double-precision peak {peak * 1e-9:.1f} GFLOP/s (fused multiply-add, "
@@ -329,12 +343,12 @@ def run(steps_plate=400, steps_block=6, particles=32768, threads=None):
             sim.threads = None  # the count asked for, not the small-scene rule
         title += f", {sim.threads or nthreads} thread(s)"
         log(f"profile: {title}, {steps} steps")
-        rows, per_step = profile_sim(sim, steps)
+        rows, per_step = profile_sim(sim, steps, clock)
         with_roofline(rows, peak, bw, sim.ref.n_pairs, llc)
         data["cases"].append(dict(case=label, title=title, particles=sim.n, pairs=sim.ref.n_pairs,
                                   s_per_step=per_step, rows=rows))
         md.append(f"## {title}\n\n{sim.n} particles, {sim.ref.n_pairs / sim.n:.1f} neighbours per "
-                  f"particle, {fmt(per_step * 1e3)} ms per RK2 step ({fmt(sim.n / per_step)} "
+                  f"particle, {fmt(per_step * 1e3)} ms {'of CPU time ' if cpu else ''}per RK2 step ({fmt(sim.n / per_step)} "
                   f"particle-steps/s), {steps} timed steps.\n\n" + _table(rows))
     return Report("profile", "\n\n".join(md) + "\n", data, {})
 
@@ -342,4 +356,5 @@ def run(steps_plate=400, steps_block=6, particles=32768, threads=None):
 def from_args(args):
     tiny = args.tiny
     return run(steps_plate=args.steps or (5 if tiny else 400), steps_block=args.steps or (2 if tiny else 6),
-               particles=4096 if tiny else args.particles, threads=args.threads)
+               particles=4096 if tiny else args.particles, threads=args.threads,
+               cpu=getattr(args, "cpu", False))
