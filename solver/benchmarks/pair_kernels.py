@@ -4,8 +4,9 @@
 (``plate``: the oscillating plate at its preset defaults; ``plate:key=value,...``: with
 parameters set; ``block:N``: the 3-D neo-Hookean block of ``bench throughput`` with N
 particles), takes 10 CFL steps, captures the arguments of the next step's first
-`gradient_pass` and `momentum_pass` calls, and calls each ``REPS`` times per round, printing
-the process CPU time per call (µs) and a checksum of the outputs (``G``, ``dF``, the force) that
+`gradient_pass`, `upwind_pass` (2-D scenes that form each pair's upwind term once) and
+`momentum_pass` calls, and calls each ``REPS`` times per round, printing the process CPU time
+per call (µs) and a checksum of the outputs (``G``, ``dF``, the upwind terms ``D``, the force) that
 two trees must share to be bit for bit the same. ``... paired CASE REPS [ROUNDS]`` times the
 upwind term once per pair (`solver.rhs.upwind_pass` with the reverse slots) against the
 per-slot momentum pass and checks they agree bit for bit. ``... steps STEPS [CASE]`` times
@@ -62,7 +63,8 @@ def kernels(case, reps, rounds=3):
     for _ in range(10):
         sim.step(dt)
     cap = {}
-    orig = {"gradient_pass": D.gradient_pass, "momentum_pass": D.momentum_pass}
+    names = ("gradient_pass", "upwind_pass", "momentum_pass")
+    orig = {name: getattr(D, name) for name in names}
 
     def capture(name):
         def f(*a):
@@ -70,17 +72,24 @@ def kernels(case, reps, rounds=3):
             return orig[name](*a)
         return f
 
-    D.gradient_pass, D.momentum_pass = capture("gradient_pass"), capture("momentum_pass")
+    for name in names:
+        setattr(D, name, capture(name))
     try:
         sim.step(dt)
     finally:
-        D.gradient_pass, D.momentum_pass = orig["gradient_pass"], orig["momentum_pass"]
+        for name in names:
+            setattr(D, name, orig[name])
     h = hashlib.sha1()
     if "gradient_pass" in cap:
         a = cap["gradient_pass"]
         orig["gradient_pass"](*a)
         h.update(a[3].tobytes())
         h.update(a[4].tobytes())
+    if "upwind_pass" in cap:  # 2-D, each pair's term once: the terms of the owned slots
+        a = cap["upwind_pass"]
+        a[5].D[:] = 0.0
+        orig["upwind_pass"](*a)
+        h.update(a[5].D.tobytes())
     a = cap["momentum_pass"]
     orig["momentum_pass"](*a)
     h.update(a[7].tobytes())
