@@ -252,19 +252,15 @@ def ghost_scalars(n_real, src, u):
 def _store_gradient(a, g00, g01, g02, g10, g11, g12, g20, g21, g22, w, G_ext, dF):
     """``G_a = w Σ_b (v_b − v_a) ⊗ X_ab`` (the sums ``g``, ``w = 1/Ω_a``) into ``G_ext[a]``
     and ``dF_a = G_a`` (shared by `gradient_pass` and the fused `momentum_pass`)."""
+    # the nine products written to both arrays from registers: copying G into dF read each
+    # entry back from memory (the two may alias as far as LLVM knows)
+    r = (g00 * w, g01 * w, g02 * w, g10 * w, g11 * w, g12 * w, g20 * w, g21 * w, g22 * w)
     G = G_ext[a]
-    G[0, 0] = g00 * w
-    G[0, 1] = g01 * w
-    G[0, 2] = g02 * w
-    G[1, 0] = g10 * w
-    G[1, 1] = g11 * w
-    G[1, 2] = g12 * w
-    G[2, 0] = g20 * w
-    G[2, 1] = g21 * w
-    G[2, 2] = g22 * w
+    F = dF[a]
     for i in range(3):
         for j in range(3):
-            dF[a, i, j] = G[i, j]
+            G[i, j] = r[3 * i + j]
+            F[i, j] = r[3 * i + j]
 
 
 @njit(parallel=True, nogil=True, cache=True)
