@@ -598,10 +598,16 @@ def upwind_pass(stab, recon, normal, space, pairs, fields):
             pa = phi[a]
         if own.shape[0] > n:
             # the owned slots listed (`owned_slots`): no per-slot ownership test, no
-            # data-dependent branch between a row's two halves
-            for j in range(own[a], own[a + 1]):
-                _upwind_store(stab, recon, normal, D3, np.uint64(own[np.uint64(j)]), nbr, cnf, xf,
-                              vf, Gf, Hf, Df, phi, va, Xa, pa, ga, ha, hf, halves)
+            # data-dependent branch between a row's two halves; ``halves`` as a literal in
+            # each loop (LLVM kept testing the run-time flag per pair: 3 instructions)
+            if halves:
+                for j in range(own[a], own[a + 1]):
+                    _upwind_store(stab, recon, normal, D3, np.uint64(own[np.uint64(j)]), nbr, cnf,
+                                  xf, vf, Gf, Hf, Df, phi, va, Xa, pa, ga, ha, hf, True)
+            else:
+                for j in range(own[a], own[a + 1]):
+                    _upwind_store(stab, recon, normal, D3, np.uint64(own[np.uint64(j)]), nbr, cnf,
+                                  xf, vf, Gf, Hf, Df, phi, va, Xa, pa, ga, ha, hf, False)
         else:
             # the prange index is unsigned: ``b < a`` with int64 ``b`` would compare as
             # float64 (two conversions per slot); compare two int64s
