@@ -34,6 +34,9 @@ HELP = "kernel-by-kernel profile of the plate step and the 3-D block, against a 
 OPTIONS = (
     (("--steps",), dict(type=int, default=None, help="timed steps per case (default: plate 400, block 6)")),
     (("--particles",), dict(type=int, default=32768, help="particles of the 3-D block")),
+    (("--cpu",), dict(action="store_true",
+                      help="time in process CPU seconds instead of wall seconds (with --threads 1: "
+                           "each kernel's own time on a machine other processes load)")),
 )
 
 #: numba functions a step calls, by the module whose global name the caller looks up
@@ -52,13 +55,44 @@ PAIR_KERNELS = ("gradient_pass", "momentum_pass", "limiter_pass")
 # "gather": the neighbour's rows read (v 24, P 72, G 72, Hn 72, X 24 in 3-D; the in-plane
 # parts in 2-D). Each pass runs twice per RK2 step. The spatial normal is formed as
 # (H_a + H_b) N_ab without the factor 1/2 (exact, it cancels in m/|m|): 5 multiplications fewer
-# in 3-D, 2 in 2-D.
+# in 3-D, 2 in 2-D. These are the per-slot passes (3-D; 2-D scenes that do not pair the upwind).
 PAIR_COUNTS = {
     (3, "gradient_pass"): dict(flops=21, stream=32, gather=24),
     (3, "momentum_pass"): dict(flops=125, stream=88, gather=264),
     (2, "gradient_pass"): dict(flops=10, stream=32, gather=16),
     (2, "momentum_pass"): dict(flops=68, stream=88, gather=128),
 }
+# 2-D with each real pair's upwind term formed once (`Discretisation.paired`, the plate):
+# upwind_pass per *owned pair* (its row's rate is owned pairs/s): s = ½ρ|C| 1, m = (H_a+H_b)N
+# 10, |m| 4, n = m/|m| 2, j = v_b − v_a 2, the reconstruction (G_b+G_a)·Xh 12, j·n (c_p−c_s) 4,
+# the term 8 = 43 flops; streamed: the owned slot 8, nbr 8, Cn 32, the stored half offsets Xh
+# 24, the term D written 24 = 96 bytes; gathered: v 16, G 32, Hn 32 = 80 bytes.
+# momentum_pass per slot: P_a X_ab − P_b X_ba 16, the term ± D 2 = 18 flops; streamed: nbr 8,
+# Xab 24, Xba 24, rev 8, D 24 = 88 bytes (Cn is no longer read); gathered: P_b 32 bytes.
+PAIRED_COUNTS = {
+    (2, "upwind_pass"): dict(flops=43, stream=96, gather=80),
+    (2, "momentum_pass"): dict(flops=18, stream=88, gather=32),
+}
+
+
+def pair_counts(sim, name):
+    """``(counts, pair slots per call)`` of kernel ``name`` in ``sim`` (None if not a pair pass):
+    `PAIRED_COUNTS` when the scene forms each pair's upwind term once, where `upwind_pass`
+    works per owned slot (`solver.rhs.owned_slots`), else `PAIR_COUNTS` per slot."""
+    disc = getattr(sim, "disc", None)
+    if getattr(disc, "paired", False) and (sim.dim, name) in PAIRED_COUNTS:
+        pairs = sim.ref.n_pairs
+        if name == "upwind_pass":
+            own = getattr(disc.pairs, "own", None)
+            if own is not None and own.shape[0] > sim.n:
+                pairs = own.shape[0] - (sim.n + 1)
+            else:  # each slot tested: the owned ones are those without a reverse or with b > a
+                p = disc.pairs
+                a = np.repeat(np.arange(sim.n), np.diff(p.indptr))
+                pairs = int((~((p.nbr < a) & (p.rev >= 0))).sum())
+        return PAIRED_COUNTS[(sim.dim, name)], pairs
+    counts = PAIR_COUNTS.get((sim.dim, name))
+    return counts, sim.ref.n_pairs
 
 
 # ----------------------------------------------------------------------------- roofline
@@ -151,16 +185,20 @@ def block(particles, model):
 
 
 class Timers:
-    """Accumulated seconds and calls per name."""
+    """Accumulated seconds and calls per name, by ``clock`` (`time.perf_counter`, or
+    `time.process_time` for CPU seconds)."""
 
-    def __init__(self):
+    def __init__(self, clock=time.perf_counter):
         self.s, self.calls = {}, {}
+        self.clock = clock
 
     def wrap(self, name, fn):
+        clock = self.clock
+
         def timed(*args, **kw):
-            t0 = time.perf_counter()
+            t0 = clock()
             out = fn(*args, **kw)
-            self.s[name] = self.s.get(name, 0.0) + time.perf_counter() - t0
+            self.s[name] = self.s.get(name, 0.0) + clock() - t0
             self.calls[name] = self.calls.get(name, 0) + 1
             return out
 
@@ -194,28 +232,28 @@ def timed_kernels(sim, timers):
             delattr(b, hook)
 
 
-def profile_sim(sim, steps):
-    """Time ``steps`` CFL steps of ``sim`` kernel by kernel; returns (rows, step seconds)."""
+def profile_sim(sim, steps, clock=time.perf_counter):
+    """Time ``steps`` CFL steps of ``sim`` kernel by kernel by ``clock``; returns (rows, step
+    seconds)."""
     dt = sim.stable_dt()
     for _ in range(3):
         sim.step(dt)  # compiled, caches warm
-    timers = Timers()
+    timers = Timers(clock)
     with timed_kernels(sim, timers):
-        t0 = time.perf_counter()
+        t0 = clock()
         for _ in range(steps):
             sim.step(dt)
-        total = time.perf_counter() - t0
+        total = clock() - t0
     per_step = total / steps
-    pairs = sim.ref.n_pairs
     rows = []
     for name, s in sorted(timers.s.items(), key=lambda kv: -kv[1]):
         calls = timers.calls[name] / steps
         row = dict(kernel=name, calls_per_step=calls, us_per_step=s / steps * 1e6,
                    share=s / total)
-        counts = PAIR_COUNTS.get((sim.dim, name))
+        counts, pairs = pair_counts(sim, name)
         if counts:
-            rate = pairs * calls * steps / s  # pair slots per second
-            row.update(pairs_per_s=rate, flops=counts["flops"], stream=counts["stream"],
+            rate = pairs * calls * steps / s  # pair slots (upwind_pass paired: owned pairs) per second
+            row.update(pairs=pairs, pairs_per_s=rate, flops=counts["flops"], stream=counts["stream"],
                        gather=counts["gather"], gflops=rate * counts["flops"] * 1e-9,
                        gbytes=rate * counts["stream"] * 1e-9)
         rows.append(row)
@@ -251,8 +289,9 @@ def with_roofline(rows, peak, bandwidth, pairs, llc):
         if "flops" in r:
             by_flops = peak / r["flops"]
             by_memory = bandwidth / r["stream"]
-            r["working_set_MB"] = r["stream"] * pairs / 1e6
-            if r["stream"] * pairs <= llc:
+            m = r.get("pairs", pairs)
+            r["working_set_MB"] = r["stream"] * m / 1e6
+            if r["stream"] * m <= llc:
                 by_memory = np.inf
             r["bound_pairs_per_s"] = min(by_flops, by_memory)
             r["limit"] = "flops" if by_flops <= by_memory else "DRAM"
@@ -282,13 +321,14 @@ def _table(rows):
                      "bound by", "of roofline"], out)
 
 
-def run(steps_plate=400, steps_block=6, particles=32768, threads=None):
+def run(steps_plate=400, steps_block=6, particles=32768, threads=None, cpu=False):
     nthreads = set_threads(threads)
+    clock = time.process_time if cpu else time.perf_counter
     log("profile: roofline (triad bandwidth, FMA peak)")
     bw = memory_bandwidth(n=1 << 22 if particles < 10000 else None)
     peak = dp_peak()
     llc = last_level_cache()
-    data = {"threads": nthreads, "bandwidth_B_per_s": bw, "dp_peak_flop_per_s": peak,
+    data = {"threads": nthreads, "clock": "cpu" if cpu else "wall", "bandwidth_B_per_s": bw, "dp_peak_flop_per_s": peak,
             "last_level_cache_B": llc, "cases": []}
     md = [f"Roofline of this machine at {nthreads} thread(s): memory bandwidth {bw * 1e-9:.1f} GB/s "
           f"(triad), double-precision peak {peak * 1e-9:.1f} GFLOP/s (fused multiply-add, "
@@ -303,12 +343,12 @@ def run(steps_plate=400, steps_block=6, particles=32768, threads=None):
             sim.threads = None  # the count asked for, not the small-scene rule
         title += f", {sim.threads or nthreads} thread(s)"
         log(f"profile: {title}, {steps} steps")
-        rows, per_step = profile_sim(sim, steps)
+        rows, per_step = profile_sim(sim, steps, clock)
         with_roofline(rows, peak, bw, sim.ref.n_pairs, llc)
         data["cases"].append(dict(case=label, title=title, particles=sim.n, pairs=sim.ref.n_pairs,
                                   s_per_step=per_step, rows=rows))
         md.append(f"## {title}\n\n{sim.n} particles, {sim.ref.n_pairs / sim.n:.1f} neighbours per "
-                  f"particle, {fmt(per_step * 1e3)} ms per RK2 step ({fmt(sim.n / per_step)} "
+                  f"particle, {fmt(per_step * 1e3)} ms {'of CPU time ' if cpu else ''}per RK2 step ({fmt(sim.n / per_step)} "
                   f"particle-steps/s), {steps} timed steps.\n\n" + _table(rows))
     return Report("profile", "\n\n".join(md) + "\n", data, {})
 
@@ -316,4 +356,5 @@ def run(steps_plate=400, steps_block=6, particles=32768, threads=None):
 def from_args(args):
     tiny = args.tiny
     return run(steps_plate=args.steps or (5 if tiny else 400), steps_block=args.steps or (2 if tiny else 6),
-               particles=4096 if tiny else args.particles, threads=args.threads)
+               particles=4096 if tiny else args.particles, threads=args.threads,
+               cpu=getattr(args, "cpu", False))
