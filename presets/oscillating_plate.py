@@ -22,13 +22,15 @@ gave the same period to 8 digits and amplitude to 5 in 63 342 steps.
 CFL: default 0.6, from the largest energy-stable CFL of this preset (the ballistic energy
 B - W checked after every step; unstable = B above B(0) by more than 1e-5 within 0.03-0.1 s).
 In `c_p dt / (h lambda_min)` (the CFL times the free-face closure's dt_scale, 0.745 at H/4,
-0.835 at H/6 and H/10, 1 at H/20 where the closure's solve stops at its round-off floor and
-the kernel's pair vectors are kept) the edge lies between 0.55 and 0.5875 at H/4, 0.6625 and
+0.835 at H/6 and H/10; these edges were measured with RK2 when the closure's solve still
+stalled at H/20 and H/40, dt_scale 1 there: it now closes them, dt_scale 0.8355 / 0.8345,
+so their steps are shorter and their edges as CFL numbers not re-measured) the edge lies between 0.55 and 0.5875 at H/4, 0.6625 and
 0.70 at H/6 and H/10, 0.70 and 0.7375 at H/20, 0.65 and 0.70 at H/40 (not closed either); as
 the CFL number: 0.74-0.79, 0.79-0.84, 0.79-0.84, 0.70-0.74, 0.65-0.70. 0.6 keeps a margin of
 8-14 % at H/40 (stable there over 0.05 s, 8905 steps), 14-19 % at H/20, 19 % at H/4; H/80 is
 not measured. It takes 0.83 of the steps of 0.5 at the same period and amplitude
-(docs/benchmarks.md, "Plate time step").
+(docs/benchmarks.md, "Plate time step"). Verlet's edges (CFL number, closure stalled at
+H/20, H/40): 0.74-0.76 (H/4), 0.79-0.80 (H/10), 0.74-0.76 (H/20), 0.75-0.775 (H/40).
 Integrator: `auto`, i.e. Stormer-Verlet with this elastic material (one gradient and one
 momentum pass per step against RK2's two of each: 0.52-0.56 of RK2's CPU time at H/10, the
 same period to 8 digits and amplitude kept to 5; second order in time in the conservative

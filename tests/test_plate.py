@@ -58,8 +58,9 @@ def test_energy_edge_at_the_coarsest_resolution():
 
 @pytest.mark.slow
 def test_default_cfl_is_energy_stable_at_the_tightest_resolution():
-    # H/20 has the smallest margin (the closure's solve stops at its round-off floor there,
-    # so dt_scale = 1): edge between CFL 0.70 and 0.7375, default 0.6. About 2000 steps of
+    # H/20 had the smallest margin when the closure's solve stalled there (dt_scale = 1):
+    # edge between CFL 0.70 and 0.7375 (RK2), default 0.6; it is now closed (dt_scale
+    # 0.8355, shorter steps) and the default integrator is Verlet (edge 0.74-0.76, unclosed). About 2000 steps of
     # 5000 particles (58 s under load 12). Measured max excess 7.1e-8 over 0.3 s (26 693 steps)
     pr, P, sim = _plate(resolution=20)
     assert P["cfl"] == 0.6
