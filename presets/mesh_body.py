@@ -4,7 +4,8 @@ Purpose: run a body of the user's own shape. The closed surface mesh `mesh` (STL
 VTK, VTP; default the shipped torus, presets/data/torus.stl, R = 0.3 m, r = 0.1 m, written
 by presets/data/make_meshes.py) is filled with particles at lattice cell centres
 (`solver.geometry.mesh_particles`; `relax` > 0 relaxes them, and the irregular set gets
-consistent pair vectors and volumes). The
+consistent pair vectors and volumes; `surface` = mesh adds particles on the mesh with the
+triangles' area vectors, so the closure closes the real surface). The
 free body starts with v0 = velocity e_x + spin_rate e_z x (X - X_c), X_c the particles'
 centroid, and no stress; rubber (neo-Hookean).
 Expected: linear momentum constant to round-off (M velocity e_x); angular momentum constant
@@ -42,6 +43,12 @@ PARAMETERS = standard_parameters(
     Param("relax", 0, "int", "", "relaxation iterations of the lattice (0: cell-centred "
           "lattice, volumes dx^3; > 0: relaxed, then consistent pair vectors and volumes, "
           "solver.reference)", lo=0, hi=500),
+    Param("surface", "lattice", "choice", "", "lattice: cell centres inside the mesh, the "
+          "staircase closed by the lattice face closure (first order at the surface); "
+          "mesh: cell centres more than 0.3 dx inside plus particles on the remeshed mesh's "
+          "vertices with the triangles' area vectors, closed by consistent pair vectors "
+          "(converges on a curved surface; a sparse solve at set-up, seconds to minutes; "
+          "not with relax)", choices=("lattice", "mesh")),
     Param("spin_rate", 20.0, "float", "rad s-1", "initial angular velocity about Z through the "
           "centroid", lo=-1000.0, hi=1000.0),
     Param("velocity", 1.0, "float", "m s-1", "initial uniform velocity along X",
@@ -66,7 +73,7 @@ def body(P):
         raise MeshError(f"parameter 'mesh': value {P['mesh']!r} is flat (bounds {tuple(b)}); "
                         "allowed: a mesh enclosing a volume", name="mesh", value=P["mesh"])
     return mesh_particles(surface, thinnest / P["resolution"], h_factor=P["h_factor"],
-                          relax=P["relax"])
+                          relax=P["relax"], layer=P["surface"] == "mesh")
 
 
 def build(P):
@@ -79,7 +86,7 @@ def build(P):
         return np.stack([u - w * r[:, 1], w * r[:, 0], np.zeros(len(X))], axis=1)
 
     return Scene(mb.X, mb.volume, mb.dx, 3, material_from(P), [], initial_velocity=v0,
-                 **scene_options(P))
+                 surface_area=mb.area, **scene_options(P))
 
 
 def angular_momentum_z(sim):

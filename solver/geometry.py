@@ -18,6 +18,14 @@ surface, the nearest face and its outward unit normal, and the flag ``near`` of 
 particles within ``2h`` of the surface (``h = h_factor Δx``): the particles whose kernel
 support is cut by the surface.
 
+With ``layer=True`` the body's surface is the mesh itself: the mesh is remeshed to
+vertices about ``Δx`` apart (`surface_layer`), the vertices become particles with the
+outward area vectors ``A_a`` of their triangles (a third of each, then the least-norm
+correction that makes the surface quadrature exact for cubics), the lattice keeps the cell
+centres more than ``gap Δx`` inside, and ``MeshBody.area`` goes to
+``Scene(surface_area=...)``: `solver.reference.build_reference` then closes the real
+surface, ``Σ_b C_ab = −A_a`` (second order on a curved surface, docs/benchmarks.md).
+
 Optionally (``relax > 0``) the lattice is relaxed towards a boundary-conforming,
 irregular set (`relax_particles`); the volumes are then ``Δx³`` scaled to the enclosed
 volume, and `solver.reference.build_reference` makes volumes and pair vectors of the
@@ -44,7 +52,7 @@ import numpy as np
 from solver.params import ParameterError
 
 __all__ = ["MeshBody", "MeshError", "mesh_particles", "read_surface", "relax_particles",
-           "surface_band"]
+           "surface_band", "surface_layer"]
 
 #: Fewest particles a mesh body may have (a corrected gradient needs a full stencil).
 MIN_PARTICLES = 8
@@ -160,9 +168,13 @@ class MeshBody:
     near : (N,) bool
         ``distance < 2 h`` (``h = h_factor Δx``): the kernel support is cut by the surface.
     surface : pyvista.PolyData
-        The checked surface (`read_surface`).
+        The checked surface (`read_surface`); with a surface layer, the remeshed one whose
+        vertices are the surface particles (`surface_layer`).
     mesh_volume : float
         The volume the surface encloses (m³).
+    area : (N, 3) float64 or None
+        With a surface layer: the outward area vectors ``A_a`` of the particles on the
+        surface (m², zero inside; `surface_layer`), for ``Scene(surface_area=...)``.
     """
 
     X: np.ndarray
@@ -174,6 +186,7 @@ class MeshBody:
     near: np.ndarray
     surface: object
     mesh_volume: float
+    area: np.ndarray | None = None
 
     @property
     def n(self) -> int:
@@ -196,8 +209,121 @@ def nearest_faces(surface, X):
     return cells, n / np.linalg.norm(n, axis=1)[:, None]
 
 
+def surface_layer(surface, dx, param="mesh", resolution_param="resolution", cubic=True):
+    """Particles ON a closed surface, about ``Δx`` apart, with their outward area vectors.
+
+    The surface is remeshed so that its vertices are about ``Δx`` apart: triangles with an
+    edge longer than ``1.5 Δx`` are split (``subdivide_adaptive``: the polyhedron, hence its
+    volume, unchanged); a mesh much finer than ``Δx`` (median edge below ``Δx/2``) is
+    decimated first (``decimate``, to about ``2 A_S / (√3/2 Δx²)`` triangles; the volume
+    changes by what the decimation moves). The vertices become particles, and vertex ``a``
+    gets a third of the area vector of every triangle ``t`` it belongs to,
+
+        A_a = Σ_{t ∋ a} a_t / 3,     a_t = ½ (p1 − p0) × (p2 − p0)   (outward),
+
+    so for the closed polyhedron ``Σ_a A_a = Σ_t a_t = 0`` and, the vertex mean being the
+    centroid ``c_t``, ``Σ_a X_a ⊗ A_a = Σ_t c_t ⊗ a_t = ∫_S x ⊗ n dS = V I`` exactly (the
+    divergence theorem for the polyhedron; the one-point rule ``∫_t x dS = |a_t| c_t`` is
+    exact for linear ``x``): what `solver.reference.build_reference`'s ``surface_area``
+    needs. That one-point rule is exact only for linear integrands; with ``cubic`` the area
+    vectors get the least-norm correction that makes ``Σ_a A_a f(X_a)`` a divergence
+    theorem for cubic ``f`` (`_cubic_area_vectors`), so (G2) can hold on the surface
+    particles too (`solver.reference.surface_quadrature_is_cubic`); the correction keeps
+    ``Σ A = 0`` and ``Σ X ⊗ A = V I``.
+
+    Parameters
+    ----------
+    surface : pyvista.PolyData from `read_surface`; dx : float (m)
+    param, resolution_param : parameter names for the error messages
+
+    Returns
+    -------
+    points : (M, 3) float64 (m); area : (M, 3) float64 (m²); remeshed : pyvista.PolyData
+    (closed, manifold, its cells the triangles above)
+
+    Raises
+    ------
+    MeshError
+        The remeshed surface is not closed and manifold (a decimation that tore it).
+    """
+    tri = surface.triangulate()
+    edges = tri.extract_all_edges()
+    lines = np.asarray(edges.lines).reshape(-1, 3)[:, 1:]
+    length = np.linalg.norm(edges.points[lines[:, 0]] - edges.points[lines[:, 1]], axis=1)
+    if np.median(length) < 0.5 * dx:
+        # far finer than the spacing: fewer triangles, about one vertex per Δx² of surface
+        target = 2.0 * tri.area / (0.5 * np.sqrt(3.0) * dx * dx)
+        if target < tri.n_cells:
+            tri = tri.decimate(1.0 - target / tri.n_cells).triangulate().clean()
+    if np.max(length) > 1.5 * dx:
+        # split until no edge is longer than 1.5 Δx (then they are about 0.75–1.5 Δx: a
+        # bound of Δx would halve an edge of 1.1 Δx into two of 0.55 Δx)
+        tri = tri.subdivide_adaptive(max_edge_len=1.5 * dx).clean()
+    edges = dict(boundary_edges=False, non_manifold_edges=False, feature_edges=False,
+                 manifold_edges=False)
+    bad = (tri.extract_feature_edges(**dict(edges, boundary_edges=True)).n_cells
+           + tri.extract_feature_edges(**dict(edges, non_manifold_edges=True)).n_cells)
+    if bad:
+        raise _error(resolution_param, f"dx = {dx:g} m", f"remeshes the surface {param!r} "
+                     f"into an open or non-manifold one ({bad} bad edges)",
+                     "a spacing nearer the mesh's own edge length")
+    P = np.asarray(tri.points, float)
+    faces = np.asarray(tri.faces).reshape(-1, 4)[:, 1:]
+    a_t = 0.5 * np.cross(P[faces[:, 1]] - P[faces[:, 0]], P[faces[:, 2]] - P[faces[:, 0]])
+    c_t = P[faces].mean(axis=1)
+    if np.einsum("ti,ti->", a_t, c_t) < 0.0:  # the triangles wind inward: flip them
+        a_t = -a_t
+    A = np.zeros_like(P)
+    for j in range(3):
+        np.add.at(A, faces[:, j], a_t / 3.0)
+    used = np.zeros(len(P), bool)
+    used[faces.ravel()] = True
+    if cubic:
+        A[used] = _cubic_area_vectors(P[used], A[used])
+    return P[used], A[used], tri
+
+
+def _cubic_area_vectors(X, A):
+    """The smallest change ``δ`` of the vertex area vectors ``A`` (M,3) that makes the
+    surface quadrature a divergence theorem for cubics: with some volume moments
+    ``m_g`` (``|g| ≤ 2``, free),
+
+        Σ_a (A_a + δ_a)_i f(X_a) = Σ_g D_(f,i),g m_g  (= "Σ_a Ω_a ∂_i f(X_a)")
+
+    for every monomial ``f`` of degree ≤ 3 and every ``i`` (``D``: the coefficients of
+    ``∂_i f`` in the moments). Degrees 0 and 1 hold already, so ``δ`` keeps ``Σ A = 0`` and
+    ``Σ X ⊗ A = V I``. The moments are left free, not set to the polyhedron's: vertices on a
+    curved surface (a sphere: ``|X_a| = R``) cannot see the facets, and the volume moments
+    the constraints need are those of the body through the vertices. Why: the constraints
+    of `solver.reference.consistent_pair_vectors` have a solution only for such a quadrature
+    (`solver.reference.surface_quadrature_is_cubic`; degree 2 already without (G2) on the
+    surface). Least norm in ``δ`` with ``m`` free: the rows are projected on the
+    complement of ``D``'s range, ``δ = (Qᵀ V)⁺ Qᵀ r`` (``V`` the monomials at the vertices,
+    centred and scaled)."""
+    c = X.mean(axis=0)
+    L = np.abs(X - c).max()
+    Y = (X - c) / L
+    exps = [e for e in np.ndindex(4, 4, 4) if sum(e) <= 3]
+    moments = {e: k for k, e in enumerate(x for x in exps if sum(x) <= 2)}
+    M = X.shape[0]
+    mono = np.stack([Y[:, 0] ** e[0] * Y[:, 1] ** e[1] * Y[:, 2] ** e[2] for e in exps])
+    K = np.zeros((3 * len(exps), 3 * M))
+    D = np.zeros((3 * len(exps), len(moments)))
+    for f, e in enumerate(exps):
+        for i in range(3):
+            K[3 * f + i, i::3] = mono[f]
+            if e[i]:
+                D[3 * f + i, moments[tuple(e[j] - (j == i) for j in range(3))]] = e[i]
+    scale = np.abs(A).max()
+    r = -K @ (A / scale).ravel()
+    U, sv, _ = np.linalg.svd(D)
+    Q = U[:, int(np.sum(sv > 1e-12 * sv[0])):]
+    delta = np.linalg.lstsq(Q.T @ K, Q.T @ r, rcond=None)[0]
+    return A + scale * delta.reshape(M, 3)
+
+
 def mesh_particles(surface, dx, h_factor=1.3, relax=0, origin=None, param="mesh",
-                   resolution_param="resolution"):
+                   resolution_param="resolution", layer=False, gap=0.3):
     """Fill a closed surface with particles at lattice cell centres.
 
     Parameters
@@ -214,6 +340,16 @@ def mesh_particles(surface, dx, h_factor=1.3, relax=0, origin=None, param="mesh"
         A lattice node (cell corner); default the lower corner of the surface's bounds.
     param, resolution_param : str
         Parameter names for the error messages (the mesh, and what set ``dx``).
+    layer : bool
+        Also put particles ON the surface (`surface_layer`, with their area vectors in
+        ``MeshBody.area``) and keep only the cell centres farther than ``gap Δx`` inside;
+        the lattice particles keep ``Δx³``, the surface particles share the rest of the
+        (remeshed) surface's volume, and `solver.reference.build_reference` makes volumes
+        and pair vectors consistent with the closed surface (``Σ_b C_ab = −A_a``). Not with
+        ``relax``.
+    gap : float
+        With ``layer``: the smallest distance, in ``Δx``, of a lattice particle from the
+        surface (0.3: the free disc's measured stable layout, docs/benchmarks.md).
 
     Returns
     -------
@@ -239,8 +375,15 @@ def mesh_particles(surface, dx, h_factor=1.3, relax=0, origin=None, param="mesh"
                      f"cells over the mesh's bounds {hi - lo} m", "at most 5e7 cells")
     axes = [o[i] + (first[i] + np.arange(n[i]) + 0.5) * dx for i in range(3)]
     grid = np.stack(np.meshgrid(*axes, indexing="ij"), axis=-1).reshape(-1, 3)
-    d = signed_distance(surface, grid)
-    X = grid[d < 0.0]
+    if layer:
+        if relax > 0:
+            raise _error("relax", relax, "cannot be combined with a surface layer", "0")
+        S, area_s, surface = surface_layer(surface, dx, param, resolution_param)
+        d = signed_distance(surface, grid)
+        X = np.concatenate([grid[d < -gap * dx], S])
+    else:
+        d = signed_distance(surface, grid)
+        X = grid[d < 0.0]
     extent = "x".join(f"{e:.4g}" for e in hi - lo)
     if X.shape[0] < MIN_PARTICLES:
         raise _error(resolution_param, f"dx = {dx:g} m", f"leaves {X.shape[0]} particles inside "
@@ -249,15 +392,27 @@ def mesh_particles(surface, dx, h_factor=1.3, relax=0, origin=None, param="mesh"
     _check_stencils(X, dx, h_factor, resolution_param, extent)
     mesh_volume = float(surface.volume)
     volume = np.full(X.shape[0], dx**3)
+    area = None
+    if layer:
+        m = S.shape[0]
+        rest = mesh_volume - (X.shape[0] - m) * dx**3
+        if not rest > 0.0:
+            raise _error(resolution_param, f"dx = {dx:g} m", "leaves no volume for the surface "
+                         "particles", "a finer resolution")
+        volume[-m:] = rest / m
+        area = np.zeros_like(X)
+        area[-m:] = area_s
     if relax > 0:
         # volumes Δx³ scaled to the enclosed volume: solver.reference makes them (and the
         # pair vectors) consistent for the irregular set, keeping their total
         X = relax_particles(X, dx, surface, relax)
         volume *= mesh_volume / volume.sum()
     dist = -signed_distance(surface, X)
+    if layer:
+        dist[-m:] = 0.0  # on the surface (VTK's distance to the vertices is round-off)
     face, normal = nearest_faces(surface, X)
     near = dist < 2.0 * h_factor * dx
-    return MeshBody(X, volume, dx, dist, face, normal, near, surface, mesh_volume)
+    return MeshBody(X, volume, dx, dist, face, normal, near, surface, mesh_volume, area)
 
 
 def _check_stencils(X, dx, h_factor, param, extent):

@@ -406,11 +406,19 @@ def build_reference(X, volume, dx, dim, h_factor=1.3, planes=(), close_faces=Tru
         # that is not closed, or encloses another volume than the particles', is refused
         mag = np.linalg.norm(surface_area, axis=1).sum()
         implied = float(np.einsum("ai,ai->", X, surface_area)) / dim
-        if not mag > 0 or np.linalg.norm(surface_area.sum(axis=0)) > 1e-8 * mag:
+        total = surface_area.sum(axis=0)
+        for pl in planes:
+            # a mirror plane closes the surface along its normal (the image's area vectors
+            # cancel that component), and a plane through the origin adds nothing to
+            # Σ X·A; one elsewhere does, so the volume check is left to the residual check
+            nrm = np.asarray(pl.normal, float) / np.linalg.norm(pl.normal)
+            total = total - (total @ nrm) * nrm
+        through_origin = all(abs(np.dot(pl.point, pl.normal)) <= 1e-12 * dx for pl in planes)
+        if not mag > 0 or np.linalg.norm(total) > 1e-8 * mag:
             raise ValueError("surface_area: the area vectors do not sum to zero (|Σ A_a| = "
-                             f"{np.linalg.norm(surface_area.sum(axis=0)):.3g}, Σ |A_a| = "
+                             f"{np.linalg.norm(total):.3g}, Σ |A_a| = "
                              f"{mag:.3g}); they must close the surface")
-        if abs(implied - volume.sum()) > 0.05 * volume.sum():
+        if through_origin and abs(implied - volume.sum()) > 0.05 * volume.sum():
             raise ValueError(f"surface_area: the area vectors enclose {implied:.6g} "
                              f"(Σ_a X_a·A_a / d), the particles' volumes sum to "
                              f"{volume.sum():.6g}; they must agree to 5 %")
@@ -421,9 +429,13 @@ def build_reference(X, volume, dx, dim, h_factor=1.3, planes=(), close_faces=Tru
         if interior is None:
             interior = interior_particles(Xall, indptr, nbr, float(h), int(dim))
         stiff = upwind_stiffness(indptr, Xab, Xba, volume) if surface_area is not None else 0.0
+        options = dict(CONSISTENT_OPTIONS)
+        if surface_area is not None:
+            options["surface_quadratic"] = surface_quadrature_is_cubic(X, surface_area, planes,
+                                                                       dim)
         Xab, Xba, info = consistent_pair_vectors(Xall, vol_all, indptr, nbr, Xab, Xba, N,
                                                  int(dim), np.asarray(interior, bool), src, T,
-                                                 area=surface_area, **CONSISTENT_OPTIONS)
+                                                 area=surface_area, **options)
         if surface_area is not None and not info["residual_after"] <= 1e-8:
             raise ValueError("surface_area: the consistent pair vectors' constraints are not "
                              f"met (defect {info['residual_after']:.3g}); the area vectors "
@@ -460,6 +472,63 @@ SURFACE_MOMENT = 0.155
 
 CONSISTENT_OPTIONS = dict(quadratic=(True, False), volumes=True)
 
+
+
+def surface_quadrature_is_cubic(X, area, planes=(), dim=3, tol=1e-8):
+    """Whether the surface quadrature ``Σ_a A_a f(X_a)`` is a divergence theorem for cubics:
+    there are volume moments ``m_g = Σ_a Ω_a X_a^g`` (``|g| ≤ 2``) with
+
+        Σ_a A_a,i f(X_a) = Σ_a Ω_a ∂_i f(X_a)      for every monomial f of degree ≤ 3, every i.
+
+    Why: (G2) on the surface particles makes the gradient exact for quadratic ``v`` there,
+    (Z'), (D) make the divergence exact for linear ``P``; the pair structure's summation by
+    parts ``Σ_a Ω_a P_a : Ḟ_a = −Σ_a v_a · f_a`` then demands the identity above for
+    ``f = v · P e_i`` (cubic), which the area vectors alone must allow: else the constraints
+    of `consistent_pair_vectors` have no solution (measured: the cube-sphere octant without
+    its quartic weight correction, defect 0.7 % at R/Δx = 4). Points evenly spaced on a
+    circle pass (their quadrature is exact for trigonometric polynomials of degree < m);
+    a triangulated surface's vertex area vectors (the one-point rule per facet) pass only
+    for linear ``f``, so there (G2) is left to the interior particles.
+
+    With mirror ``planes`` the test runs on the set completed by their images (each subset
+    of the planes composed once: exact for mutually orthogonal planes).
+
+    Parameters
+    ----------
+    X : (N, 3) positions (m); area : (N, 3) area vectors (m², m in 2-D); planes : mirror
+    planes; dim : 2 or 3; tol : relative residual of the least-squares fit counted as exact
+
+    Returns
+    -------
+    bool
+    """
+    on = np.linalg.norm(area, axis=1) > 0
+    Y, B = [np.asarray(X, float)[on]], [np.asarray(area, float)[on]]
+    for pl in planes:
+        n = np.asarray(pl.normal, float) / np.linalg.norm(pl.normal)
+        p0 = np.asarray(pl.point, float)
+        Y += [y - 2.0 * ((y - p0) @ n)[:, None] * n for y in Y]
+        B += [b - 2.0 * (b @ n)[:, None] * n for b in B]
+    Y, B = np.concatenate(Y), np.concatenate(B)
+    w = np.linalg.norm(B, axis=1)
+    c = (w[:, None] * Y).sum(axis=0) / w.sum()
+    L = np.abs(Y - c).max()
+    Y, B = (Y - c) / L, B / w.max()
+    exps = [e for e in np.ndindex(*(4,) * dim) if sum(e) <= 3]
+    moments = {e: k for k, e in enumerate(x for x in exps if sum(x) <= 2)}
+    rows, rhs = [], []
+    for e in exps:
+        f = np.prod([Y[:, j] ** e[j] for j in range(dim)], axis=0)
+        for i in range(dim):
+            row = np.zeros(len(moments))
+            if e[i] > 0:
+                g = tuple(e[j] - (j == i) for j in range(dim))
+                row[moments[g]] = e[i]
+            rows.append(row)
+            rhs.append(float(B[:, i] @ f))
+    M, r = np.array(rows), np.array(rhs)
+    sol = np.linalg.lstsq(M, r, rcond=None)[0]
+    return bool(np.abs(M @ sol - r).max() <= tol * np.abs(r).max())
 
 
 def interior_particles(Xall, indptr, nbr, h, dim):
