@@ -373,7 +373,10 @@ def build_reference(X, volume, dx, dim, h_factor=1.3, planes=(), close_faces=Tru
     surface is known (the free disc's outer ring on its circle; `consistent_pair_vectors`
     then closes the divergence at the surface too: ``Σ_b C_ab = −A_a``). It implies
     ``consistent`` and needs ``Σ_a X_a ⊗ A_a = (Σ_a Ω_a) I`` (the discrete divergence
-    theorem; else the constraints have no solution and a ValueError says so)."""
+    theorem; else the constraints have no solution and a ValueError says so); (G2) holds on
+    the surface particles too when the area vectors pass `surface_quadrature_is_cubic`.
+    With mirror ``planes`` the area vectors of one part are given (the planes' images
+    close the rest: the free sphere's octant, `solver.benchmarks.geometry_cases`)."""
     X = np.ascontiguousarray(X, dtype=np.float64)
     volume = np.ascontiguousarray(volume, dtype=np.float64)
     h = h_factor * dx
@@ -488,7 +491,9 @@ def surface_quadrature_is_cubic(X, area, planes=(), dim=3, tol=1e-8):
     its quartic weight correction, defect 0.7 % at R/Δx = 4). Points evenly spaced on a
     circle pass (their quadrature is exact for trigonometric polynomials of degree < m);
     a triangulated surface's vertex area vectors (the one-point rule per facet) pass only
-    for linear ``f``, so there (G2) is left to the interior particles.
+    for linear ``f`` until corrected (`solver.geometry.surface_layer` does); where the test
+    fails, (G2) is left to the interior particles (second order kept, larger constants:
+    the mesh sphere at R/Δx = 3, σ error 0.28 against 0.077, docs/benchmarks.md).
 
     With mirror ``planes`` the test runs on the set completed by their images (each subset
     of the planes composed once: exact for mutually orthogonal planes).
