@@ -492,7 +492,7 @@ def surface_quadrature_is_cubic(X, area, planes=(), dim=3, tol=1e-8):
     circle pass (their quadrature is exact for trigonometric polynomials of degree < m);
     a triangulated surface's vertex area vectors (the one-point rule per facet) pass only
     for linear ``f`` until corrected (`solver.geometry.surface_layer` does); where the test
-    fails, (G2) is left to the interior particles (second order kept, larger constants:
+    fails, (G2) is left to the interior particles (larger errors, order unmeasured in 3-D:
     the mesh sphere at R/Δx = 3, σ error 0.28 against 0.077, docs/benchmarks.md).
 
     With mirror ``planes`` the test runs on the set completed by their images (each subset
