@@ -41,7 +41,8 @@ def from_args(args):
                  h_factors=args.h_factors or ([1.3] if tiny else [1.3, 1.6]), threads=args.threads,
                  boundaries=((8, 16), (10, 20)) if tiny else ((16, 32, 64), (25, 50, 100)),
                  compression=_box(_given(args.box_resolutions, [6] if tiny else [6, 8, 12]), tiny))
-    return geometry_cases.extend(report, tiny, args.resolutions)  # jittered cube, free disc
+    # jittered cube, free disc, free sphere (left out with an empty --resolutions-3d)
+    return geometry_cases.extend(report, tiny, args.resolutions, args.resolutions_3d)
 
 
 def _given(value, default):

@@ -492,9 +492,11 @@ def _case(label, res, fn):
     return out
 
 
-def run(tiny=False, resolutions=None):
+def run(tiny=False, resolutions=None, with_3d=True):
     """The geometry cases: ``(markdown, data)``; ``resolutions`` (the 2-D ones given to the
-    command) replace the defaults, 8, 16, 32 for both (``tiny``: 8, 16 and 4, 8)."""
+    command) replace the defaults, 8, 16, 32 for both (``tiny``: 8, 16 and 4, 8). The 3-D
+    sphere at R/dx 4, 6, 8 (``tiny``: 4, 6) and the mesh sphere at 3, 4, 5 (not ``tiny``);
+    ``with_3d=False`` leaves them out."""
     cube_res = [8, 16] if tiny else [8, 16, 32]
     disc_res = [4, 8] if tiny else [8, 16, 32]
     if resolutions:
@@ -508,13 +510,15 @@ def run(tiny=False, resolutions=None):
                        disc_res, lambda n: free_disc(n, layout="lattice_surface")))
     cases.append(_case("free disc, radial mode, lattice", disc_res,
                        lambda n: free_disc(n, layout="lattice")))
-    # 3-D: 1/dx here is R/dx (the sphere's own sizes: the consistent solve is a sparse LU)
-    sphere_res = [4, 6] if tiny else [4, 6, 8]
-    cases.append(_case("3-D free sphere, breathing mode, octant, lattice inside + cube-sphere "
-                       "layer on the sphere (closed)", sphere_res, free_sphere))
-    cases.append(_case("3-D free sphere, breathing mode, octant, lattice (staircase)",
-                       sphere_res, lambda n: free_sphere(n, layout="lattice")))
-    if not tiny:
+    # 3-D: 1/dx here is R/dx (the sphere's own sizes: the consistent solve is a sparse LU);
+    # an empty 3-D list (``--resolutions-3d ""``) leaves them out
+    sphere_res = [] if with_3d is False else [4, 6] if tiny else [4, 6, 8]
+    if sphere_res:
+        cases.append(_case("3-D free sphere, breathing mode, octant, lattice inside + "
+                           "cube-sphere layer on the sphere (closed)", sphere_res, free_sphere))
+        cases.append(_case("3-D free sphere, breathing mode, octant, lattice (staircase)",
+                           sphere_res, lambda n: free_sphere(n, layout="lattice")))
+    if sphere_res and not tiny:
         cases.append(_case("3-D free sphere, breathing mode, mesh body (cube-sphere STL), "
                            "surface=mesh (closed)", [3, 4, 5], mesh_sphere))
         cases.append(_case("3-D free sphere, breathing mode, mesh body (cube-sphere STL), "
@@ -550,9 +554,10 @@ def run(tiny=False, resolutions=None):
                 "sphere": dict(SPHERE, root=sphere_root(SPHERE["poisson_ratio"]))}
 
 
-def extend(report, tiny=False, resolutions=None):
-    """Append the geometry cases to the convergence `Report` (markdown and ``data``)."""
-    md, data = run(tiny, resolutions)
+def extend(report, tiny=False, resolutions=None, resolutions_3d=None):
+    """Append the geometry cases to the convergence `Report` (markdown and ``data``); an
+    empty ``resolutions_3d`` (the command's 3-D list) leaves the 3-D cases out."""
+    md, data = run(tiny, resolutions, with_3d=resolutions_3d is None or bool(resolutions_3d))
     report.markdown += md
     report.data["geometry"] = data
     return report
