@@ -142,8 +142,11 @@ def test_profile_times_every_kernel_against_the_roofline(tmp_path, capsys):
     assert data["bandwidth_B_per_s"] > 1e8 and data["dp_peak_flop_per_s"] > 1e8
     for case in data["cases"]:
         rows = {r["kernel"]: r for r in case["rows"]}
-        # the pair passes run twice per RK2 step and dominate; shares add up to the step
-        assert rows["momentum_pass"]["calls_per_step"] == 2 == rows["gradient_pass"]["calls_per_step"]
+        # the pair passes run twice per RK2 step (the block), once per Verlet step (the plate's
+        # default integrator=auto); shares add up to the step
+        calls = {"rk2": 2, "verlet": 1}[case["integrator"]]
+        assert case["integrator"] == ("verlet" if case["case"] == "plate" else "rk2")
+        assert rows["momentum_pass"]["calls_per_step"] == calls == rows["gradient_pass"]["calls_per_step"]
         assert sum(r["share"] for r in case["rows"]) == pytest.approx(1.0, abs=1e-9)
         assert 0.0 < rows["momentum_pass"]["of_bound"] and rows["momentum_pass"]["flops"] > 0
     assert "roofline" in (out / "profile.md").read_text()

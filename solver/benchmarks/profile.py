@@ -45,7 +45,8 @@ WRAPPED = {
                               "ghost_vectors", "ghost_tensors", "ghost_scalars",
                               "angular_projection", "j_dissipation_pass", "assemble_rates", "cofactor_rates",
                               "upwind_pass", "ghost_tensors_permuted"),
-    "solver.integrator": ("scan", "scan_parallel", "_axpy", "_rk2_final"),
+    "solver.integrator": ("scan", "scan_parallel", "_axpy", "_rk2_final", "_drift", "_kick",
+                          "_end_power"),
 }
 PAIR_KERNELS = ("gradient_pass", "momentum_pass", "limiter_pass")
 
@@ -53,7 +54,7 @@ PAIR_KERNELS = ("gradient_pass", "momentum_pass", "limiter_pass")
 # cases run (upwind, linear reconstruction, spatial normals n ∝ H̄ N; a sqrt or a division
 # counted as one operation). "stream": bytes of per-pair arrays (nbr 8, Xab 24, Xba 24, Cn 32);
 # "gather": the neighbour's rows read (v 24, P 72, G 72, Hn 72, X 24 in 3-D; the in-plane
-# parts in 2-D). Each pass runs twice per RK2 step. The spatial normal is formed as
+# parts in 2-D). Each pass runs twice per RK2 step, once per Verlet step. The spatial normal is formed as
 # (H_a + H_b) N_ab without the factor 1/2 (exact, it cancels in m/|m|): 5 multiplications fewer
 # in 3-D, 2 in 2-D. These are the per-slot passes (3-D; 2-D scenes that do not pair the upwind).
 PAIR_COUNTS = {
@@ -346,9 +347,9 @@ def run(steps_plate=400, steps_block=6, particles=32768, threads=None, cpu=False
         rows, per_step = profile_sim(sim, steps, clock)
         with_roofline(rows, peak, bw, sim.ref.n_pairs, llc)
         data["cases"].append(dict(case=label, title=title, particles=sim.n, pairs=sim.ref.n_pairs,
-                                  s_per_step=per_step, rows=rows))
+                                  integrator=sim.integrator, s_per_step=per_step, rows=rows))
         md.append(f"## {title}\n\n{sim.n} particles, {sim.ref.n_pairs / sim.n:.1f} neighbours per "
-                  f"particle, {fmt(per_step * 1e3)} ms {'of CPU time ' if cpu else ''}per RK2 step ({fmt(sim.n / per_step)} "
+                  f"particle, {fmt(per_step * 1e3)} ms {'of CPU time ' if cpu else ''}per {sim.integrator} step ({fmt(sim.n / per_step)} "
                   f"particle-steps/s), {steps} timed steps.\n\n" + _table(rows))
     return Report("profile", "\n\n".join(md) + "\n", data, {})
 
