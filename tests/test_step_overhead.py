@@ -112,8 +112,9 @@ def _walled_block():
 
 
 def _plate():
+    # RK2's stage hooks are under test: the plate's default (integrator=auto) is Verlet
     pr = presets.load("oscillating_plate")
-    return pr.build(pr.resolve({"resolution": 4, "clamp": "sphinxsys"}))
+    return pr.build(pr.resolve({"resolution": 4, "clamp": "sphinxsys", "integrator": "rk2"}))
 
 
 def _column():
