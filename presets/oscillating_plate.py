@@ -14,29 +14,31 @@ column (x = L - dx/2) rather than a particle at mid-thickness.
 Material: Saint Venant-Kirchhoff by default, geometrically nonlinear like SPHinXsys's
 `test_2d_oscillating_beam` (the linear model is exactly linear in the p-F form: no geometric
 nonlinearity at any amplitude).
-Expected: measured at dx = H/10, sphinxsys clamp, 1 s, Saint Venant-Kirchhoff, CFL 0.6
-(2026-12-24): period 0.2637 s from the zero crossings (+3.8 % on the thin-plate small-amplitude
-0.254 s; SPHinXsys 0.278 s, whose clamp holds only a frame around its insert), first tip peak
-0.1088 m (SPHinXsys 0.1130 m), amplitude kept 0.9961 over 3 periods, 52 805 steps (`solidsph run`); CFL 0.5
-gave the same period to 8 digits and amplitude to 5 in 63 342 steps.
-CFL: default 0.6, from the largest energy-stable CFL of this preset (the ballistic energy
-B - W checked after every step; unstable = B above B(0) by more than 1e-5 within 0.03-0.1 s).
-In `c_p dt / (h lambda_min)` (the CFL times the free-face closure's dt_scale, 0.745 at H/4,
-0.835 at H/6 and H/10; these edges were measured with RK2 when the closure's solve still
-stalled at H/20 and H/40, dt_scale 1 there: it now closes them, dt_scale 0.8355 / 0.8345,
-so their steps are shorter and their edges as CFL numbers not re-measured) the edge lies between 0.55 and 0.5875 at H/4, 0.6625 and
-0.70 at H/6 and H/10, 0.70 and 0.7375 at H/20, 0.65 and 0.70 at H/40 (not closed either); as
-the CFL number: 0.74-0.79, 0.79-0.84, 0.79-0.84, 0.70-0.74, 0.65-0.70. 0.6 keeps a margin of
-8-14 % at H/40 (stable there over 0.05 s, 8905 steps), 14-19 % at H/20, 19 % at H/4; H/80 is
-not measured. It takes 0.83 of the steps of 0.5 at the same period and amplitude
-(docs/benchmarks.md, "Plate time step"). Verlet's edges (CFL number, closure stalled at
-H/20, H/40): 0.74-0.76 (H/4), 0.79-0.80 (H/10), 0.74-0.76 (H/20), 0.75-0.775 (H/40).
+Expected: measured at dx = H/10, sphinxsys clamp, 1 s, Saint Venant-Kirchhoff, Verlet
+(`auto`), CFL 0.69 (2026-12-24): period 0.2637 s from the zero crossings (+3.8 % on the
+thin-plate small-amplitude 0.254 s; SPHinXsys 0.278 s, whose clamp holds only a frame around
+its insert), first tip peak 0.1088 m (SPHinXsys 0.1130 m), amplitude kept 0.9962 over 3.5
+periods, 45 937 steps; CFL 0.6 gave the same period to 8 digits (0.26372493 s) and amplitude
+kept to 6 (0.996191 against 0.996193) in 52 805 steps (0.87 of the steps, 0.86 of the CPU).
+CFL: default 0.69, 8.0 % below the lowest energy-stability edge measured with Verlet and the
+closure closing every resolution (bisection, the ballistic energy B - W checked after every
+step; unstable = B above B(0) by more than 1e-5 within 0.1 s at H/4-H/10, 0.05 s at H/20,
+0.03 s at H/40; docs/benchmarks.md, "Plate CFL under Verlet"): as the CFL number the edge
+lies between 0.75 and 0.7625 at H/4 (dt_scale 0.745), 0.77 and 0.785 at H/6, 0.79 and 0.80 at
+H/10 (dt_scale 0.835), 0.78 and 0.80 at H/20 (0.8355), 0.77 and 0.78 at H/40 (0.8345); 0.69
+keeps 8.0-9.5 % at H/4, 10-12 % at H/6 and H/40, 11-14 % at H/20, 13-14 % at H/10. H/4 and
+H/6 stay stable over 1 s at 0.75. H/80 (dt_scale 0.79) is checked only over 0.01 s (see
+docs/benchmarks.md). RK2 (`--set integrator=rk2`, and the fallback below) has lower edges
+(0.74-0.79 at H/4, 0.79-0.84 at H/6 and H/10; those at H/20 and H/40 were measured before
+the closure closed them): 0.69 keeps 7 % at H/4 and 13 % at H/6-H/10 below the brackets'
+lower ends, and is energy-stable with RK2 at H/20 over 0.05 s (max excess 1.1e-7) and H/40
+over 0.03 s (1.4e-8) (docs/benchmarks.md, "Plate time step" and "Plate CFL under Verlet").
 Integrator: `auto`, i.e. Stormer-Verlet with this elastic material (one gradient and one
 momentum pass per step against RK2's two of each: 0.52-0.56 of RK2's CPU time at H/10, the
 same period to 8 digits and amplitude kept to 5; second order in time in the conservative
 part, first order in the upwind term, which at a fixed CFL still converges at second order
 in dx: docs/method-decisions.md, docs/benchmarks.md 7.11). A model that carries H or J, or a
-plastic one, falls back to RK2; `--set integrator=rk2` gives the figures above exactly.
+plastic one, falls back to RK2 (at this CFL: see the RK2 edges above).
 Reference: ../shared/reference/benchmarks.md section 6; tip series of the peers in
 ../shared/reference/data/oscillating_plate_tip_*.csv.
 """
@@ -54,7 +56,7 @@ KL = 1.875
 
 PARAMETERS = standard_parameters(
     resolution=10, resolution_help="particles across the plate thickness H = 0.02 m (H / dx)",
-    t_end=1.0, frames=201, cfl=0.6, resolution_lo=4, resolution_hi=80, angular_projection=False,
+    t_end=1.0, frames=201, cfl=0.69, resolution_lo=4, resolution_hi=80, angular_projection=False,
     integrator="auto",
 ) + material_parameters(model="saint_venant_kirchhoff", density=1000.0, youngs_modulus=2e6,
                         poisson_ratio=0.3975) + [

@@ -36,33 +36,34 @@ def _energy_excess(sim, t_end):
 
 
 def test_default_cfl_is_energy_stable_at_the_coarsest_resolution():
-    # H/4: the closure's dt_scale is 0.745, so the default 0.6 is c_p dt / (h lambda_min) =
-    # 0.447 against an edge between 0.55 and 0.5875 (measured with B - W after every step,
-    # docs/benchmarks.md "Plate time step"). Measured max excess over B(0): 2.6e-6 (at the
-    # start: RK2's start-up transient), below the stability suite's 1e-5
+    # H/4 has the lowest measured edge under Verlet (the default integrator): between CFL 0.75
+    # and 0.7625 (closure dt_scale 0.745; B - W after every step, docs/benchmarks.md "Plate
+    # CFL under Verlet"); the default 0.69 keeps 8.0 %. Measured max excess over B(0): 0
+    # (Verlet's B stays below its start here; RK2 showed a 2.6e-6 start-up transient)
     pr, P, sim = _plate(resolution=4)
-    assert P["cfl"] == 0.6
+    assert P["cfl"] == 0.69 and P["integrator"] == "auto"
     excess, steps = _energy_excess(sim, 0.05)
     assert steps > 500 and excess <= 1e-5, excess
 
 
 def test_energy_edge_at_the_coarsest_resolution():
-    # the check can fail: just past the measured edge (c_p dt / (h lambda_min) = 0.5875, the
-    # closure's dt_scale set to 1) B reaches 6.8 B(0) by 0.03 s; at 0.55 it stays below B(0)
+    # the check can fail: just past the measured Verlet edge (CFL 0.7625, the closure's own
+    # dt_scale) B - W reaches 1.19 B(0) by 0.03 s (0.19 excess); at 0.75 it stays below B(0)
     from solver.benchmarks.stability import plate_cfl_edge
 
-    lo, hi, runs = plate_cfl_edge(4, 0.55, 0.5875, 0.03, iters=0, dt_scale=1.0)
-    assert (lo, hi) == (0.55, 0.5875), runs
-    assert runs[0]["max_energy_excess"] <= 1e-5 and runs[1]["max_energy_excess"] > 1.0, runs
+    lo, hi, runs = plate_cfl_edge(4, 0.75, 0.7625, 0.03, iters=0)
+    assert (lo, hi) == (0.75, 0.7625), runs
+    assert runs[0]["max_energy_excess"] <= 1e-5 and runs[1]["max_energy_excess"] > 0.05, runs
 
 
 @pytest.mark.slow
-def test_default_cfl_is_energy_stable_at_the_tightest_resolution():
-    # H/20 had the smallest margin when the closure's solve stalled there (dt_scale = 1):
-    # edge between CFL 0.70 and 0.7375 (RK2), default 0.6; it is now closed (dt_scale
-    # 0.8355, shorter steps) and the default integrator is Verlet (edge 0.74-0.76, unclosed). About 2000 steps of
-    # 5000 particles (58 s under load 12). Measured max excess 7.1e-8 over 0.3 s (26 693 steps)
-    pr, P, sim = _plate(resolution=20)
-    assert P["cfl"] == 0.6
+def test_default_cfl_is_energy_stable_at_the_finest_measured_resolution():
+    # H/40 (closed, dt_scale 0.8345): Verlet edge between CFL 0.77 and 0.78 over 0.03 s, the
+    # lowest above H/6; the default 0.69 keeps 10-12 %. The run of the edge measurement: 5410
+    # steps of 20 000 particles (about 70 s; the closure's set-up is cached on disk after the
+    # first build). Measured max excess 0 (at 0.78 the growth is slow here: 1.7e-5 to 0.16
+    # by 0.03 s, depending on the frame times)
+    pr, P, sim = _plate(resolution=40)
+    assert P["cfl"] == 0.69
     excess, steps = _energy_excess(sim, 0.03)
-    assert steps > 1000 and excess <= 1e-5, excess
+    assert steps > 5000 and excess <= 1e-5, excess
