@@ -19,7 +19,7 @@ Expected: measured at dx = H/10, sphinxsys clamp, 1 s, Saint Venant-Kirchhoff, V
 thin-plate small-amplitude 0.254 s; SPHinXsys 0.278 s, whose clamp holds only a frame around
 its insert), first tip peak 0.1088 m (SPHinXsys 0.1130 m), amplitude kept 0.9962 over 3.5
 periods, 45 937 steps; CFL 0.6 gave the same period to 8 digits (0.26372493 s) and amplitude
-kept to 6 (0.996191 against 0.996193) in 52 805 steps (0.87 of the steps, 0.86 of the CPU).
+kept to 5 (0.996191 against 0.996193) in 52 805 steps (0.87 of the steps, 0.86 of the CPU).
 CFL: default 0.69, 8.0 % below the lowest energy-stability edge measured with Verlet and the
 closure closing every resolution (bisection, the ballistic energy B - W checked after every
 step; unstable = B above B(0) by more than 1e-5 within 0.1 s at H/4-H/10, 0.05 s at H/20,
@@ -27,9 +27,9 @@ step; unstable = B above B(0) by more than 1e-5 within 0.1 s at H/4-H/10, 0.05 s
 lies between 0.75 and 0.7625 at H/4 (dt_scale 0.745), 0.77 and 0.785 at H/6, 0.79 and 0.80 at
 H/10 (dt_scale 0.835), 0.78 and 0.80 at H/20 (0.8355), 0.77 and 0.78 at H/40 (0.8345); 0.69
 keeps 8.0-9.5 % at H/4, 10-12 % at H/6 and H/40, 11-14 % at H/20, 13-14 % at H/10. H/4 and
-H/6 stay stable over 1 s at 0.75. H/80 (dt_scale 0.79) is checked only over 0.01 s (see
-docs/benchmarks.md). RK2 (`--set integrator=rk2`, and the fallback below) has lower edges
-(0.74-0.79 at H/4, 0.79-0.84 at H/6 and H/10; those at H/20 and H/40 were measured before
+H/6 stay stable over 1 s at 0.75. H/80 (dt_scale 0.79): 0.69 stable over 0.01 s (3705
+steps), its edge not measured. RK2 (`--set integrator=rk2`, and the fallback below) has its
+own edges (0.74-0.79 at H/4, 0.79-0.84 at H/6 and H/10; those at H/20 and H/40 were measured before
 the closure closed them): 0.69 keeps 7 % at H/4 and 13 % at H/6-H/10 below the brackets'
 lower ends, and is energy-stable with RK2 at H/20 over 0.05 s (max excess 1.1e-7) and H/40
 over 0.03 s (1.4e-8) (docs/benchmarks.md, "Plate time step" and "Plate CFL under Verlet").
