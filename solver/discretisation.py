@@ -214,18 +214,11 @@ class Discretisation:
         R = sim._views_of(dU)
         mat = sim.material
         H = S.get("H", sim._dummy3x3)
-        J = S.get("J", sim._dummy1)
         dH = R.get("H", sim._dummy3x3)
         dJ = R.get("J", sim._dummy1)
-        src, Sg, Tg = ref.ghost_src, ref.ghost_S, ref.ghost_T
+        src = ref.ghost_src
         has_ghosts = src.shape[0] > 0
-        particle_pass(mat, self.normal, S["p"], S["F"], H, J, sim.Cp_inv, sim.eps_p, self.v_ext,
-                      self.P_ext, self.Hn_ext)
-        if has_ghosts:
-            ghost_vectors(N, src, Sg, self.v_ext)
-            self._ghost_tensors(N, src, Sg, Tg, self.P_ext, 0)
-            if self.Hn_ext.shape[0] > 1:
-                self._ghost_tensors(N, src, Tg, Tg, self.Hn_ext, 1)
+        self._stage_stresses(sim, S)
         if self.fused:
             geo = Rates(R["F"])
         else:
@@ -348,12 +341,14 @@ class Discretisation:
         return power_v, power_t, fext, R
 
     def _stage_stresses(self, sim, S):
-        """``v``, ``P`` (and the spatial normal's factor) of the state views ``S`` into the
-        stage fields, ghost rows included, for a material without carried ``H``/``J``."""
+        """``v``, ``P`` (and the spatial normal's factor) of the state views ``S`` (with its
+        carried ``H``, ``J`` where the material has them) into the stage fields, ghost rows
+        included (shared by `rhs`, `momentum_rates` and `verlet_shadow_terms`)."""
         N = sim.n
         ref = sim.ref
-        particle_pass(sim.material, self.normal, S["p"], S["F"], sim._dummy3x3, sim._dummy1,
-                      sim.Cp_inv, sim.eps_p, self.v_ext, self.P_ext, self.Hn_ext)
+        particle_pass(sim.material, self.normal, S["p"], S["F"], S.get("H", sim._dummy3x3),
+                      S.get("J", sim._dummy1), sim.Cp_inv, sim.eps_p, self.v_ext, self.P_ext,
+                      self.Hn_ext)
         src, Sg, Tg = ref.ghost_src, ref.ghost_S, ref.ghost_T
         if src.shape[0] > 0:
             ghost_vectors(N, src, Sg, self.v_ext)
