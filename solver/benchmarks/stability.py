@@ -252,6 +252,65 @@ def plate_cfl_edge(resolution, lo, hi, t_end, iters=4, dt_scale=None, overrides=
         lo, hi = (m, hi) if ok else (lo, m)
     return lo, hi, runs
 
+def theta_edge(preset, lo, hi, t_end, iters=5, overrides=None, noise=0.0, seed=0):
+    """Energy-stability edge in ``θ = c_p Δt / (h λ_min)`` (the step with ``dt_scale`` folded
+    in), by bisection; unlike `plate_cfl_edge` not capped at ``cfl <= 1``.
+
+    Each trial runs at ``cfl = 1`` with the reference's ``dt_scale`` set to ``θ``, so
+    ``Δt = θ h λ_min / c_p`` (`Simulation.stable_dt`) for any ``θ`` and any closure. Stable as
+    in `plate_cfl_edge`: no `NumericalFailure`, ``B − W ≤ B(0)(1 + BOUND_TOL)`` after every
+    step to ``t_end`` (s) and ``B(t_end) < B(0)``. ``noise`` > 0 adds to the initial velocity
+    a uniform random field of that amplitude times the largest initial speed (seeded), so a
+    scene with a smooth initial state (a mirror-bounded patch) excites its fastest modes from
+    the start rather than from round-off.
+
+    Parameters
+    ----------
+    preset : preset name; ``overrides`` its parameters (``cfl`` is set here).
+    lo, hi : bracket in ``θ``; ``lo`` must be stable and ``hi`` unstable, else the bracket
+        ``(None, None)`` comes back with the two runs.
+    t_end : simulated time per trial (s); ``iters`` bisection steps.
+
+    Returns
+    -------
+    ``(stable, unstable, runs)``: the final bracket in ``θ`` and one record per run
+    (``theta``, ``dt_scale_closure`` the scene's own, ``cfl_equiv = θ / dt_scale_closure``,
+    ``steps``, ``max_energy_excess``, ``B_end_over_B0``, ``ok``, ``stable``).
+    Reference: docs/benchmarks.md, "Verlet edge against the upwind scale" (issue 16).
+    """
+    def trial(x):
+        built, why = _build_or_fail(preset, dict(overrides or {}, cfl=1.0))
+        if built is None:
+            return False, dict(theta=x, failure=why, ok=False, stable=False)
+        sim = built[0]
+        own = float(sim.ref.dt_scale)
+        if noise:
+            rng = np.random.default_rng(seed)
+            vmax = float(np.abs(sim.v).max()) or 1.0
+            dv = rng.uniform(-1.0, 1.0, sim.v.shape) * noise * vmax
+            if sim.dim == 2:
+                dv[:, 2] = 0.0
+            sim.p[:] = sim.p + sim.material.rho * dv
+        sim.ref.dt_scale = float(x)
+        rec = run_case(sim, t_end, frames=4)
+        stable = bool(rec["ok"] and rec["energy_ok"] and rec["B_end_over_B0"] < 1.0)
+        return stable, dict(theta=x, dt_scale_closure=own, cfl_equiv=x / own,
+                            steps=rec["steps"], max_energy_excess=rec["max_energy_excess"],
+                            B_end_over_B0=rec["B_end_over_B0"], ok=rec["ok"], stable=stable)
+
+    runs = []
+    for x in (lo, hi):
+        runs.append(trial(x)[1])
+    if not (runs[0]["stable"] and not runs[1]["stable"]):
+        return None, None, runs
+    for _ in range(iters):
+        m = round(0.5 * (lo + hi), 6)
+        ok, r = trial(m)
+        runs.append(r)
+        lo, hi = (m, hi) if ok else (lo, m)
+    return lo, hi, runs
+
+
 HELP = "stability stress tests: near incompressibility, jitter, long runs, fast spin, tension"
 OPTIONS = ()
 
