@@ -15,37 +15,47 @@ Material: Saint Venant-Kirchhoff by default, geometrically nonlinear like SPHinX
 `test_2d_oscillating_beam` (the linear model is exactly linear in the p-F form: no geometric
 nonlinearity at any amplitude).
 Expected: measured at dx = H/10, sphinxsys clamp, 1 s, Saint Venant-Kirchhoff, Verlet
-(`auto`), CFL 0.69 (2026-12-24): period 0.2637 s from the zero crossings (+3.8 % on the
-thin-plate small-amplitude 0.254 s; SPHinXsys 0.278 s, whose clamp holds only a frame around
-its insert), first tip peak 0.1088 m (SPHinXsys 0.1130 m), amplitude kept 0.9962 over 3.5
-periods, 45 937 steps; CFL 0.6 gave the same period to 8 digits (0.26372493 s) and amplitude
-kept to 5 (0.996191 against 0.996193) in 52 805 steps (0.87 of the steps, 0.86 of the CPU).
-CFL: default 0.69, 8.0 % below the lowest energy-stability edge measured with Verlet and the
-closure closing every resolution (bisection, the ballistic energy B - W checked after every
-step; unstable = B above B(0) by more than 1e-5 within 0.1 s at H/4-H/10, 0.05 s at H/20,
-0.03 s at H/40; docs/benchmarks.md, "Plate CFL under Verlet"): as the CFL number the edge
-lies between 0.75 and 0.7625 at H/4 (dt_scale 0.745), 0.77 and 0.785 at H/6, 0.79 and 0.80 at
-H/10 (dt_scale 0.835), 0.78 and 0.80 at H/20 (0.8355), 0.77 and 0.78 at H/40 (0.8345); 0.69
-keeps 8.0-9.5 % at H/4, 10-12 % at H/6 and H/40, 11-14 % at H/20, 13-14 % at H/10. H/4 and
-H/6 stay stable over 1 s at 0.75. H/80 (dt_scale 0.79): 0.69 stable over 0.01 s (3705
-steps), its edge not measured. RK2 (`--set integrator=rk2`, and the fallback below) has its
-own edges (0.74-0.79 at H/4, 0.79-0.84 at H/6 and H/10; those at H/20 and H/40 were measured before
-the closure closed them): 0.69 keeps 7 % at H/4 and 13 % at H/6-H/10 below the brackets'
-lower ends, and is energy-stable with RK2 at H/20 over 0.05 s (max excess 1.1e-7) and H/40
-over 0.03 s (1.4e-8) (docs/benchmarks.md, "Plate time step" and "Plate CFL under Verlet").
+(`auto`), upwind scale 0.25, CFL 0.91 (2026-12-24): period 0.2637 s from the zero crossings
+(+3.8 % on the thin-plate small-amplitude 0.254 s; SPHinXsys 0.278 s, whose clamp holds only
+a frame around its insert), first tip peak 0.1088 m (SPHinXsys 0.1130 m), amplitude kept
+0.9983 over 3.5 periods, 34 853 steps. The former defaults (scale 1, CFL 0.69) gave the same
+period to 5 digits (0.2637249 s against 0.2637323 s) and amplitude kept 0.9962 in 45 937
+steps: 0.759 of the steps, the time step's error still far below the spatial one.
+Stabilisation: upwind scale 0.25 (`stabilisation.scale`). The upwind term lowers Verlet's
+energy-stability edge (`(beta sigma/2)^2 + alpha sigma/2 < 1`, alpha the upwind's rate):
+a quarter of it raises the edge by 20-45 % (the most at H/4), keeps the interior stress
+field's particle-to-neighbour oscillation within 6-7 % of scale 1's at 1 s (scale 0 doubles
+it) and loses 0.17 % of the amplitude over 3.5 periods instead of 0.38 %
+(docs/benchmarks.md, "Fewer steps on the plate").
+CFL: default 0.91, 7.9 % below the lowest energy-stability edge measured with Verlet at
+scale 0.25 (bisection, B - W checked after every step; unstable = B above B(0) by more than
+1e-5 within 0.1 s at H/4-H/10, 0.05 s at H/20, 0.03 s at H/40;
+`solver.benchmarks.stability.theta_edge`): as the CFL number the edge lies between 1.074 and
+1.090 at H/4 (dt_scale 0.745), 0.988 and 1.003 at H/10 (dt_scale 0.835) and H/20, 1.001 and
+1.031 at H/40 (0.8345); 0.91 keeps 15 % at H/4, 7.9-9.2 % at H/10 and H/20, 9.1-12 % at H/40.
+The edge is set by the free faces, not the clamp or the interior: a free plate without the
+clamp has the same edge, a mirror-bounded patch of the same material a 20-35 % higher one.
+RK2 (`--set integrator=rk2`, and the fallback below) needs the full upwind: at scale 0.25
+it is energy-unstable even at CFL 0.54, at scale 0.75 or 2 at CFL 0.69 (H/4); it is run only
+with `stabilisation.scale=1` and `cfl <= 0.69` (measured stable over H/4-H/40; its edges
+0.74-0.79 at H/4, 0.79-0.84 at H/6 and H/10, "Plate time step" and "Plate CFL under
+Verlet"), and other values are refused with that advice.
 Integrator: `auto`, i.e. Stormer-Verlet with this elastic material (one gradient and one
 momentum pass per step against RK2's two of each: 0.52-0.56 of RK2's CPU time at H/10, the
-same period to 8 digits and amplitude kept to 5; second order in time in the conservative
-part, first order in the upwind term, which at a fixed CFL still converges at second order
-in dx: docs/method-decisions.md, docs/benchmarks.md 7.11). A model that carries H or J, or a
-plastic one, falls back to RK2 (at this CFL: see the RK2 edges above).
+same period to 8 digits and amplitude kept to 5 at CFL 0.6; second order in time in the
+conservative part, first order in the upwind term, which at a fixed CFL still converges at
+second order in dx: docs/method-decisions.md, docs/benchmarks.md 7.11). A model that carries
+H or J, or a plastic one, falls back to RK2 (with the RK2 settings above).
 Reference: ../shared/reference/benchmarks.md section 6; tip series of the peers in
 ../shared/reference/data/oscillating_plate_tip_*.csv.
 """
 
+import dataclasses
+
 import numpy as np
 
-from solver.params import Param
+from solver import materials as M
+from solver.params import Param, ParameterError
 from solver.presets import material_from, material_parameters, scene_options, standard_parameters
 from solver.reference import box_particles
 from solver.scene import Scene, Velocity
@@ -54,11 +64,23 @@ LENGTH = 0.2
 THICKNESS = 0.02
 KL = 1.875
 
-PARAMETERS = standard_parameters(
+#: the upwind's strength under Verlet (the default integrator): the edge rises 20-45 % from scale 1
+UPWIND_SCALE = 0.25
+#: the only RK2 settings measured energy-stable over H/4-H/40 (RK2 needs the full upwind)
+RK2_SCALE = 1.0
+RK2_CFL = 0.69
+
+
+def _with_default(params, name, value):
+    """``params`` with the default of ``name`` replaced (re-validated by `Param`)."""
+    return [dataclasses.replace(p, default=value) if p.name == name else p for p in params]
+
+
+PARAMETERS = _with_default(standard_parameters(
     resolution=10, resolution_help="particles across the plate thickness H = 0.02 m (H / dx)",
-    t_end=1.0, frames=201, cfl=0.69, resolution_lo=4, resolution_hi=80, angular_projection=False,
+    t_end=1.0, frames=201, cfl=0.91, resolution_lo=4, resolution_hi=80, angular_projection=False,
     integrator="auto",
-) + material_parameters(model="saint_venant_kirchhoff", density=1000.0, youngs_modulus=2e6,
+), "stabilisation.scale", UPWIND_SCALE) + material_parameters(model="saint_venant_kirchhoff", density=1000.0, youngs_modulus=2e6,
                         poisson_ratio=0.3975) + [
     Param("clamp", "pysph", "choice", "", "held region: L/4 behind x = 0 (pysph) or 0.06 m (sphinxsys)",
           choices=("pysph", "sphinxsys")),
@@ -78,7 +100,44 @@ def mode_velocity(x, P):
     return np.where(x > 0, P["vf"] * c0 * f, 0.0)
 
 
+def rk2_reason(P, mat):
+    """Why this plate steps with RK2 (``""``: it steps with Verlet, or forward Euler): asked
+    for, or `auto` falling back for a material that carries H or J or is plastic, or the
+    angular projection (`solver.simulation._verlet_obstacles`, which tests compare with)."""
+    if P["integrator"] == "rk2":
+        return "integrator rk2"
+    if P["integrator"] != "auto":
+        return ""
+    if M.needs_H(mat) or M.needs_J(mat):
+        return f"integrator auto falls back to RK2: material model {P['material.model']} carries H or J"
+    if M.is_plastic(mat):
+        return f"integrator auto falls back to RK2: material model {P['material.model']} is plastic"
+    if P["angular_projection"] and P["stabilisation.kind"] == "upwind":
+        return "integrator auto falls back to RK2: angular_projection on"
+    return ""
+
+
+def _check_rk2_settings(P, mat):
+    # the defaults are Verlet's; RK2 with them is energy-unstable (measured): refuse, naming
+    # the fix, rather than let the run blow up or fail its energy certificate
+    why = rk2_reason(P, mat)
+    if not why or P["stabilisation.kind"] != "upwind":
+        return
+    for name, ok, allowed in (
+            ("stabilisation.scale", P["stabilisation.scale"] == RK2_SCALE, f"{RK2_SCALE:g}"),
+            ("cfl", P["cfl"] <= RK2_CFL, f"value <= {RK2_CFL:g}")):
+        if not ok:
+            raise ParameterError(
+                f"parameter '{name}': value {P[name]!r} is not allowed when the plate steps "
+                f"with RK2 ({why}); allowed: {allowed} (RK2 is energy-stable here only with "
+                f"stabilisation.scale={RK2_SCALE:g} and cfl <= {RK2_CFL:g}; the defaults "
+                f"{UPWIND_SCALE:g} and 0.91 are Verlet's): add --set stabilisation.scale="
+                f"{RK2_SCALE:g} --set cfl={RK2_CFL:g}", name=name, value=P[name], allowed=allowed)
+
+
 def build(P):
+    mat = material_from(P)
+    _check_rk2_settings(P, mat)
     dx = THICKNESS / P["resolution"]
     clamp = LENGTH / 4.0 if P["clamp"] == "pysph" else 0.06
     clamp = max(1, round(clamp / dx)) * dx  # whole spacings (odd resolutions round it)
@@ -90,7 +149,7 @@ def build(P):
         return v
 
     held = Velocity(region=lambda X: X[:, 0] < 0.0, name="clamp")
-    return Scene(X, vol, dx, 2, material_from(P), [held], initial_velocity=v0, **scene_options(P))
+    return Scene(X, vol, dx, 2, mat, [held], initial_velocity=v0, **scene_options(P))
 
 
 def tip_y(sim):

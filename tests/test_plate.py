@@ -1,10 +1,12 @@
 """The oscillating plate's defaults: a geometrically nonlinear material (like SPHinXsys's
-Saint Venant-Kirchhoff) and a CFL number that is energy-stable over its resolution range."""
+Saint Venant-Kirchhoff), an upwind scale and a CFL number that are energy-stable under Verlet
+over its resolution range, and the RK2 settings the plate refuses (RK2 needs the full upwind)."""
 
 import pytest
 
 from solver import observers as O
 from solver import presets
+from solver.params import ParameterError
 from solver.simulation import Callback, Simulation
 
 
@@ -36,34 +38,82 @@ def _energy_excess(sim, t_end):
 
 
 def test_default_cfl_is_energy_stable_at_the_coarsest_resolution():
-    # H/4 has the lowest measured edge under Verlet (the default integrator): between CFL 0.75
-    # and 0.7625 (closure dt_scale 0.745; B - W after every step, docs/benchmarks.md "Plate
-    # CFL under Verlet"); the default 0.69 keeps 8.0 %. Measured max excess over B(0): 0
-    # (Verlet's B stays below its start here; RK2 showed a 2.6e-6 start-up transient)
+    # H/4 under Verlet at the default upwind scale 0.25: edge between theta = c_p dt/(h
+    # lambda_min) 0.80 and 0.8125, CFL 1.074-1.090 with the closure's dt_scale 0.745
+    # (docs/benchmarks.md "Fewer steps on the plate"); the default 0.91 keeps 15 %. Measured
+    # max excess over B(0): 0
     pr, P, sim = _plate(resolution=4)
-    assert P["cfl"] == 0.69 and P["integrator"] == "auto"
+    assert P["cfl"] == 0.91 and P["stabilisation.scale"] == 0.25 and P["integrator"] == "auto"
     excess, steps = _energy_excess(sim, 0.05)
-    assert steps > 500 and excess <= 1e-5, excess
+    assert steps > 400 and excess <= 1e-5, excess
 
 
-def test_energy_edge_at_the_coarsest_resolution():
-    # the check can fail: just past the measured Verlet edge (CFL 0.7625, the closure's own
-    # dt_scale) B - W reaches 1.19 B(0) by 0.03 s (0.19 excess); at 0.75 it stays below B(0)
-    from solver.benchmarks.stability import plate_cfl_edge
+def test_default_cfl_is_energy_stable_at_the_lowest_edge():
+    # H/10 has the lowest edge in CFL numbers at scale 0.25 (with H/20): theta 0.825-0.8375,
+    # CFL 0.988-1.003 (dt_scale 0.835); the default 0.91 keeps 7.9-9.2 %. Measured: 0
+    pr, P, sim = _plate(resolution=10)
+    excess, steps = _energy_excess(sim, 0.03)
+    assert steps > 900 and excess <= 1e-5, excess
 
-    lo, hi, runs = plate_cfl_edge(4, 0.75, 0.7625, 0.03, iters=0)
-    assert (lo, hi) == (0.75, 0.7625), runs
-    assert runs[0]["max_energy_excess"] <= 1e-5 and runs[1]["max_energy_excess"] > 0.05, runs
+
+def test_energy_edge_at_the_lowest_resolution_edge():
+    # the check can fail: just past the measured edge at H/10 (theta 0.8375, scale 0.25) B - W
+    # rises to 1.038 B(0) within 0.05 s; at 0.825 it stays below B(0) (measured excess 0)
+    from solver.benchmarks.stability import theta_edge
+
+    lo, hi, runs = theta_edge("oscillating_plate", 0.825, 0.8375, 0.05, iters=0,
+                              overrides={"resolution": 10})
+    assert (lo, hi) == (0.825, 0.8375), runs
+    assert runs[0]["max_energy_excess"] <= 1e-5 and runs[1]["max_energy_excess"] > 0.01, runs
+
+
+def test_smaller_upwind_scale_raises_the_edge():
+    # the reason for scale 0.25: at scale 1 the H/4 edge is theta 0.5625-0.575, so 0.70 is
+    # unstable there (measured excess 283 B(0) within 0.1 s) and stable at 0.25 (excess 0)
+    from solver.benchmarks.stability import theta_edge
+
+    for scale, stable in ((1.0, False), (0.25, True)):
+        _, _, runs = theta_edge("oscillating_plate", 0.7, 0.7, 0.05, iters=0,
+                                overrides={"resolution": 4, "stabilisation.scale": scale})
+        assert runs[0]["stable"] is stable, (scale, runs[0])
+
+
+def test_rk2_is_refused_with_the_verlet_defaults_and_names_the_fix():
+    # RK2 needs the full upwind (at scale 0.25 it is energy-unstable even at CFL 0.54): the
+    # plate's Verlet defaults are refused for it, naming the parameter and the fix
+    pr = presets.load("oscillating_plate")
+    for over, name in (({"integrator": "rk2"}, "stabilisation.scale"),
+                       ({"material.model": "neo_hookean"}, "stabilisation.scale"),
+                       ({"integrator": "rk2", "stabilisation.scale": 1.0}, "cfl")):
+        with pytest.raises(ParameterError) as e:
+            pr.build(pr.resolve(dict(over, resolution=4)))
+        assert e.value.name == name, e.value
+        assert f"parameter '{name}'" in str(e.value) and "--set stabilisation.scale=1 --set cfl=0.69" in str(e.value)
+    pr.build(pr.resolve({"resolution": 4, "integrator": "rk2", "stabilisation.scale": 1.0,
+                         "cfl": 0.69}))
+
+
+@pytest.mark.parametrize("over", [
+    {}, {"material.model": "linear_elastic"}, {"material.model": "neo_hookean"},
+    {"material.model": "mooney_rivlin"},
+    {"material.model": "yeoh"}, {"angular_projection": True}, {"integrator": "rk2"},
+    {"integrator": "verlet"}])
+def test_rk2_reason_matches_the_integrator_the_simulation_picks(over):
+    # the preset's own test of "will this run RK2" must agree with
+    # solver.simulation.resolve_integrator, or the refusal above checks the wrong runs
+    pr = presets.load("oscillating_plate")
+    P = pr.resolve(dict(over, resolution=4, **{"stabilisation.scale": 1.0, "cfl": 0.69}))
+    sim = Simulation(pr.build(P))
+    assert bool(pr.module.rk2_reason(P, sim.material)) == (sim.integrator == "rk2"), sim.integrator
 
 
 @pytest.mark.slow
 def test_default_cfl_is_energy_stable_at_the_finest_measured_resolution():
-    # H/40 (closed, dt_scale 0.8345): Verlet edge between CFL 0.77 and 0.78 over 0.03 s, the
-    # lowest above H/6; the default 0.69 keeps 10-12 %. The run of the edge measurement: 5410
-    # steps of 20 000 particles (about 70 s; the closure's set-up is cached on disk after the
-    # first build). Measured max excess 0 (at 0.78 the growth is slow here: 1.7e-5 to 0.16
-    # by 0.03 s, depending on the frame times)
+    # H/40 (closed, dt_scale 0.8345) at scale 0.25: edge between theta 0.835 and 0.86 over
+    # 0.03 s, CFL 1.001-1.031; the default 0.91 keeps 9.1-12 %. About 4100 steps of 20 000
+    # particles (about 60 s; the closure's set-up is cached on disk after the first build).
+    # Measured max excess 0 (at theta 0.76, i.e. CFL 0.9107)
     pr, P, sim = _plate(resolution=40)
-    assert P["cfl"] == 0.69
+    assert P["cfl"] == 0.91
     excess, steps = _energy_excess(sim, 0.03)
-    assert steps > 5000 and excess <= 1e-5, excess
+    assert steps > 4000 and excess <= 1e-5, excess

@@ -114,7 +114,9 @@ def _walled_block():
 def _plate():
     # RK2's stage hooks are under test: the plate's default (integrator=auto) is Verlet
     pr = presets.load("oscillating_plate")
-    return pr.build(pr.resolve({"resolution": 4, "clamp": "sphinxsys", "integrator": "rk2"}))
+    # (RK2 on the plate needs the full upwind and cfl <= 0.69: its former defaults)
+    return pr.build(pr.resolve({"resolution": 4, "clamp": "sphinxsys", "integrator": "rk2",
+                                "stabilisation.scale": 1.0, "cfl": 0.69}))
 
 
 def _column():

@@ -23,9 +23,11 @@ from solver.simulation import Simulation
 PLATE = load("oscillating_plate")
 
 
-def plate(integrator="verlet", res=4, cfl=0.6, t_end=0.01, stabilisation=None, **more):
+def plate(integrator="verlet", res=4, cfl=0.6, t_end=0.01, stabilisation=None, scale=1.0, **more):
+    # upwind scale 1 (the plate's default is 0.25 since session 9): the measurements quoted
+    # here, and RK2, which the plate runs only at scale 1
     P = PLATE.resolve({"integrator": integrator, "resolution": res, "cfl": cfl, "t_end": t_end,
-                       "clamp": "sphinxsys", **more})
+                       "clamp": "sphinxsys", "stabilisation.scale": scale, **more})
     scene = PLATE.build(P)
     if stabilisation is not None:
         scene.stabilisation = dataclasses.replace(scene.stabilisation, kind=stabilisation)
