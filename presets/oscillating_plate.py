@@ -18,25 +18,28 @@ Expected: measured at dx = H/10, sphinxsys clamp, 1 s, Saint Venant-Kirchhoff, V
 (`auto`), upwind scale 0.25, CFL 0.91 (2026-12-24): period 0.2637 s from the zero crossings
 (+3.8 % on the thin-plate small-amplitude 0.254 s; SPHinXsys 0.278 s, whose clamp holds only
 a frame around its insert), first tip peak 0.1088 m (SPHinXsys 0.1130 m), amplitude kept
-0.9983 over 3.5 periods, 34 853 steps. The former defaults (scale 1, CFL 0.69) gave the same
-period to 5 digits (0.2637249 s against 0.2637323 s) and amplitude kept 0.9962 in 45 937
+0.9983 over 3.5 periods, 34 853 steps. The former defaults (scale 1, CFL 0.69) gave a period
+7.4e-6 s shorter (0.2637249 s against 0.2637323 s) and amplitude kept 0.9962 in 45 937
 steps: 0.759 of the steps, the time step's error still far below the spatial one.
 Stabilisation: upwind scale 0.25 (`stabilisation.scale`). The upwind term lowers Verlet's
 energy-stability edge (`(beta sigma/2)^2 + alpha sigma/2 < 1`, alpha the upwind's rate):
-a quarter of it raises the edge by 20-45 % (the most at H/4), keeps the interior stress
-field's particle-to-neighbour oscillation within 6-7 % of scale 1's at 1 s (scale 0 doubles
-it) and loses 0.17 % of the amplitude over 3.5 periods instead of 0.38 %
-(docs/benchmarks.md, "Fewer steps on the plate").
-CFL: default 0.91, 7.9 % below the lowest energy-stability edge measured with Verlet at
+a quarter of it raises the edge by 24-42 % (the most at H/4), keeps the interior stress
+field's particle-to-neighbour oscillation at 1 s within 7 % of scale 1's in RMS and 14 % in
+the maximum (scale 0 doubles the RMS) and loses 0.17 % of the amplitude over 3.5 periods
+instead of 0.38 % (docs/benchmarks.md, "Fewer steps on the plate").
+CFL: default 0.91, 7.8 % below the lowest energy-stability edge measured with Verlet at
 scale 0.25 (bisection, B - W checked after every step; unstable = B above B(0) by more than
 1e-5 within 0.1 s at H/4-H/10, 0.05 s at H/20, 0.03 s at H/40;
 `solver.benchmarks.stability.theta_edge`): as the CFL number the edge lies between 1.074 and
-1.090 at H/4 (dt_scale 0.745), 0.988 and 1.003 at H/10 (dt_scale 0.835) and H/20, 1.001 and
-1.031 at H/40 (0.8345); 0.91 keeps 15 % at H/4, 7.9-9.2 % at H/10 and H/20, 9.1-12 % at H/40.
-The edge is set by the free faces, not the clamp or the interior: a free plate without the
-clamp has the same edge, a mirror-bounded patch of the same material a 20-35 % higher one.
+1.090 at H/4 (dt_scale 0.745), 0.987 and 1.002 at H/6, 0.988 and 1.003 at H/10 (dt_scale
+0.835) and H/20, 1.001 and 1.031 at H/40 (0.8345); 0.91 keeps 15-17 % at H/4, 7.8-9.2 % at
+H/6-H/20, 9.1-11.7 % at H/40. H/4 and H/6 stay stable over 1 s at 0.91. H/80 is not measured
+at these settings. The edge is set by the free faces, not the clamp or the interior: a free
+plate without the clamp has the same edge, a mirror-bounded patch of the same material a
+20-34 % higher one.
 RK2 (`--set integrator=rk2`, and the fallback below) needs the full upwind: at scale 0.25
-it is energy-unstable even at CFL 0.54, at scale 0.75 or 2 at CFL 0.69 (H/4); it is run only
+it is energy-unstable even at CFL 0.48-0.54 (theta 0.4, H/10 and H/4), at scale 0.75 or 2
+at CFL 0.69 (H/4); it is run only
 with `stabilisation.scale=1` and `cfl <= 0.69` (measured stable over H/4-H/40; its edges
 0.74-0.79 at H/4, 0.79-0.84 at H/6 and H/10, "Plate time step" and "Plate CFL under
 Verlet"), and other values are refused with that advice.
@@ -45,7 +48,7 @@ momentum pass per step against RK2's two of each: 0.52-0.56 of RK2's CPU time at
 same period to 8 digits and amplitude kept to 5 at CFL 0.6; second order in time in the
 conservative part, first order in the upwind term, which at a fixed CFL still converges at
 second order in dx: docs/method-decisions.md, docs/benchmarks.md 7.11). A model that carries
-H or J, or a plastic one, falls back to RK2 (with the RK2 settings above).
+H or J falls back to RK2, which then asks for the RK2 settings above (refused otherwise).
 Reference: ../shared/reference/benchmarks.md section 6; tip series of the peers in
 ../shared/reference/data/oscillating_plate_tip_*.csv.
 """
@@ -64,7 +67,7 @@ LENGTH = 0.2
 THICKNESS = 0.02
 KL = 1.875
 
-#: the upwind's strength under Verlet (the default integrator): the edge rises 20-45 % from scale 1
+#: the upwind's strength under Verlet (the default integrator): the edge rises 24-42 % from scale 1
 UPWIND_SCALE = 0.25
 #: the only RK2 settings measured energy-stable over H/4-H/40 (RK2 needs the full upwind)
 RK2_SCALE = 1.0
