@@ -39,10 +39,9 @@ plate without the clamp has the same edge, a mirror-bounded patch of the same ma
 20-34 % higher one.
 RK2 (`--set integrator=rk2`, and the fallback below) needs the full upwind: at scale 0.25
 it is energy-unstable even at CFL 0.48-0.54 (theta 0.4, H/10 and H/4), at scale 0.75 or 2
-at CFL 0.69 (H/4); it is run only
-with `stabilisation.scale=1` and `cfl <= 0.69` (measured stable over H/4-H/40; its edges
-0.74-0.79 at H/4, 0.79-0.84 at H/6 and H/10, "Plate time step" and "Plate CFL under
-Verlet"), and other values are refused with that advice.
+at CFL 0.69 (H/4); it is run only with `stabilisation.scale=1` and `cfl <= 0.69` (measured
+stable over H/4-H/40; its edges 0.74-0.79 at H/4, 0.79-0.84 at H/6 and H/10, "Plate time
+step" and "Plate CFL under Verlet"), and other values are refused with that advice.
 Integrator: `auto`, i.e. Stormer-Verlet with this elastic material (one gradient and one
 momentum pass per step against RK2's two of each: 0.52-0.56 of RK2's CPU time at H/10, the
 same period to 8 digits and amplitude kept to 5 at CFL 0.6; second order in time in the
@@ -57,7 +56,7 @@ import dataclasses
 
 import numpy as np
 
-from solver import materials as M
+from solver.materials import is_plastic, needs_H, needs_J
 from solver.params import Param, ParameterError
 from solver.presets import material_from, material_parameters, scene_options, standard_parameters
 from solver.reference import box_particles
@@ -69,6 +68,8 @@ KL = 1.875
 
 #: the upwind's strength under Verlet (the default integrator): the edge rises 24-42 % from scale 1
 UPWIND_SCALE = 0.25
+#: 7.8 % below Verlet's lowest measured edge at that scale (CFL 0.987-0.988, H/6-H/20)
+CFL = 0.91
 #: the only RK2 settings measured energy-stable over H/4-H/40 (RK2 needs the full upwind)
 RK2_SCALE = 1.0
 RK2_CFL = 0.69
@@ -81,10 +82,10 @@ def _with_default(params, name, value):
 
 PARAMETERS = _with_default(standard_parameters(
     resolution=10, resolution_help="particles across the plate thickness H = 0.02 m (H / dx)",
-    t_end=1.0, frames=201, cfl=0.91, resolution_lo=4, resolution_hi=80, angular_projection=False,
+    t_end=1.0, frames=201, cfl=CFL, resolution_lo=4, resolution_hi=80, angular_projection=False,
     integrator="auto",
-), "stabilisation.scale", UPWIND_SCALE) + material_parameters(model="saint_venant_kirchhoff", density=1000.0, youngs_modulus=2e6,
-                        poisson_ratio=0.3975) + [
+), "stabilisation.scale", UPWIND_SCALE) + material_parameters(
+    model="saint_venant_kirchhoff", density=1000.0, youngs_modulus=2e6, poisson_ratio=0.3975) + [
     Param("clamp", "pysph", "choice", "", "held region: L/4 behind x = 0 (pysph) or 0.06 m (sphinxsys)",
           choices=("pysph", "sphinxsys")),
     Param("vf", 0.05, "float", "", "initial tip speed over c0 (Vf)", lo=0.0, hi=1.0),
@@ -111,9 +112,9 @@ def rk2_reason(P, mat):
         return "integrator rk2"
     if P["integrator"] != "auto":
         return ""
-    if M.needs_H(mat) or M.needs_J(mat):
+    if needs_H(mat) or needs_J(mat):
         return f"integrator auto falls back to RK2: material model {P['material.model']} carries H or J"
-    if M.is_plastic(mat):
+    if is_plastic(mat):
         return f"integrator auto falls back to RK2: material model {P['material.model']} is plastic"
     if P["angular_projection"] and P["stabilisation.kind"] == "upwind":
         return "integrator auto falls back to RK2: angular_projection on"
@@ -134,7 +135,7 @@ def _check_rk2_settings(P, mat):
                 f"parameter '{name}': value {P[name]!r} is not allowed when the plate steps "
                 f"with RK2 ({why}); allowed: {allowed} (RK2 is energy-stable here only with "
                 f"stabilisation.scale={RK2_SCALE:g} and cfl <= {RK2_CFL:g}; the defaults "
-                f"{UPWIND_SCALE:g} and 0.91 are Verlet's): add --set stabilisation.scale="
+                f"{UPWIND_SCALE:g} and {CFL:g} are Verlet's): add --set stabilisation.scale="
                 f"{RK2_SCALE:g} --set cfl={RK2_CFL:g}", name=name, value=P[name], allowed=allowed)
 
 
