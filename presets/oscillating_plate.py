@@ -47,7 +47,8 @@ momentum pass per step against RK2's two of each: 0.52-0.56 of RK2's CPU time at
 same period to 8 digits and amplitude kept to 5 at CFL 0.6; second order in time in the
 conservative part, first order in the upwind term, which at a fixed CFL still converges at
 second order in dx: docs/method-decisions.md, docs/benchmarks.md 7.11). A model that carries
-H or J falls back to RK2, which then asks for the RK2 settings above (refused otherwise).
+H or J falls back to RK2, which then takes the RK2 settings above where they are not given
+(`adjust_defaults`; given values outside them are refused).
 Reference: ../shared/reference/benchmarks.md section 6; tip series of the peers in
 ../shared/reference/data/oscillating_plate_tip_*.csv.
 """
@@ -137,6 +138,19 @@ def _check_rk2_settings(P, mat):
                 f"stabilisation.scale={RK2_SCALE:g} and cfl <= {RK2_CFL:g}; the defaults "
                 f"{UPWIND_SCALE:g} and {CFL:g} are Verlet's): add --set stabilisation.scale="
                 f"{RK2_SCALE:g} --set cfl={RK2_CFL:g}", name=name, value=P[name], allowed=allowed)
+
+
+def adjust_defaults(P, given):
+    """The RK2 settings where the plate steps with RK2 (asked for, or `auto` falling back
+    for a material that carries H or J), for the two of them not given: the defaults are
+    Verlet's and RK2 is energy-unstable with them (`Preset.resolve`; values given are kept
+    and checked by `_check_rk2_settings`)."""
+    if P["stabilisation.kind"] != "upwind" or not rk2_reason(P, material_from(P)):
+        return
+    if "stabilisation.scale" not in given:
+        P["stabilisation.scale"] = RK2_SCALE
+    if "cfl" not in given:
+        P["cfl"] = min(P["cfl"], RK2_CFL)
 
 
 def build(P):

@@ -311,8 +311,23 @@ class Preset:
         return [k for k in d if k not in NUMERICAL_PARAMETERS and P.get(k) != d[k]]
 
     def resolve(self, overrides=None):
-        """Validated parameter values (every parameter), overrides applied."""
-        return self.params.resolve(overrides or {})
+        """Validated parameter values (every parameter), overrides applied.
+
+        A preset may define ``adjust_defaults(P, given)``: it may change, in place, the
+        values of parameters the caller did not give (``given``: the names in
+        ``overrides``), e.g. numerical defaults that depend on the integrator a material
+        gets (`presets/oscillating_plate.py`). The values returned are the ones that run and
+        that the result set records; a given value is never changed.
+        """
+        overrides = overrides or {}
+        P = self.params.resolve(overrides)
+        adjust = getattr(self.module, "adjust_defaults", None)
+        if adjust is not None:
+            given = frozenset(overrides)
+            before = {k: P[k] for k in given}
+            adjust(P, given)
+            assert all(P[k] == before[k] for k in given), "adjust_defaults changed a given value"
+        return P
 
     def build(self, P):
         """The `Scene` for resolved parameters ``P``."""

@@ -78,13 +78,23 @@ def test_smaller_upwind_scale_raises_the_edge():
         assert runs[0]["stable"] is stable, (scale, runs[0])
 
 
-def test_rk2_is_refused_with_the_verlet_defaults_and_names_the_fix():
-    # RK2 needs the full upwind (at scale 0.25 it is energy-unstable even at CFL 0.54): the
-    # plate's Verlet defaults are refused for it, naming the parameter and the fix
+def test_rk2_takes_its_own_defaults_and_given_verlet_settings_are_refused():
+    # RK2 needs the full upwind (at scale 0.25 it is energy-unstable even at CFL 0.54): where
+    # the plate steps with RK2 (asked for, or `auto` falling back for a model carrying H or J)
+    # the settings not given become RK2's (scale 1, CFL 0.69), and the ones given outside them
+    # are refused, naming the parameter and the fix
     pr = presets.load("oscillating_plate")
-    for over, name in (({"integrator": "rk2"}, "stabilisation.scale"),
-                       ({"material.model": "neo_hookean"}, "stabilisation.scale"),
-                       ({"integrator": "rk2", "stabilisation.scale": 1.0}, "cfl")):
+    verlet = pr.resolve({"resolution": 4})
+    assert (verlet["stabilisation.scale"], verlet["cfl"]) == (0.25, 0.91)
+    for over in ({"integrator": "rk2"}, {"material.model": "neo_hookean"}):
+        P = pr.resolve(dict(over, resolution=4))
+        assert (P["stabilisation.scale"], P["cfl"]) == (1.0, 0.69), over
+        assert Simulation(pr.build(P)).integrator == "rk2"
+    P = pr.resolve({"integrator": "rk2", "cfl": 0.5, "resolution": 4})
+    assert (P["stabilisation.scale"], P["cfl"]) == (1.0, 0.5)  # a given cfl is kept
+    for over, name in (({"integrator": "rk2", "stabilisation.scale": 0.25}, "stabilisation.scale"),
+                       ({"material.model": "neo_hookean", "stabilisation.scale": 0.5}, "stabilisation.scale"),
+                       ({"integrator": "rk2", "cfl": 0.91}, "cfl")):
         with pytest.raises(ParameterError) as e:
             pr.build(pr.resolve(dict(over, resolution=4)))
         assert e.value.name == name, e.value
