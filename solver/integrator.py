@@ -51,12 +51,17 @@ class Callback:
     ``times``: simulated times to land on exactly (the step is shortened to reach them);
     ``every_steps``: every N steps; ``wall_interval``: at most once per this many wall-clock
     seconds (for live views). A callback returning ``False`` stops the run.
+    ``coalesce``: an ``every_steps`` callback that may run once after several steps instead
+    of after each (a safe point such as the signal check): where the system steps several
+    steps per compiled call (`run`), it is called after each call (at most `CHUNK_STEPS`
+    steps) when a multiple of ``every_steps`` was passed.
     """
 
     fn: Callable
     times: Sequence[float] | None = None
     every_steps: int | None = None
     wall_interval: float | None = None
+    coalesce: bool = False
 
     def __post_init__(self):
         self._next = 0
@@ -281,11 +286,25 @@ def verlet_step(sys, dt) -> float:
 INTEGRATORS = {"rk2": rk2_step, "euler": euler_step, "verlet": verlet_step}
 
 
+#: at most this many steps per compiled call of `run` (``sim.steps_towards``): the latency
+#: of a stop request, a coalesced callback (the signal check) or a wall-interval callback
+#: (about 50 ms on the 2-D plate, whose step is ~0.2 ms)
+CHUNK_STEPS = 256
+
+
 def run(sim, t_end, callbacks: Sequence[Callback] = ()):
     """Advance ``sim`` to ``t_end`` (s), calling ``callbacks`` on their schedules.
 
     Steps are shortened (evenly) to land on every callback time. Stops early when a
     callback returns ``False`` or ``sim.stop_requested`` is set. Returns the final time.
+
+    A system with ``steps_towards(target, tol, t_due, t_stop, max_steps)`` (returning the
+    steps taken, or None where it cannot) takes the steps between two callbacks in one
+    call: up to the next callback time (``t_due``), the end, the next ``every_steps``
+    multiple of a callback that is not ``coalesce``, and at most `CHUNK_STEPS` steps; each
+    step as `step_towards` takes it. Callbacks then see the same states at the same steps;
+    a coalesced one runs after the call, a wall-interval one is checked after the call
+    (so at most one call late), and ``stop_requested`` is read between calls.
 
     The schedule costs little per step (a small scene's step is a few hundred µs): the
     callback times are read as Python floats (numpy scalars made every step's arithmetic
@@ -301,10 +320,14 @@ def run(sim, t_end, callbacks: Sequence[Callback] = ()):
     sched = [(cb, None if cb.times is None else [float(x) for x in cb.times], cb.every_steps or 0)
              for cb in callbacks]
     walled = any(cb.wall_interval is not None for cb in callbacks)
+    chunked = getattr(sim, "steps_towards", None)
+    last_count = [sim.step_count]  # the step count at the last fire (coalesced callbacks)
 
     def fire():
         stop = False
         now = perf() if walled else 0.0
+        count, prev = sim.step_count, last_count[0]
+        last_count[0] = count
         for cb, times, every in sched:
             due = False
             if times is not None:
@@ -313,7 +336,7 @@ def run(sim, t_end, callbacks: Sequence[Callback] = ()):
                     k += 1
                     due = True
                 cb._next = k
-            if every and sim.step_count % every == 0:
+            if every and (count % every == 0 or (cb.coalesce and count // every > prev // every)):
                 due = True
             if cb.wall_interval is not None and now - cb._last_wall >= cb.wall_interval:
                 due = True
@@ -330,10 +353,22 @@ def run(sim, t_end, callbacks: Sequence[Callback] = ()):
                 target = min(target, times[cb._next])
         return target
 
+    def chunk():
+        # steps until a callback that is not coalesced is due by its step count
+        n = CHUNK_STEPS
+        for cb, _, every in sched:
+            if every and not cb.coalesce:
+                n = min(n, every - sim.step_count % every)
+        return n
+
     if fire():
         return sim.t
     while sim.t < t_end - tol and not sim.stop_requested:
-        step_towards(sim, landing(), tol)
+        target = landing()
+        # a landing target before t_end is a callback time: due once reached
+        if chunked is None or chunked(target, tol, target if target < t_end else math.inf,
+                                      t_end - tol, chunk()) is None:
+            step_towards(sim, target, tol)
         if fire():
             break
     return sim.t
@@ -348,6 +383,9 @@ def step_towards(sim, target, tol=None):
     """
     if tol is None:
         tol = 1e-9 * max(abs(target), 1e-30)
+    compiled = getattr(sim, "steps_towards", None)
+    if compiled is not None and compiled(target, tol) is not None:
+        return sim.dt  # one compiled step, taken and landed as below
     dt = sim.stable_dt()
     remaining = target - sim.t
     if dt >= remaining - tol:

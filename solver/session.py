@@ -833,7 +833,9 @@ class Session:
             self.output_wall += time.perf_counter() - t0
 
         cbs = [Callback(on_frame, times=frame_times(self.P)),
-               Callback(check_signals, every_steps=1)]  # a signal ends the run between steps
+               # a signal ends the run between steps (between compiled calls of steps:
+               # at most integrator.CHUNK_STEPS steps later)
+               Callback(check_signals, every_steps=1, coalesce=True)]
         if progress is not None:
             cbs.append(Callback(progress, wall_interval=progress_interval))
         if live is not None:

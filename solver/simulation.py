@@ -14,6 +14,7 @@ The simulation assembles its ingredients and is the system the time integrator m
 
 from __future__ import annotations
 
+import math
 import os
 import time as _time
 from contextlib import contextmanager
@@ -25,6 +26,7 @@ from numba import njit, prange
 from solver import boundary as BC
 from solver import integrator as I
 from solver import materials as M
+from solver import verlet_loop as VL
 from solver.discretisation import Discretisation
 from solver.errors import NumericalFailure, SceneError  # noqa: F401 - re-exported
 from solver.fracture import crack as FR
@@ -36,6 +38,21 @@ from solver.rhs import (
 )
 from solver.scene import Scene, validate
 from solver.state import StateLayout
+
+#: the step paths (`Simulation.step_path`); ``SOLIDSPH_STEP_PATH=python`` forces the Python one
+STEP_PATHS = ("compiled", "python")
+
+
+def requested_step_path(env=None):
+    """The step path asked for by ``SOLIDSPH_STEP_PATH`` (default ``"compiled"``: the compiled
+    Verlet step where it covers the scene, `solver.verlet_loop`); `SceneError` naming the
+    variable, its value and the allowed values otherwise."""
+    env = os.environ if env is None else env
+    value = env.get("SOLIDSPH_STEP_PATH", "compiled")
+    if value not in STEP_PATHS:
+        raise SceneError(f"parameter 'SOLIDSPH_STEP_PATH': value {value!r} is not allowed; "
+                         f"allowed: {', '.join(repr(v) for v in STEP_PATHS)}")
+    return value
 
 #: below this many pair slots a step runs on one thread (see `step_threads`)
 SMALL_SCENE_PAIRS = 100_000
@@ -147,6 +164,12 @@ _CRACK_ATTRS = {"crack": "crack", "crack_normal": "crack_normal", "crack_time": 
                 "E_prime": "E_prime", "_mate": "mate"}
 
 
+#: the methods a caller may replace on an instance (instrumentation, tests): the compiled
+#: step would not call them, so a replacement keeps the Python path
+_HOOKS = frozenset({"gradient_rates", "momentum_rates", "strong_entries", "impose", "rhs",
+                    "_step", "check", "stable_dt", "midpoint_positions"})
+
+
 class Simulation:
     """A lowered, runnable scene.
 
@@ -243,6 +266,13 @@ class Simulation:
         lay = self.layout
         self._verlet_layout = (lay.offset("x"), lay.offset("p"), lay.offset("F"), N,
                                1.0 / float(mat.rho))
+        #: whether steps may run compiled (`solver.verlet_loop`; False: always the Python path)
+        self.compiled_path = requested_step_path() == "compiled"
+        #: the path the last step ran: "compiled" or "python" (None before the first step)
+        self.step_path = None
+        self._serial = None  # what keeps the compiled path off (`solver.verlet_loop.serial_obstacles`)
+        self._fs = np.zeros(5)
+        self._ist = np.zeros(3, np.int64)
         self._initial_state(scene)
 
     def _initial_state(self, scene):
@@ -291,6 +321,7 @@ class Simulation:
         calls every hook instead (the same results bit for bit; tests compare the two).
         """
         imp = self._imposers
+        self._serial = None
         self._strong_kind = imp[0] if fuse and imp and hasattr(imp[0], "strong_entries") else None
         self._imposers_rest = imp[1:] if self._strong_kind is not None else list(imp)
         self._no_entries = (np.zeros(0, np.int64), np.zeros(0))
@@ -369,6 +400,7 @@ class Simulation:
         kind, i = self.boundary_of(old)
         changed = kind.replace(i, new)
         self._fsal = None  # the faces' penalty in the Verlet step's G may change
+        self._serial = None  # the time functions may change (`solver.verlet_loop`)
         bcs = self.scene.boundaries
         bcs[next(j for j, r in enumerate(bcs) if r is old)] = new
         return changed
@@ -409,6 +441,7 @@ class Simulation:
             self.mass = new.rho * self.ref.volume
             self._verlet_layout = self._verlet_layout[:4] + (1.0 / float(new.rho),)
         self._fsal = None  # the Verlet step's G(v^n) is formed again
+        self._serial = None
         self.material = self.scene.material = new
         disc = self.disc
         disc.cp, disc.cs = M.wave_speeds(new)
@@ -486,7 +519,15 @@ class Simulation:
         return self.scene.cfl * self.ref.h * smin / self.cp * self.ref.dt_scale
 
     def step(self, dt=None):
-        """Advance one step of size ``dt`` (default: the CFL step). Returns ``dt``."""
+        """Advance one step of size ``dt`` (default: the CFL step). Returns ``dt``.
+
+        Compiled (`solver.verlet_loop.verlet_chunk`, one call) where `compiled_ok`, else the
+        Python path; the same results bit for bit either way (`step_path` says which ran)."""
+        if self.compiled_ok():
+            self.steps_towards(math.inf, 0.0, math.inf, math.inf, 1,
+                               self.stable_dt() if dt is None else dt)
+            return self.dt
+        self.step_path = "python"
         t0 = _time.perf_counter()
         # numba's thread count is per calling thread (the workbench steps in a worker):
         # set for this step and given back, so the caller's count is untouched (`run` sets
@@ -502,6 +543,64 @@ class Simulation:
         self.wall_time += _time.perf_counter() - t0
         self.check()
         return self.dt
+
+    def compiled_ok(self):
+        """Whether the next steps run compiled: `compiled_path` is on, no method in
+        ``_HOOKS`` is replaced on the instance, and `solver.verlet_loop.serial_obstacles`
+        finds nothing (kept until a live edit or a change of the stage hooks clears it)."""
+        if (not self.compiled_path or _HOOKS & self.__dict__.keys()
+                or self._step_rule is not I.verlet_step):
+            return False
+        if self._serial is None:
+            self._serial = VL.serial_obstacles(self)
+        return not self._serial
+
+    def steps_towards(self, target, tol, t_due=math.inf, t_stop=math.inf, max_steps=1,
+                      dt=0.0):
+        """Up to ``max_steps`` compiled steps towards the time ``target`` (s), each as
+        `solver.integrator.step_towards` takes it (landing within ``tol``), stopping after
+        the step that reaches ``t_due - tol`` or ``t_stop``; ``dt > 0``: one step of that
+        size instead (`step`). Returns the steps taken, or None when the compiled path does
+        not cover this scene (`compiled_ok`; nothing done: take the Python path).
+
+        The state, clock, step count, external work, the Verlet step's kept gradient
+        (``_fsal``) and the scan (`check`'s, reused by `stable_dt`) come out as the Python
+        path leaves them, bit for bit; ``wall_time`` grows by the call's wall time. A step
+        whose scan fails stops the call and `check` raises its `NumericalFailure` (the same
+        step, particle and message as the Python path)."""
+        if not self.compiled_ok():
+            return None
+        if self._dt0 is None:
+            self._dt0 = self.stable_dt()
+        if self._scan_cache is not None and self._scan_cache[0] == self.step_count:
+            smin = self._scan_cache[1]
+        else:
+            smin = I.scan(self.U, self.F, self._Jv, self.carry_J, self.dim)[3]
+        fsal = self._fsal
+        fs, ist = self._fs, self._ist
+        fs[0], fs[1], fs[2], fs[3] = self.t, self.external_work, self.dt, smin
+        fs[4] = 0.0 if fsal is None else fsal[1]
+        ist[0], ist[1], ist[2] = self.step_count, -1 if fsal is None else fsal[0], 0
+        prev = numba.get_num_threads() if self.threads is not None and not self._threads_held else None
+        if prev is not None and prev != self.threads:
+            numba.set_num_threads(self.threads)
+        t0 = _time.perf_counter()
+        try:
+            taken = VL.verlet_chunk(*VL.chunk_arguments(self), fs, ist, float(dt), float(target),
+                                    float(tol), float(t_due), float(t_stop), int(max_steps))
+        finally:
+            self.wall_time += _time.perf_counter() - t0
+            if prev is not None and prev != self.threads:
+                numba.set_num_threads(prev)
+        self.t, self.external_work, self.dt = float(fs[0]), float(fs[1]), float(fs[2])
+        self.step_count = int(ist[0])
+        if taken:
+            self._fsal = (int(ist[1]), float(fs[4]), self.dt)
+            self._scan_cache = (self.step_count, float(fs[3]))
+        self.step_path = "compiled"
+        if ist[2]:
+            self.check()  # raises the scan's failure with its diagnosis
+        return taken
 
     def _step(self, dt):
         if dt is None:
