@@ -553,6 +553,8 @@ class Simulation:
             return False
         if self._serial is None:
             self._serial = VL.serial_obstacles(self)
+        if self._serial == ["more than one thread"] or not VL.one_thread(self):
+            self._serial = VL.serial_obstacles(self)  # the thread count may have changed
         return not self._serial
 
     def steps_towards(self, target, tol, t_due=math.inf, t_stop=math.inf, max_steps=1,

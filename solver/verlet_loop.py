@@ -174,24 +174,30 @@ def _constant_in_time(fn):
     return bool(np.all(values == values[0]))
 
 
+def one_thread(sim):
+    """Whether ``sim`` steps on one thread now: its own count (`Simulation.threads`, the
+    small-scene rule) is 1, or it has none and numba's count in force is 1."""
+    import numba
+
+    return sim.threads == 1 or (sim.threads is None and numba.get_num_threads() == 1)
+
+
 def serial_obstacles(sim):
     """What keeps ``sim`` off the compiled step (`verlet_chunk`); an empty list: nothing.
 
     The compiled step is the Python path's `solver.integrator.verlet_step` for scenes
     whose stage hooks are at most the prescribed velocities' strong entries (values
     constant in time: they are taken once per call) with their reaction and ``advance``:
-    Verlet, the small-scene serial scan, one thread (``sim.threads == 1``, or numba's
-    count 1), no ghosts, loads, boundary gradients (Dirichlet faces), other imposers or
+    Verlet, the small-scene serial scan, one thread (`one_thread`: checked again at every
+    call of `Simulation.compiled_ok`), no ghosts, loads, boundary gradients (Dirichlet faces), other imposers or
     reactors, limiter, angular projection or J dissipation.
     """
-    import numba
-
     from solver.boundary.velocity import Velocities
 
     why = []
     if sim.integrator != "verlet":
         why.append(f"integrator {sim.integrator}")
-    if not (sim.threads == 1 or (sim.threads is None and numba.config.NUMBA_NUM_THREADS == 1)):
+    if not one_thread(sim):
         why.append("more than one thread")
     if not sim._small:
         why.append("large scene (parallel scan)")

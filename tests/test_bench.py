@@ -149,4 +149,10 @@ def test_profile_times_every_kernel_against_the_roofline(tmp_path, capsys):
         assert rows["momentum_pass"]["calls_per_step"] == calls == rows["gradient_pass"]["calls_per_step"]
         assert sum(r["share"] for r in case["rows"]) == pytest.approx(1.0, abs=1e-9)
         assert 0.0 < rows["momentum_pass"]["of_bound"] and rows["momentum_pass"]["flops"] > 0
+        # the plate's steps run compiled (one numba call, solver.verlet_loop): its whole step
+        # is timed too; the block (RK2) takes the Python path
+        assert case["step_path"] == ("compiled" if case["case"] == "plate" else "python")
+        if case["step_path"] == "compiled":
+            assert 0.0 < case["s_per_step_compiled_run"] and 0.0 < case["s_per_step_compiled"]
     assert "roofline" in (out / "profile.md").read_text()
+    assert "compiled path's whole step" in (out / "profile.md").read_text()

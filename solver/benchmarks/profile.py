@@ -22,6 +22,7 @@ second, and the table reports the measured rate against it.
 
 from __future__ import annotations
 
+import math
 import time
 from contextlib import contextmanager
 
@@ -233,18 +234,47 @@ def timed_kernels(sim, timers):
             delattr(b, hook)
 
 
+def compiled_steps(sim, steps, dt, clock=time.perf_counter):
+    """Seconds per step of ``sim``'s compiled path (`solver.verlet_loop`), by ``clock``:
+    ``(one call per step, all steps in one call)``, or None where it does not cover ``sim``.
+    The kernels run inside one numba call, so they cannot be timed one by one there."""
+    if not sim.compiled_ok():
+        return None
+    sim.step(dt)  # compiled (or loaded from the cache), caches warm
+    t0 = clock()
+    for _ in range(steps):
+        sim.step(dt)
+    one = (clock() - t0) / steps
+    t0 = clock()
+    sim.steps_towards(math.inf, 0.0, math.inf, math.inf, steps, dt)
+    return one, (clock() - t0) / steps
+
+
 def profile_sim(sim, steps, clock=time.perf_counter):
     """Time ``steps`` CFL steps of ``sim`` kernel by kernel by ``clock``; returns (rows, step
-    seconds)."""
+    seconds).
+
+    The breakdown is that of the Python path (each kernel a call from Python that a wrapper
+    can time). Where the compiled path covers ``sim`` (`solver.verlet_loop`, the path its
+    steps take by default) its whole step is timed too: one compiled call per step
+    (`Simulation.step`) and all ``steps`` in one call (as `Simulation.run` takes them).
+
+    Returns ``(rows, s per step, compiled)``: the rows (their shares add up to the Python
+    path's step), its seconds per step, and `compiled_steps` (None: not covered)."""
     dt = sim.stable_dt()
-    for _ in range(3):
-        sim.step(dt)  # compiled, caches warm
-    timers = Timers(clock)
-    with timed_kernels(sim, timers):
-        t0 = clock()
-        for _ in range(steps):
-            sim.step(dt)
-        total = clock() - t0
+    compiled = compiled_steps(sim, steps, dt, clock)
+    saved, sim.compiled_path = sim.compiled_path, False
+    try:
+        for _ in range(3):
+            sim.step(dt)  # compiled, caches warm
+        timers = Timers(clock)
+        with timed_kernels(sim, timers):
+            t0 = clock()
+            for _ in range(steps):
+                sim.step(dt)
+            total = clock() - t0
+    finally:
+        sim.compiled_path = saved
     per_step = total / steps
     rows = []
     for name, s in sorted(timers.s.items(), key=lambda kv: -kv[1]):
@@ -261,7 +291,7 @@ def profile_sim(sim, steps, clock=time.perf_counter):
     other = total - sum(timers.s.values())
     rows.append(dict(kernel="other (Python between the calls)", calls_per_step=None,
                      us_per_step=other / steps * 1e6, share=other / total))
-    return rows, per_step
+    return rows, per_step, compiled
 
 
 def last_level_cache():
@@ -344,13 +374,22 @@ def run(steps_plate=400, steps_block=6, particles=32768, threads=None, cpu=False
             sim.threads = None  # the count asked for, not the small-scene rule
         title += f", {sim.threads or nthreads} thread(s)"
         log(f"profile: {title}, {steps} steps")
-        rows, per_step = profile_sim(sim, steps, clock)
+        rows, per_step, compiled = profile_sim(sim, steps, clock)
         with_roofline(rows, peak, bw, sim.ref.n_pairs, llc)
+        path = "python" if compiled is None else "compiled"
         data["cases"].append(dict(case=label, title=title, particles=sim.n, pairs=sim.ref.n_pairs,
-                                  integrator=sim.integrator, s_per_step=per_step, rows=rows))
+                                  integrator=sim.integrator, s_per_step=per_step, rows=rows,
+                                  step_path=path,
+                                  s_per_step_compiled=None if compiled is None else compiled[0],
+                                  s_per_step_compiled_run=None if compiled is None else compiled[1]))
+        also = "" if compiled is None else (
+            f" The compiled path's whole step: {fmt(compiled[0] * 1e6)} us with one call per "
+            f"step, {fmt(compiled[1] * 1e6)} us with the {steps} steps in one call "
+            f"({compiled[1] / per_step:.2f} of the Python path's step).")
         md.append(f"## {title}\n\n{sim.n} particles, {sim.ref.n_pairs / sim.n:.1f} neighbours per "
                   f"particle, {fmt(per_step * 1e3)} ms {'of CPU time ' if cpu else ''}per {sim.integrator} step ({fmt(sim.n / per_step)} "
-                  f"particle-steps/s), {steps} timed steps.\n\n" + _table(rows))
+                  f"particle-steps/s) on the Python path, {steps} timed steps; its steps run on the "
+                  f"{path} path (solver.verlet_loop).{also}\n\n" + _table(rows))
     return Report("profile", "\n\n".join(md) + "\n", data, {})
 
 
