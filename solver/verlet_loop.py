@@ -26,7 +26,9 @@ in time (the plate's clamp) — every other scene steps through the Python path.
 
 from __future__ import annotations
 
+import hashlib
 import math
+from pathlib import Path
 
 import numpy as np
 from numba import njit
@@ -255,3 +257,47 @@ def chunk_arguments(sim):
             sim.Cp_inv, sim.eps_p, float(sim.material.rho),
             (int(ox), int(op), int(oF), int(n), float(rinv)), idx, val, ridx, rcomp, R, adv,
             pidx, pcomp, p_start, sim._Jv, bool(sim.carry_J), int(sim.dim), dt_rule)
+
+
+#: the sources whose numba functions `verlet_chunk` compiles into itself (the kernels it calls
+#: and what they call): numba's cache checks only the caller's own file
+_DEPENDS = ("rhs.py", "discretisation.py", "integrator.py", "tensor.py", "verlet_loop.py",
+            "boundary/velocity.py", "boundary/base.py", "materials")
+
+
+def _sources_digest(root=Path(__file__).resolve().parent):
+    """SHA-1 of the `_DEPENDS` sources (their bytes, in a fixed order)."""
+    h = hashlib.sha1()
+    for name in _DEPENDS:
+        p = root / name
+        for f in sorted(p.glob("*.py")) if p.is_dir() else [p]:
+            h.update(f.name.encode())
+            h.update(f.read_bytes())
+    return h.hexdigest()
+
+
+def drop_stale_cache(functions=None):
+    """Empty numba's on-disk cache of `verlet_chunk` (and `_gradient`) when a source it
+    compiles in has changed since the cache was written, so that it is compiled again.
+
+    Numba keys a cached function by its own file's time stamp alone: a change to a kernel in
+    `solver.rhs` or `solver.materials` (compiled into `verlet_chunk`, which calls them) would
+    otherwise leave the compiled step running the old kernels while the Python path runs
+    the new ones. The digest of `_DEPENDS` is kept beside the cache
+    (``verlet_loop.deps``); returns whether the cache was emptied. A cache that cannot be
+    read or written is left to numba."""
+    functions = (verlet_chunk, _gradient) if functions is None else functions
+    try:
+        stamp = Path(functions[0]._cache._cache_path) / "verlet_loop.deps"
+        digest = _sources_digest()
+        if stamp.exists() and stamp.read_text() == digest:
+            return False
+        for fn in functions:
+            fn._cache.flush()
+        stamp.write_text(digest)
+        return True
+    except (AttributeError, OSError):
+        return False
+
+
+drop_stale_cache()

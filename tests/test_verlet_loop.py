@@ -198,3 +198,27 @@ def test_threads_above_one_take_the_python_path():
     sim.threads = 2  # as a large scene (or a user's thread count) would
     sim._serial = None
     assert not sim.compiled_ok() and "more than one thread" in sim._serial
+
+
+def test_a_changed_kernel_source_empties_the_compiled_steps_cache(tmp_path, monkeypatch):
+    """numba checks only verlet_loop.py's stamp: a change in a kernel it compiles in (rhs,
+    materials) must empty its cache, else the compiled step runs the old kernels."""
+    from solver import verlet_loop as VL
+
+    flushed = []
+
+    class Cache:
+        _cache_path = str(tmp_path)
+
+        def flush(self):
+            flushed.append(1)
+
+    class Fn:
+        _cache = Cache()
+
+    assert VL.drop_stale_cache((Fn,)) and flushed == [1]  # no stamp yet
+    assert not VL.drop_stale_cache((Fn,)) and flushed == [1]  # same sources
+    monkeypatch.setattr(VL, "_sources_digest", lambda: "a kernel changed")
+    assert VL.drop_stale_cache((Fn,)) and flushed == [1, 1]
+    assert (tmp_path / "verlet_loop.deps").read_text() == "a kernel changed"
+    assert "rhs.py" in VL._DEPENDS and "materials" in VL._DEPENDS
