@@ -523,7 +523,7 @@ class Simulation:
 
         Compiled (`solver.verlet_loop.verlet_chunk`, one call) where `compiled_ok`, else the
         Python path; the same results bit for bit either way (`step_path` says which ran)."""
-        if self.compiled_ok():
+        if (dt is None or dt > 0.0) and self.compiled_ok():  # (a zero step: Python's)
             self.steps_towards(math.inf, 0.0, math.inf, math.inf, 1,
                                self.stable_dt() if dt is None else dt)
             return self.dt
@@ -561,8 +561,8 @@ class Simulation:
                       dt=0.0):
         """Up to ``max_steps`` compiled steps towards the time ``target`` (s), each as
         `solver.integrator.step_towards` takes it (landing within ``tol``), stopping after
-        the step that reaches ``t_due - tol`` or ``t_stop``; ``dt > 0``: one step of that
-        size instead (`step`). Returns the steps taken, or None when the compiled path does
+        the step that reaches ``t_due - tol`` or ``t_stop``; ``dt > 0``: steps of that size
+        instead, none landed (`step`, `solver.benchmarks.profile`). Returns the steps taken, or None when the compiled path does
         not cover this scene (`compiled_ok`; nothing done: take the Python path).
 
         The state, clock, step count, external work, the Verlet step's kept gradient
