@@ -320,3 +320,34 @@ def test_vtk_refuses_stray_frames(tmp_path):
     with pytest.raises(FileExistsError):
         VTKWriter(tmp_path)
     assert os.listdir(tmp_path) == ["frame_00000.vtp"]
+
+
+@pytest.mark.parametrize("dim", [2, 3])
+def test_compressed_tensors_chunked_per_component_read_back_bit_for_bit(tmp_path, dim):
+    """Compressed, a tensor is stored one frame and one component per chunk (cheaper to
+    compress); uncompressed one frame per chunk. Either way every value reads back as
+    written, the same as the uncompressed file, NaN fill of a missing frame included."""
+    import netCDF4
+
+    frames = [make_frame(k) for k in range(3)]
+    frames[1].pop("sigma")  # a frame without the field reads as the NaN fill
+    paths = {}
+    for cl in (0, 1):
+        paths[cl] = tmp_path / f"c{cl}.nc"
+        with ResultWriter(paths[cl], preset="cube", parameters=PARAMS, static=make_static(),
+                          dim=dim, complevel=cl) as w:
+            for fr in frames:
+                w.append(fr)
+    with netCDF4.Dataset(paths[1]) as c1, netCDF4.Dataset(paths[0]) as c0:
+        for name in ("sigma", "F"):
+            assert c1[name].chunking() == [1, N, 1, 1]
+            assert c1[name].filters()["zlib"] and c1[name].filters()["shuffle"]
+            assert c0[name].chunking() == [1, N, 3, 3]
+            assert not c0[name].filters()["zlib"]
+        assert c1["x"].chunking() == [1, N, dim]
+        for name in c0.variables:
+            a, b = c0[name][:], c1[name][:]
+            assert np.ma.getdata(a).tobytes() == np.ma.getdata(b).tobytes(), name
+        assert np.isnan(np.ma.getdata(c1["sigma"][1])).all()
+        got = np.ma.getdata(c1["sigma"][2])
+        assert got.tobytes() == frames[2]["sigma"].astype(np.float64).tobytes()

@@ -28,8 +28,9 @@ the file at any time with ``xarray.open_dataset`` and sees the frames synced so 
 Layout
 ------
 Dimensions ``time`` (unlimited), ``particle``, ``component`` (2 or 3), ``i``, ``j`` and
-``axis`` (3 each). Per-particle time-dependent fields are chunked one frame per chunk and
-compressed (zlib + shuffle); every floating-point variable is float64, ``crack`` is int8,
+``axis`` (3 each). Per-particle time-dependent fields are chunked one frame per chunk (the
+tensors ``sigma``, ``F`` one frame and one component ``(i, j)`` per chunk when compressed)
+and compressed (zlib + shuffle); every floating-point variable is float64, ``crack`` is int8,
 ``step`` int64 and ``body`` int32. Variables are created from the keys of the frames, so a
 field the scene does not compute is absent from the file.
 
@@ -377,6 +378,14 @@ class ResultWriter:
             kw: dict[str, Any] = {}
         else:
             chunks = (1,) + tuple(self._ds.dimensions[d].size for d in dims[1:])
+            if cls == "tensor" and self.complevel:
+                # One component per chunk: each compresses as a homogeneous series (shuffle
+                # groups like bytes), and the constant components of a 2-D run (F_zz = 1,
+                # the zero out-of-plane shears) cost next to nothing. Measured on plate
+                # frames (1300 particles, zlib 1, sync per frame): sigma and F together
+                # 1.74 -> 1.01 ms a frame, 16.0 -> 12.8 MB for 200 frames. Uncompressed,
+                # nine chunks cost more than one: the frame stays one chunk.
+                chunks = chunks[:2] + (1, 1)
             kw = self._compression()
         # Floats get a NaN fill (a frame lacking a field reads as NaN); integer variables
         # get none, so that xarray keeps them integer.
