@@ -95,16 +95,18 @@ def _cauchy_pass(mat, P, F, J, out):
         cauchy_stress_one(mat, F[a], P[a], J[a], out[a])
 
 
-def cauchy_stress(sim) -> np.ndarray:
+def cauchy_stress(sim, J=None) -> np.ndarray:
     """Cauchy stress ``σ = sym(J⁻¹ P Fᵀ)`` (Pa), (N,3,3); ``σ = sym P`` for small-strain
     models (`solver.materials.cauchy_stress`, with the carried ``J``).
 
-    In plane strain ``σ33`` is in general non-zero and is kept.
+    In plane strain ``σ33`` is in general non-zero and is kept. ``J`` (N,): ``sim.J``
+    already at hand (`frame`: where ``J`` is not carried, ``sim.J`` is a fresh ``det F``,
+    0.25 ms for 1300 particles, and the frame stores it too).
     """
     P = np.ascontiguousarray(sim.first_piola())
     out = np.empty_like(P)
     _cauchy_pass(sim.material, P, np.ascontiguousarray(sim.F),
-                 np.ascontiguousarray(np.asarray(sim.J, float)), out)
+                 np.ascontiguousarray(np.asarray(sim.J if J is None else J, float)), out)
     return out
 
 
@@ -492,7 +494,8 @@ def crack_tip_motion(sim, window=TIP_WINDOW):
 
 def frame(sim, fields=None) -> dict:
     """Everything the result set stores for one frame, as a dict of arrays/scalars."""
-    sigma = cauchy_stress(sim)
+    J = jacobian(sim)
+    sigma = cauchy_stress(sim, J)
     K = kinetic_energy(sim)
     W = strain_energy(sim)
     out = {
@@ -503,7 +506,7 @@ def frame(sim, fields=None) -> dict:
         "v": sim.v.copy(),
         "sigma": sigma,
         "F": sim.F.copy(),
-        "J": jacobian(sim),
+        "J": J,
         "pressure": pressure(sim, sigma),
         "von_mises": von_mises(sim, sigma),
         "kinetic_energy": K,

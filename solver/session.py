@@ -584,6 +584,9 @@ def check_frame(fr, sim, skip=()):
     for name, value in fr.items():
         if name in skip:
             continue
+        if type(value) is float:  # most entries: no array made for them (~10 a frame)
+            if math.isfinite(value) or name.startswith("probe_") and value != value:
+                continue
         a = np.asarray(value)
         if a.dtype.kind not in "fc":
             continue
