@@ -2,6 +2,11 @@
 of the same body reads the solved closure back bit-identically, a damaged entry is solved
 again, and ``SOLIDSPH_CACHE_DIR=""`` turns the cache off."""
 
+import os
+import subprocess
+import sys
+from pathlib import Path
+
 import numpy as np
 import pytest
 
@@ -120,6 +125,22 @@ def test_no_solution_stops_early(monkeypatch):
     calls = []
     dot = faces._dot
     monkeypatch.setattr(faces, "_dot", lambda u, w: calls.append(1) or dot(u, w))
-    C = faces.sp.csr_matrix(np.array([[1.0, 1.0], [1.0, 1.0], [1.0, -1.0]]))
+    import scipy.sparse as sp  # faces imports it only where a closure is solved
+
+    C = sp.csr_matrix(np.array([[1.0, 1.0], [1.0, 1.0], [1.0, -1.0]]))
     x = faces.least_norm(C, np.array([1.0, 2.0, 0.0]), 1e-14, maxiter=10**6)
     assert len(calls) < 1000 and not np.abs(C @ x - [1.0, 2.0, 0.0]).max() <= 1e-14
+
+
+def test_cached_closure_needs_no_scipy_sparse(tmp_path):
+    """A set-up whose closure is in the cache does not import scipy.sparse (10 ms of every
+    run's start-up); a closure solved imports it where it is used."""
+    code = ("import sys; from solver.session import Session; "
+            "Session.open('oscillating_plate', ['clamp=sphinxsys']); "
+            "print('scipy.sparse' in sys.modules)")
+    env = {**os.environ, "SOLIDSPH_CACHE_DIR": str(tmp_path)}
+    root = Path(__file__).resolve().parents[1]
+    first, second = (subprocess.run([sys.executable, "-c", code], cwd=root, env=env,
+                                    capture_output=True, text=True, check=True).stdout.split()[-1]
+                     for _ in range(2))
+    assert (first, second) == ("True", "False")  # solved (and stored), then read back

@@ -53,7 +53,6 @@ from functools import partial
 from pathlib import Path
 
 import numpy as np
-import scipy.sparse as sp
 from numba import njit, prange
 
 #: the particles whose pair vectors and volumes may change: within BAND h of a face particle
@@ -231,6 +230,7 @@ def _local_solutions(C1, b1, ncol):
     densely by an SVD (rank to 1e-10 of its largest singular value), groups of one shape
     together. Rows without entries are left out (their right-hand side is the caller's to
     check)."""
+    import scipy.sparse as sp  # a cached closure (the common set-up) needs no scipy.sparse
     from scipy.sparse.csgraph import connected_components
 
     C1 = sp.csr_matrix(C1)
@@ -310,6 +310,7 @@ def _normal_direct(A, b, tol, scale=None, steps=8):
     in 3-D, which keeps Craig's method. An exactly singular factor gets a shift of 1e-12
     (the rows are unit rows, so ``diag(A Aᵀ) = 1``), which the refinement removes from every
     component above it."""
+    import scipy.sparse as sp
     import scipy.sparse.linalg as sla
 
     A = sp.csr_matrix(A)
@@ -361,6 +362,8 @@ def backward_error(C, x, b):
     float
         η (dimensionless); NaN in ``x`` gives NaN, an empty system 0.
     """
+    import scipy.sparse as sp
+
     C = sp.csr_matrix(C)
     if not C.shape[0]:
         return 0.0
@@ -380,6 +383,8 @@ def solve_tolerance(C):
     (the round-off floor of one row's inner product, ``γ_n ≈ n eps``). Dimensionless; for
     the closure's systems 4.0e-12–4.7e-12 in 2-D (18–21 terms a row at h = 1.3 Δx) and
     1.2e-11–1.8e-11 in 3-D (54–81 terms)."""
+    import scipy.sparse as sp
+
     C = sp.csr_matrix(C)
     n = int(np.diff(C.indptr).max(initial=1))
     return ROUNDOFF_MARGIN * max(n, 1) * np.finfo(float).eps
@@ -398,6 +403,8 @@ def least_norm(C, b, tol, local_rows=0, maxiter=200000, method="craig"):
     better conditioned (the pair rows were most of the rows and of the iterations).
     ``method="direct"`` solves those rows by a factorisation of their normal matrix
     instead (`_normal_direct`; for 2-D systems where Craig's method stalls)."""
+    import scipy.sparse as sp
+
     if method not in ("craig", "direct"):
         raise ValueError(f"method={method!r}; allowed: 'craig', 'direct'")
     if local_rows == 0:
@@ -506,6 +513,8 @@ def close_free_faces(Xall, vol_all, indptr, nbr, n_real, src, T, Xab, Xba, h, dx
 
 def _close_free_faces(Xall, vol_all, indptr, nbr, n_real, src, T, Xab, Xba, h, dx, dim):
     """The closure's solve (`close_free_faces` without the cache)."""
+    import scipy.sparse as sp
+
     changed = np.zeros(n_real, bool)
     X = Xall[:n_real]
     if n_real == 0 or not on_lattice(Xall, dx, dim):
