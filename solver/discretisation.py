@@ -18,6 +18,7 @@ from solver.rhs import (
     NO_HALVES,
     NO_OWNED,
     NO_REVERSE,
+    NO_SUMS,
     NO_TERMS,
     Constant,
     NoRates,
@@ -43,6 +44,7 @@ from solver.rhs import (
     limiter_pass,
     momentum_pass,
     owned_slots,
+    pair_sums,
     particle_pass,
     reverse_slots,
     upwind_pass,
@@ -64,8 +66,11 @@ def assemble_rates(force, vol, v, dp, dx, ridx, rcomp):
     for e in range(ridx.shape[0]):
         force[ridx[e], rcomp[e]] = 0.0
     for a in range(dp.shape[0]):
+        # one division per particle, not three: x/Ω and x·(1/Ω) differ at round-off only
+        # (the plate: 3.6 -> 1.4 µs per call)
+        w = 1.0 / vol[a]
         for c in range(3):
-            dp[a, c] = force[a, c] / vol[a]
+            dp[a, c] = force[a, c] * w
             dx[a, c] = v[a, c]
     return power
 
@@ -169,6 +174,9 @@ class Discretisation:
         # docs/benchmarks.md 7.9). Not in 3-D (its (M,3) term array costs more than it saves:
         # block 1.25-1.33x) nor with fracture (cuts change the pairs and Cn mid-run).
         self.set_paired(sim.dim == 2 and sim.scene.fracture is None and st.kind == "upwind")
+        # A_a = Σ_b X_ab formed once: the stress term as P_a A_a − Σ_b P_b X_ba (round-off
+        # moves, the sum is reordered). Not with fracture: cuts change the pairs and Xab mid-run
+        self.set_pair_sums(sim.scene.fracture is None)
         self.angular = bool(sim.scene.angular_projection) and st.kind == "upwind"
         # without reconstruction the momentum pass reads no G: the gradient's sums are done
         # in its pair loop (one sweep over the pairs instead of two; bit for bit the same)
@@ -406,6 +414,20 @@ class Discretisation:
                 self.fields = self.fields._replace(D=np.zeros((rev.shape[0], 3)))
                 self.paired = True
         return self.paired
+
+    def set_pair_sums(self, on):
+        """Give `momentum_pass` the sums ``A_a = Σ_b X_ab`` (`pair_sums`, (N,3)) when ``on``, so
+        that it forms the stress term as ``P_a A_a − Σ_b P_b X_ba``; else ``P_a X_ab`` per slot
+        (the same sum in another order: results differ at round-off). Only for pair graphs and
+        ``Xab`` that do not change during the run (no fracture). Returns whether it is on."""
+        p = self.pairs
+        n = p.indptr.shape[0] - 1
+        Xs = NO_SUMS
+        if on and n > 0:
+            Xs = np.empty((n, 3))
+            pair_sums(p.indptr, p.Xab, Xs)
+        self.pairs = p._replace(Xsum=Xs)
+        return Xs.shape[0] == n and n > 0
 
     def _ghost_tensors(self, N, src, S, T, A, which):
         """``A_g = S_g A_src T_gᵀ`` for the ghost rows (``which``: 0 for ``(S, T)`` = the

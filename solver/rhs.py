@@ -29,6 +29,7 @@ from numba import njit, prange
 from numba.extending import overload
 
 from solver.materials import carries_H, stress_with_state, volumetric_stress
+from solver.materials.pointwise import has_plane_piola, is_plane, plane_piola
 from solver.tensor import cofactor3
 
 # ----------------------------------------------------------------------------- records
@@ -42,6 +43,9 @@ NO_OWNED = np.zeros(1, np.int64)
 #: default of `Pairs.Xh`: the upwind term forms the half offsets from ``Xall`` itself
 NO_HALVES = np.zeros((1, 3))
 NO_TERMS = np.zeros((1, 3))
+#: default of `Pairs.Xsum`: no rows (a one-row dummy would read as a one-particle scene's
+#: sums): `momentum_pass` forms ``P_a X_ab`` per slot
+NO_SUMS = np.zeros((0, 3))
 
 
 class Pairs(NamedTuple):
@@ -54,7 +58,9 @@ class Pairs(NamedTuple):
     each particle owns in `upwind_pass` (`owned_slots` of ``rev``, (N+1) + M_owned), or the
     one-entry default: `upwind_pass` tests every slot; ``Xh`` (M,3) the half offsets
     ``(X_b − X_a)/2`` the reconstruction reads (`half_offsets`, constant in time), or the
-    one-row default: formed per pair and stage from ``Xall``."""
+    one-row default: formed per pair and stage from ``Xall``; ``Xsum`` (N,3) ``A_a = Σ_b X_ab``
+    (`pair_sums`, constant in time) for `momentum_pass` to form ``P_a A_a`` once per particle,
+    or the zero-row default: ``P_a X_ab`` formed per slot."""
 
     indptr: np.ndarray
     nbr: np.ndarray
@@ -66,6 +72,7 @@ class Pairs(NamedTuple):
     rev: np.ndarray = NO_REVERSE
     own: np.ndarray = NO_OWNED
     Xh: np.ndarray = NO_HALVES
+    Xsum: np.ndarray = NO_SUMS
 
 
 class StageFields(NamedTuple):
@@ -204,14 +211,39 @@ def particle_pass(mat, normal, p, F, H, J, Cp_inv, eps_p, v_ext, P_ext, Hn_ext):
     for a in prange(n):
         for i in range(3):
             v_ext[a, i] = p[a, i] * rinv
-        stress_with_state(mat, F[a], H[a * hs], J[a * js], Cp_inv[a * ps], eps_p[a * ps], P_ext[a])
+        Fa = F[a]
+        # a plane-strain F (every 2-D scene's) takes the in-plane 2x2 products alone: the same
+        # numbers (`plane_piola`), a third of the 3x3 arithmetic; tested per particle, so
+        # that nothing is assumed of the scene
+        plane = has_plane_piola(mat) and is_plane(Fa)
+        if plane:
+            plane_piola(mat, Fa, H[a * hs], J[a * js], P_ext[a])
+        else:
+            stress_with_state(mat, Fa, H[a * hs], J[a * js], Cp_inv[a * ps], eps_p[a * ps], P_ext[a])
         if is_spatial(normal):
             if carries_H(mat):
                 for i in range(3):
                     for j in range(3):
                         Hn_ext[a, i, j] = H[a, i, j]
+            elif plane:
+                _cofactor_plane(Fa, Hn_ext[a])
             else:
-                cofactor3(F[a], Hn_ext[a])
+                cofactor3(Fa, Hn_ext[a])
+
+
+@njit(inline="always")
+def _cofactor_plane(F, out):
+    """`cofactor3` of a plane-strain ``F`` (``F_i3 = F_3i = 0``, ``F_33 = 1``): its terms with
+    those zeros and ones dropped, ``x·1 − 0·0 = x``, the same numbers (zeros' signs aside)."""
+    out[0, 0] = F[1, 1]
+    out[0, 1] = 0.0 - F[1, 0]
+    out[0, 2] = 0.0
+    out[1, 0] = 0.0 - F[0, 1]
+    out[1, 1] = F[0, 0]
+    out[1, 2] = 0.0
+    out[2, 0] = 0.0
+    out[2, 1] = 0.0
+    out[2, 2] = F[0, 0] * F[1, 1] - F[0, 1] * F[1, 0]
 
 
 @njit(nogil=True, cache=True)
@@ -470,8 +502,12 @@ def _upwind_term(stab, recon, normal, D3, k4, bu, b3, b9, cnf, xf, vf, Gf, Hf, p
 
     Exactly antisymmetric: with the reverse slot's data (``N_ba = −N_ab``, ``|C_ba| = |C_ab|``)
     every operation below negates exactly under ``a ↔ b`` in round-to-nearest (differences,
-    the sums ``G_b + G_a`` and ``H_a + H_b``, products with one negated factor, ``|m|``,
-    ``m/|m|``, ``(j·n) n``), so ``D_ba = −D_ab`` bit for bit (`upwind_pass`).
+    the sums ``G_b + G_a`` and ``H_a + H_b``, products with one negated factor; ``m·m`` and
+    ``j·m`` are unchanged, being products of two negated factors), so ``D_ba = −D_ab`` bit for
+    bit (`upwind_pass`).
+
+    With the spatial normal the projection ``(j·n) n``, ``n = m/|m|``, is formed as
+    ``(j·m) m / (m·m)`` (the same number in exact arithmetic; no square root, one division).
     """
     ga00, ga01, ga02, ga10, ga11, ga12, ga20, ga21, ga22 = ga
     ha00, ha01, ha02, ha10, ha11, ha12, ha20, ha21, ha22 = ha
@@ -486,9 +522,10 @@ def _upwind_term(stab, recon, normal, D3, k4, bu, b3, b9, cnf, xf, vf, Gf, Hf, p
     n2 = 0.0
     if D3:
         n2 = cnf[k4 + _U2]
+    mm = 1.0
     if is_spatial(normal):
         # n ∝ H̄_ab N_ab, formed as (H_a + H_b) N_ab = 2 H̄_ab N_ab: a factor
-        # of 2 is exact in binary and cancels in m/|m| bit for bit
+        # of 2 is exact in binary and cancels in (j·m) m/(m·m) bit for bit
         m0 = (ha00 + Hf[b9]) * n0 + (ha01 + Hf[b9 + _U1]) * n1
         m1 = (ha10 + Hf[b9 + _U3]) * n0 + (ha11 + Hf[b9 + _U4]) * n1
         m2 = 0.0
@@ -497,10 +534,15 @@ def _upwind_term(stab, recon, normal, D3, k4, bu, b3, b9, cnf, xf, vf, Gf, Hf, p
             m1 += (ha12 + Hf[b9 + _U5]) * n2
             m2 = ((ha20 + Hf[b9 + _U6]) * n0 + (ha21 + Hf[b9 + _U7]) * n1
                   + (ha22 + Hf[b9 + _U8]) * n2)
-        mn = np.sqrt(m0 * m0 + m1 * m1 + m2 * m2)
-        n0 = m0 / mn
-        n1 = m1 / mn
-        n2 = m2 / mn
+        # (j·n) n with n = m/|m| is (j·m) m / (m·m): one division for the square root and
+        # the two (three) divisions of normalising m (plate: upwind_pass 55 -> 43 µs); m = 0
+        # (a singular H_a + H_b) gives 0/0 = NaN as m/|m| did, caught by the step's check
+        mm = m0 * m0 + m1 * m1
+        if D3:
+            mm += m2 * m2
+        n0 = m0
+        n1 = m1
+        n2 = m2
     j0 = vf[b3] - va0
     j1 = vf[b3 + _U1] - va1
     j2 = 0.0
@@ -539,6 +581,8 @@ def _upwind_term(stab, recon, normal, D3, k4, bu, b3, b9, cnf, xf, vf, Gf, Hf, p
     if D3:
         jn += j2 * n2
     jn *= dcp
+    if is_spatial(normal):
+        jn /= mm  # n = m unnormalised above: (j·m)(c_p − c_s)/(m·m)
     s = half_rs * cn
     t2 = 0.0
     if D3:
@@ -572,7 +616,8 @@ def upwind_pass(stab, recon, normal, space, pairs, fields):
     ``pairs.rev[k] >= 0`` (`reverse_slots`), whose term is ``D_ab`` negated bit for bit
     (`_upwind_term`). `momentum_pass` then reads ``D`` instead of forming the term: each real
     pair's flux, its normal's square root and divisions included, is formed once, not twice.
-    Entries of unowned slots are not written; those of cut pairs (``|C_ab| = 0``) are 0."""
+    Entries of unowned slots are not written; those of cut pairs (``|C_ab| = 0``) are 0.
+"""
     indptr, nbr, rev, own = pairs.indptr, pairs.nbr, pairs.rev, pairs.own
     v_ext, G_ext, Hn_ext, phi = fields.v, fields.G, fields.Hn, fields.phi
     Xall = pairs.Xall
@@ -719,6 +764,11 @@ def momentum_pass(stab, recon, normal, space, pairs, fields, fext, force, fdiss,
     reverse slots, `reverse_slots`) the upwind terms are read from ``fields.D`` as
     `upwind_pass` left them (``D[k]``, or ``−D[k']`` for a pair its neighbour owns), the same
     numbers added in the same order; otherwise each slot forms its own (`_upwind_term`).
+
+    When ``pairs.Xsum`` has N rows (`pair_sums`: ``A_a = Σ_b X_ab`` (N,3) m², constant while
+    the pair graph is) the stress term is formed as ``P_a A_a − Σ_b P_b X_ba`` (the same sum
+    in exact arithmetic, reordered): one matrix-vector product per particle instead of one per
+    slot, and ``Xab`` is not streamed (unless the fused gradient reads it).
     """
     indptr, nbr = pairs.indptr, pairs.nbr
     v_ext, P_ext, G_ext, Hn_ext, phi = fields.v, fields.P, fields.G, fields.Hn, fields.phi
@@ -745,6 +795,8 @@ def momentum_pass(stab, recon, normal, space, pairs, fields, fext, force, fdiss,
     fuse = is_fused(geo)
     dF = geo.dF
     vol = pairs.vol
+    Xs = pairs.Xsum
+    sums = Xs.shape[0] == n
     # a's values are hoisted into scalars and b's read element-wise: taking array views
     # (P_ext[b], G_ext[a]) inside the pair loop cost a third of the pass (plate: 247 -> 160 µs)
     for a in prange(n):
@@ -752,7 +804,7 @@ def momentum_pass(stab, recon, normal, space, pairs, fields, fext, force, fdiss,
         f1 = fext[a, 1]
         f2 = fext[a, 2]
         e0 = e1 = e2 = 0.0
-        pa00, pa01, pa02, pa10, pa11, pa12, pa20, pa21, pa22 = _row9(P_ext, a, D3, True)
+        pa = _row9(P_ext, a, D3, True)
         # a's G and half of the pair-averaged cofactor H̄_ab, hoisted like P_a
         ga = _row9(G_ext, a, D3, True)
         ha = _row9(Hn_ext, a, D3, is_spatial(normal))
@@ -761,77 +813,147 @@ def momentum_pass(stab, recon, normal, space, pairs, fields, fext, force, fdiss,
         va2 = v_ext[a, 2]
         va = (va0, va1, va2)
         Xa = (Xall[a, 0], Xall[a, 1], Xall[a, 2])
-        pa = 1.0
+        fa = 1.0
         if is_limited(recon):
-            pa = phi[a]
-        g = (0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0)
+            fa = phi[a]
         ai = np.int64(a)  # int64 against int64 ``b`` (see `upwind_pass`)
-        for k in range(indptr[a], indptr[a + 1]):
-            ku = np.uint64(k)
-            b = nbr[ku]
-            bu = np.uint64(b)
-            k3 = ku * _U3
-            k4 = ku * _U4
-            b3 = bu * _U3
-            b9 = bu * _U9
-            xa0 = xab[k3]
-            xa1 = xab[k3 + _U1]
-            xb0 = xba[k3]
-            xb1 = xba[k3 + _U1]
-            xa2 = xb2 = 0.0
+        if sums:
+            # P_a A_a first, then − P_b X_ba per slot (`_momentum_slot`)
+            pa00, pa01, pa02, pa10, pa11, pa12, pa20, pa21, pa22 = pa
+            A0 = Xs[a, 0]
+            A1 = Xs[a, 1]
             if D3:
-                xa2 = xab[k3 + _U2]
-                xb2 = xba[k3 + _U2]
-            if fuse:
-                g = _gradient_sums(D3, g, vf, b3, va0, va1, va2, xa0, xa1, xa2)
-            if D3:
-                f0 += pa00 * xa0 + pa01 * xa1 + pa02 * xa2
-                f0 -= Pf[b9] * xb0 + Pf[b9 + _U1] * xb1 + Pf[b9 + _U2] * xb2
-                f1 += pa10 * xa0 + pa11 * xa1 + pa12 * xa2
-                f1 -= Pf[b9 + _U3] * xb0 + Pf[b9 + _U4] * xb1 + Pf[b9 + _U5] * xb2
-                f2 += pa20 * xa0 + pa21 * xa1 + pa22 * xa2
-                f2 -= Pf[b9 + _U6] * xb0 + Pf[b9 + _U7] * xb1 + Pf[b9 + _U8] * xb2
+                A2 = Xs[a, 2]
+                f0 += pa00 * A0 + pa01 * A1 + pa02 * A2
+                f1 += pa10 * A0 + pa11 * A1 + pa12 * A2
+                f2 += pa20 * A0 + pa21 * A1 + pa22 * A2
             else:
-                f0 += pa00 * xa0 + pa01 * xa1 - Pf[b9] * xb0 - Pf[b9 + _U1] * xb1
-                f1 += pa10 * xa0 + pa11 * xa1 - Pf[b9 + _U3] * xb0 - Pf[b9 + _U4] * xb1
-            if is_upwind(stab):
-                # N_ab and |C_ab| made once (reference.pair_normals); 0 for a cut pair. With
-                # the terms of `upwind_pass` (``sym``) a cut pair's term is stored as +0 and
-                # added without this test (so ``Cn`` is not read): the sums start at +0 and
-                # a round-to-nearest sum is -0 only if both terms are, so they never hold -0
-                # and adding +0 (or subtracting it) leaves them bit for bit as they were
-                if sym or cnf[k4 + _U3] > 0.0:
-                    if sym and b < ai and rev[ku] >= 0:
-                        # b owns the pair: its term, negated (exact, see `upwind_pass`);
-                        # IEEE 754 defines e - x as e + (-x), so subtracting is adding the
-                        # negated term bit for bit, without the sign flips
-                        r3 = np.uint64(rev[ku]) * _U3
-                        e0 -= Df[r3]
-                        e1 -= Df[r3 + _U1]
-                        if D3:
-                            e2 -= Df[r3 + _U2]
-                    else:
-                        if sym:
-                            t0 = Df[k3]
-                            t1 = Df[k3 + _U1]
-                            t2 = Df[k3 + _U2]
-                        else:
-                            t0, t1, t2 = _upwind_term(stab, recon, normal, D3, k4, bu, b3, b9, cnf, xf,
-                                                      vf, Gf, Hf, phi, va, Xa, pa, ga, ha, hf, halves, k3)
-                        e0 += t0
-                        e1 += t1
-                        if D3:
-                            e2 += t2
+                f0 += pa00 * A0 + pa01 * A1
+                f1 += pa10 * A0 + pa11 * A1
+        # the six sums (stress part f, upwind part e) and the fused gradient's nine
+        acc = (f0, f1, f2, e0, e1, e2, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0)
+        # ``sums`` as a literal in each loop (a run-time flag is tested per pair, see
+        # `upwind_pass`)
+        if sums:
+            for k in range(indptr[a], indptr[a + 1]):
+                acc = _momentum_slot(stab, recon, normal, D3, fuse, sym, True, np.uint64(k), ai,
+                                     nbr, rev, xab, xba, cnf, xf, vf, Pf, Gf, Hf, Df, hf,
+                                     halves, phi, va, Xa, fa, pa, ga, ha, acc)
+        else:
+            for k in range(indptr[a], indptr[a + 1]):
+                acc = _momentum_slot(stab, recon, normal, D3, fuse, sym, False, np.uint64(k), ai,
+                                     nbr, rev, xab, xba, cnf, xf, vf, Pf, Gf, Hf, Df, hf,
+                                     halves, phi, va, Xa, fa, pa, ga, ha, acc)
+        f0, f1, f2, e0, e1, e2, g00, g01, g02, g10, g11, g12, g20, g21, g22 = acc
         force[a, 0] = f0 + e0
         force[a, 1] = f1 + e1
         force[a, 2] = f2 + e2
         if fuse:
-            g00, g01, g02, g10, g11, g12, g20, g21, g22 = g
             _store_gradient(a, g00, g01, g02, g10, g11, g12, g20, g21, g22, 1.0 / vol[a], G_ext, dF)
         if keep_diss:
             fdiss[a, 0] = e0
             fdiss[a, 1] = e1
             fdiss[a, 2] = e2
+
+
+@njit(inline="always")
+def _momentum_slot(stab, recon, normal, D3, fuse, sym, sums, ku, ai, nbr, rev, xab, xba, cnf, xf,
+                   vf, Pf, Gf, Hf, Df, hf, halves, phi, va, Xa, fa, pa, ga, ha, acc):
+    """One pair slot ``ku`` (unsigned) of particle ``ai``'s row in `momentum_pass`: its stress
+    and upwind terms added to the sums ``acc = (f0, f1, f2, e0, e1, e2, g00, .., g22)`` (the
+    stress part ``f``, the upwind part ``e``, and when ``fuse`` the gradient's nine ``g``);
+    returns the new ``acc``. ``sums``: ``P_a X_ab`` is left out (`momentum_pass` added
+    ``P_a A_a``). ``sym``: the upwind term read from ``D`` as `upwind_pass` left it (``D[k]``,
+    or ``−D[k']`` for a pair ``b`` owns), else formed here (`_upwind_term`);
+    ``va``, ``Xa``, ``fa`` (the limiter ``φ_a``), ``ga``, ``ha`` and the flat views as in
+    `_upwind_term`. The sums and the gradient's nine in one 15-tuple ``acc``: CPython passes a
+    call of more than 30 arguments as ``*args``, which numba cannot inline (a tuple of the
+    arrays instead cost their reference counts per slot: 15x slower)."""
+    f0, f1, f2, e0, e1, e2, g00, g01, g02, g10, g11, g12, g20, g21, g22 = acc
+    g = (g00, g01, g02, g10, g11, g12, g20, g21, g22)
+    pa00, pa01, pa02, pa10, pa11, pa12, pa20, pa21, pa22 = pa
+    va0, va1, va2 = va
+    b = nbr[ku]
+    bu = np.uint64(b)
+    k3 = ku * _U3
+    k4 = ku * _U4
+    b3 = bu * _U3
+    b9 = bu * _U9
+    xb0 = xba[k3]
+    xb1 = xba[k3 + _U1]
+    xb2 = 0.0
+    if D3:
+        xb2 = xba[k3 + _U2]
+    if fuse or not sums:
+        xa0 = xab[k3]
+        xa1 = xab[k3 + _U1]
+        xa2 = 0.0
+        if D3:
+            xa2 = xab[k3 + _U2]
+        if fuse:
+            g = _gradient_sums(D3, g, vf, b3, va0, va1, va2, xa0, xa1, xa2)
+        if not sums:
+            if D3:
+                f0 += pa00 * xa0 + pa01 * xa1 + pa02 * xa2
+                f1 += pa10 * xa0 + pa11 * xa1 + pa12 * xa2
+                f2 += pa20 * xa0 + pa21 * xa1 + pa22 * xa2
+            else:
+                f0 += pa00 * xa0 + pa01 * xa1 - Pf[b9] * xb0 - Pf[b9 + _U1] * xb1
+                f1 += pa10 * xa0 + pa11 * xa1 - Pf[b9 + _U3] * xb0 - Pf[b9 + _U4] * xb1
+    if D3:
+        f0 -= Pf[b9] * xb0 + Pf[b9 + _U1] * xb1 + Pf[b9 + _U2] * xb2
+        f1 -= Pf[b9 + _U3] * xb0 + Pf[b9 + _U4] * xb1 + Pf[b9 + _U5] * xb2
+        f2 -= Pf[b9 + _U6] * xb0 + Pf[b9 + _U7] * xb1 + Pf[b9 + _U8] * xb2
+    elif sums:
+        f0 -= Pf[b9] * xb0 + Pf[b9 + _U1] * xb1
+        f1 -= Pf[b9 + _U3] * xb0 + Pf[b9 + _U4] * xb1
+    if is_upwind(stab):
+        # N_ab and |C_ab| made once (reference.pair_normals); 0 for a cut pair. With
+        # the terms of `upwind_pass` (``sym``) a cut pair's term is stored as +0 and
+        # added without this test (so ``Cn`` is not read): the sums start at +0 and
+        # a round-to-nearest sum is -0 only if both terms are, so they never hold -0
+        # and adding +0 (or subtracting it) leaves them bit for bit as they were
+        if sym or cnf[k4 + _U3] > 0.0:
+            if sym and b < ai and rev[ku] >= 0:
+                # b owns the pair: its term, negated (exact, see `upwind_pass`);
+                # IEEE 754 defines e - x as e + (-x), so subtracting is adding the
+                # negated term bit for bit, without the sign flips
+                r3 = np.uint64(rev[ku]) * _U3
+                e0 -= Df[r3]
+                e1 -= Df[r3 + _U1]
+                if D3:
+                    e2 -= Df[r3 + _U2]
+            else:
+                if sym:
+                    t0 = Df[k3]
+                    t1 = Df[k3 + _U1]
+                    t2 = Df[k3 + _U2]
+                else:
+                    t0, t1, t2 = _upwind_term(stab, recon, normal, D3, k4, bu, b3, b9, cnf, xf,
+                                              vf, Gf, Hf, phi, va, Xa, fa, ga, ha, hf, halves, k3)
+                e0 += t0
+                e1 += t1
+                if D3:
+                    e2 += t2
+    g00, g01, g02, g10, g11, g12, g20, g21, g22 = g
+    return f0, f1, f2, e0, e1, e2, g00, g01, g02, g10, g11, g12, g20, g21, g22
+
+
+@njit(parallel=True, nogil=True, cache=True)
+def pair_sums(indptr, Xab, Xs):
+    """``Xs[a] = A_a = Σ_b X_ab`` (m², (N,3)) over each particle's slots in slot order: the
+    constant half of the stress term ``Σ_b (P_a X_ab − P_b X_ba) = P_a A_a − Σ_b P_b X_ba``
+    (`momentum_pass`). Re-run it whenever the pair graph or ``Xab`` change (fracture cuts)."""
+    n = indptr.shape[0] - 1
+    for a in prange(n):
+        s0 = s1 = s2 = 0.0
+        for k in range(indptr[a], indptr[a + 1]):
+            s0 += Xab[k, 0]
+            s1 += Xab[k, 1]
+            s2 += Xab[k, 2]
+        Xs[a, 0] = s0
+        Xs[a, 1] = s1
+        Xs[a, 2] = s2
 
 
 @njit(parallel=True, nogil=True, cache=True)

@@ -55,24 +55,32 @@ PAIR_KERNELS = ("gradient_pass", "momentum_pass", "limiter_pass")
 # counted as one operation). "stream": bytes of per-pair arrays (nbr 8, Xab 24, Xba 24, Cn 32);
 # "gather": the neighbour's rows read (v 24, P 72, G 72, Hn 72, X 24 in 3-D; the in-plane
 # parts in 2-D). Each pass runs twice per RK2 step, once per Verlet step. The spatial normal is formed as
-# (H_a + H_b) N_ab without the factor 1/2 (exact, it cancels in m/|m|): 5 multiplications fewer
-# in 3-D, 2 in 2-D. These are the per-slot passes (3-D; 2-D scenes that do not pair the upwind).
+# (H_a + H_b) N_ab without the factor 1/2 (exact, it cancels): 5 multiplications fewer
+# in 3-D, 2 in 2-D; its projection (j·n) n, n = m/|m|, as (j·m) m/(m·m) (no sqrt, one
+# division instead of three (3-D) or two (2-D): 3 operations fewer in 3-D, 2 in 2-D).
+# 3-D scenes without fracture form the stress term as P_a A_a − Σ_b P_b X_ba (A_a = Σ_b X_ab
+# once, `solver.rhs.pair_sums`): per slot P_b X_ba and its subtraction, 18 flops instead of 36,
+# and Xab is not streamed (the block's case; P_a A_a, 18 flops per particle, not counted). The
+# 2-D per-slot pass runs only in scenes that neither pair the upwind nor have the sums
+# (fracture): P_a X_ab − P_b X_ba per slot there.
 PAIR_COUNTS = {
     (3, "gradient_pass"): dict(flops=21, stream=32, gather=24),
-    (3, "momentum_pass"): dict(flops=125, stream=88, gather=264),
+    (3, "momentum_pass"): dict(flops=104, stream=64, gather=264),
     (2, "gradient_pass"): dict(flops=10, stream=32, gather=16),
-    (2, "momentum_pass"): dict(flops=68, stream=88, gather=128),
+    (2, "momentum_pass"): dict(flops=66, stream=88, gather=128),
 }
 # 2-D with each real pair's upwind term formed once (`Discretisation.paired`, the plate):
 # upwind_pass per *owned pair* (its row's rate is owned pairs/s): s = ½ρ|C| 1, m = (H_a+H_b)N
-# 10, |m| 4, n = m/|m| 2, j = v_b − v_a 2, the reconstruction (G_b+G_a)·Xh 12, j·n (c_p−c_s) 4,
-# the term 8 = 43 flops; streamed: the owned slot 8, nbr 8, Cn 32, the stored half offsets Xh
-# 24, the term D written 24 = 96 bytes; gathered: v 16, G 32, Hn 32 = 80 bytes.
-# momentum_pass per slot: P_a X_ab − P_b X_ba 16, the term ± D 2 = 18 flops; streamed: nbr 8,
-# Xab 24, Xba 24, rev 8, D 24 = 88 bytes (Cn is no longer read); gathered: P_b 32 bytes.
+# 10, m·m 3, j = v_b − v_a 2, the reconstruction (G_b+G_a)·Xh 12, (j·m)(c_p−c_s)/(m·m) 5,
+# the term 8 = 41 flops (one division, no sqrt); streamed: the owned slot 8, nbr 8, Cn 32,
+# the stored half offsets Xh 24, the term D written 24 = 96 bytes; gathered: v 16, G 32,
+# Hn 32 = 80 bytes.
+# momentum_pass per slot (with the sums A_a, as the plate runs): − P_b X_ba 8, the term ± D 2
+# = 10 flops (P_a A_a, 8 flops per particle, not counted); streamed: nbr 8, Xba 24, rev 8,
+# D 24 = 64 bytes (neither Cn nor Xab is read); gathered: P_b 32 bytes.
 PAIRED_COUNTS = {
-    (2, "upwind_pass"): dict(flops=43, stream=96, gather=80),
-    (2, "momentum_pass"): dict(flops=18, stream=88, gather=32),
+    (2, "upwind_pass"): dict(flops=41, stream=96, gather=80),
+    (2, "momentum_pass"): dict(flops=10, stream=64, gather=32),
 }
 
 

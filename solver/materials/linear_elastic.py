@@ -14,7 +14,7 @@ from typing import NamedTuple
 from numba import njit
 from numba.extending import overload
 
-from solver.materials.pointwise import first_piola, strain_energy
+from solver.materials.pointwise import PLANE_MODELS, first_piola, plane_piola, strain_energy
 from solver.materials.registry import Model, register
 
 
@@ -33,6 +33,24 @@ def _p_linear(lam, mu, F, out):
         for j in range(3):
             out[i, j] = mu * (F[i, j] + F[j, i])
         out[i, i] += lam * tr - 2.0 * mu
+
+
+@njit(inline="always", nogil=True, cache=True)
+def _p_linear_plane(lam, mu, F, out):
+    # `_p_linear` for a plane-strain F (F_i3 = F_3i = 0, F_33 = 1), the same operations on
+    # the entries that are not 0
+    tr = F[0, 0] + F[1, 1] + 1.0 - 3.0
+    d = lam * tr - 2.0 * mu
+    s = mu * (F[0, 1] + F[1, 0])
+    out[0, 0] = mu * (F[0, 0] + F[0, 0]) + d
+    out[0, 1] = s
+    out[0, 2] = 0.0
+    out[1, 0] = s
+    out[1, 1] = mu * (F[1, 1] + F[1, 1]) + d
+    out[1, 2] = 0.0
+    out[2, 0] = 0.0
+    out[2, 1] = 0.0
+    out[2, 2] = mu * (1.0 + 1.0) + d
 
 
 @njit(inline="always", nogil=True, cache=True)
@@ -55,6 +73,13 @@ def _ov_first_piola(mat, F, H, J, out):
     return None
 
 
+@overload(plane_piola, inline="always")
+def _ov_plane_piola(mat, F, H, J, out):
+    if getattr(mat, "instance_class", None) is LinearElastic:
+        return lambda mat, F, H, J, out: _p_linear_plane(mat.lam, mat.mu, F, out)
+    return None
+
+
 @overload(strain_energy, inline="always")
 def _ov_strain_energy(mat, F, H, J):
     if getattr(mat, "instance_class", None) is LinearElastic:
@@ -62,6 +87,7 @@ def _ov_strain_energy(mat, F, H, J):
     return None
 
 
+PLANE_MODELS.add(LinearElastic)
 MODEL = register(Model(
     name="linear_elastic",
     record=LinearElastic,

@@ -14,7 +14,13 @@ from typing import NamedTuple
 from numba import njit
 from numba.extending import overload
 
-from solver.materials.pointwise import first_piola, strain_energy, volumetric_stress
+from solver.materials.pointwise import (
+    PLANE_MODELS,
+    first_piola,
+    plane_piola,
+    strain_energy,
+    volumetric_stress,
+)
 from solver.materials.registry import Model, register
 from solver.tensor import cofactor3, ddot
 
@@ -39,6 +45,24 @@ def _p_neo_hookean(mu, kappa, F, J, out):
 
 
 @njit(inline="always", nogil=True, cache=True)
+def _p_neo_hookean_plane(mu, kappa, F, J, out):
+    # `_p_neo_hookean` for a plane-strain F (F_i3 = F_3i = 0, F_33 = 1): F:F in `ddot`'s
+    # order without its zero terms, cof F = [[F11, −F10, 0], [−F01, F00, 0], [0, 0, det]]
+    FF = F[0, 0] * F[0, 0] + F[0, 1] * F[0, 1] + F[1, 0] * F[1, 0] + F[1, 1] * F[1, 1] + 1.0
+    c = kappa * (J - 1.0) - (mu / 3.0) * J ** (-5.0 / 3.0) * FF
+    m = mu * J ** (-2.0 / 3.0)
+    out[0, 0] = c * F[1, 1] + m * F[0, 0]
+    out[0, 1] = c * (0.0 - F[1, 0]) + m * F[0, 1]
+    out[0, 2] = 0.0
+    out[1, 0] = c * (0.0 - F[0, 1]) + m * F[1, 0]
+    out[1, 1] = c * F[0, 0] + m * F[1, 1]
+    out[1, 2] = 0.0
+    out[2, 0] = 0.0
+    out[2, 1] = 0.0
+    out[2, 2] = c * (F[0, 0] * F[1, 1] - F[0, 1] * F[1, 0]) + m
+
+
+@njit(inline="always", nogil=True, cache=True)
 def _w_neo_hookean(mu, kappa, F, J):
     return 0.5 * mu * (J ** (-2.0 / 3.0) * ddot(F, F) - 3.0) + 0.5 * kappa * (J - 1.0) ** 2
 
@@ -59,6 +83,13 @@ def _ov_first_piola(mat, F, H, J, out):
     return None
 
 
+@overload(plane_piola, inline="always")
+def _ov_plane_piola(mat, F, H, J, out):
+    if _mine(mat):
+        return lambda mat, F, H, J, out: _p_neo_hookean_plane(mat.mu, mat.kappa, F, J, out)
+    return None
+
+
 @overload(strain_energy, inline="always")
 def _ov_strain_energy(mat, F, H, J):
     if _mine(mat):
@@ -73,6 +104,7 @@ def _ov_volumetric_stress(mat, F, H, J):
     return None
 
 
+PLANE_MODELS.add(NeoHookean)
 MODEL = register(Model(
     name="neo_hookean",
     record=NeoHookean,

@@ -13,7 +13,7 @@ from typing import NamedTuple
 from numba import njit
 from numba.extending import overload
 
-from solver.materials.pointwise import first_piola, strain_energy
+from solver.materials.pointwise import PLANE_MODELS, first_piola, plane_piola, strain_energy
 from solver.materials.registry import Model, register
 
 
@@ -48,6 +48,29 @@ def _p_svk(lam, mu, F, out):
 
 
 @njit(inline="always", nogil=True, cache=True)
+def _p_svk_plane(lam, mu, F, out):
+    # `_p_svk` for a plane-strain F (F_i3 = F_3i = 0, F_33 = 1): C_22 = 1, C_02 = C_12 = 0, so
+    # S_02 = S_12 = 0, and P is block-diagonal with P_22 = S_22; the zero terms dropped
+    # (x + 0 = x), the rest in `_p_svk`'s order: the same numbers (zeros' signs aside)
+    C00 = F[0, 0] ** 2 + F[1, 0] ** 2
+    C11 = F[0, 1] ** 2 + F[1, 1] ** 2
+    C01 = F[0, 0] * F[0, 1] + F[1, 0] * F[1, 1]
+    trE = 0.5 * (C00 + C11 + 1.0 - 3.0)
+    S00 = lam * trE + mu * (C00 - 1.0)
+    S11 = lam * trE + mu * (C11 - 1.0)
+    S01 = mu * C01
+    out[0, 0] = F[0, 0] * S00 + F[0, 1] * S01
+    out[0, 1] = F[0, 0] * S01 + F[0, 1] * S11
+    out[0, 2] = 0.0
+    out[1, 0] = F[1, 0] * S00 + F[1, 1] * S01
+    out[1, 1] = F[1, 0] * S01 + F[1, 1] * S11
+    out[1, 2] = 0.0
+    out[2, 0] = 0.0
+    out[2, 1] = 0.0
+    out[2, 2] = lam * trE + mu * (1.0 - 1.0)
+
+
+@njit(inline="always", nogil=True, cache=True)
 def _w_svk(lam, mu, F):
     EE = 0.0
     trE = 0.0
@@ -68,6 +91,13 @@ def _ov_first_piola(mat, F, H, J, out):
     return None
 
 
+@overload(plane_piola, inline="always")
+def _ov_plane_piola(mat, F, H, J, out):
+    if getattr(mat, "instance_class", None) is SaintVenantKirchhoff:
+        return lambda mat, F, H, J, out: _p_svk_plane(mat.lam, mat.mu, F, out)
+    return None
+
+
 @overload(strain_energy, inline="always")
 def _ov_strain_energy(mat, F, H, J):
     if getattr(mat, "instance_class", None) is SaintVenantKirchhoff:
@@ -75,6 +105,7 @@ def _ov_strain_energy(mat, F, H, J):
     return None
 
 
+PLANE_MODELS.add(SaintVenantKirchhoff)
 MODEL = register(Model(
     name="saint_venant_kirchhoff",
     record=SaintVenantKirchhoff,
