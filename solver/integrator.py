@@ -207,17 +207,26 @@ def _drift(U, dU, h, ox, op, oF, n, rinv):
     """Half a Verlet drift in place: ``x += h p/ρ0`` and ``F += h dF`` (``dF`` the rate
     `gradient_rates` left in ``dU``); ``ox``, ``op``, ``oF`` the fields' offsets in the
     flat buffers, ``n`` particles, ``rinv = 1/ρ0``."""
+    # through slices: indexing ``U[ox + i]`` kept LLVM from vectorising (the signed offset
+    # is wrapped per access and the aliasing of ``U`` with itself is unknown), 6.4 µs a
+    # call on the 2-D plate against 1.6 µs this way, the same operations bit for bit
+    x = U[ox:ox + 3 * n]
+    p = U[op:op + 3 * n]
+    F = U[oF:oF + 9 * n]
+    dF = dU[oF:oF + 9 * n]
     for i in range(3 * n):
-        U[ox + i] += h * (U[op + i] * rinv)
+        x[i] += h * (p[i] * rinv)
     for i in range(9 * n):
-        U[oF + i] += h * dU[oF + i]
+        F[i] += h * dF[i]
 
 
 @njit(nogil=True, cache=True)
 def _kick(U, dU, dt, op, n, idx, val):
     """The Verlet kick ``p += dt dp`` in place, then the strong entries ``U[idx] = val``."""
+    p = U[op:op + 3 * n]  # slices, as in `_drift`
+    dp = dU[op:op + 3 * n]
     for i in range(3 * n):
-        U[op + i] += dt * dU[op + i]
+        p[i] += dt * dp[i]
     for e in range(idx.shape[0]):
         U[idx[e]] = val[e]
 
