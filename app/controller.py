@@ -79,6 +79,11 @@ STATES = ("building", "idle", "compiling", "running", "paused", "finished", "fai
 # Whether a step has completed in this process (numba compiles or loads its kernels on
 # the first one: the status says "compiling kernels" until then).
 _KERNELS_READY = threading.Event()
+#: a running scene that steps compiled (`solver.simulation.Simulation.steps_towards`) takes
+#: its steps in calls of at most this much wall time (s) between the worker's turns (edits,
+#: pause, publishing): about as fast as `solidsph run`, whose calls take up to
+#: `solver.integrator.CHUNK_STEPS` steps, and an edit still lands between two steps
+CHUNK_WALL = 0.02
 
 
 class EditRefused(ValueError):
@@ -314,6 +319,7 @@ class RunController:
         self._loop = False
         self._speed: float | None = None  # simulated s per wall-clock s (None: full speed)
         self._pace = (0.0, 0.0)  # (wall clock, simulated time) when pacing started
+        self._step_wall = 1.0  # wall time (s) of a compiled step at the last call (`_steps`)
         self.frames = LatestSlot()
         self._live_fields = frozenset(live_fields)
         self._q: queue.Queue = queue.Queue()
@@ -716,7 +722,7 @@ class RunController:
                 if self._pace_wait() > 0.0:
                     continue  # ahead of the playback speed
                 try:
-                    self._advance()
+                    self._advance(chunked=True)
                 except Exception as e:  # noqa: BLE001
                     self._fail(e)
             elif self._replay_playing:
@@ -1100,7 +1106,9 @@ class RunController:
         return {"frames": frames, "info": info}
 
     # ---------------------------------------------------------------- stepping
-    def _advance(self):
+    def _advance(self, chunked=False):
+        """One step (the Step button's), or with ``chunked`` (a running scene) as many
+        compiled steps as `_steps` takes in one call."""
         sim = self._sim
         t_end, tol = self._t_end, self._tol
         target = t_end
@@ -1114,8 +1122,10 @@ class RunController:
         from solver.simulation import NumericalFailure
 
         try:
-            # the solver's own landing on output times, as `solidsph run` does
-            sim.step_towards(target, tol)
+            # the solver's own landing on output times, as `solidsph run` does (several
+            # compiled steps in one call where the scene steps compiled, `_steps`)
+            if first or not chunked or not self._steps(sim, target, tol):
+                sim.step_towards(target, tol)
         except NumericalFailure as e:
             self._fail(e)
             return
@@ -1145,6 +1155,30 @@ class RunController:
                 self._do_play_replay(True)
         elif now - self._last_pub >= 1.0 / self.frame_rate:
             self._publish()
+
+    def _steps(self, sim, target, tol):
+        """Several steps towards ``target`` in one compiled call (`Simulation.steps_towards`),
+        each landed as `solver.integrator.step_towards` lands it, stopping after the step
+        that reaches the next history or timeline sample time or, with a playback speed, the
+        simulated time the pace allows one frame interval ahead; at most `CHUNK_WALL` of wall
+        time by the last call's rate. The states, samples and records are the ones single
+        steps give. False (nothing done) where the scene does not step compiled."""
+        due = min(self._next_hist, self._next_tl)
+        if target < self._t_end:
+            due = min(due, target)
+        if self._speed is not None:
+            w0, t0 = self._pace
+            due = min(due, t0 + self._speed * (time.perf_counter() - w0 + 1.0 / self.frame_rate))
+        from solver.integrator import CHUNK_STEPS
+
+        n = max(1, min(CHUNK_STEPS, int(CHUNK_WALL / max(self._step_wall, 1e-7))))
+        w = time.perf_counter()
+        done = sim.steps_towards(target, tol, due, self._t_end - tol, n)
+        if done is None:
+            return False
+        if done:
+            self._step_wall = (time.perf_counter() - w) / done
+        return True
 
     def _fail(self, e):
         from solver.simulation import NumericalFailure
