@@ -265,7 +265,10 @@ _DEPENDS = ("rhs.py", "discretisation.py", "integrator.py", "tensor.py", "verlet
             "boundary/velocity.py", "boundary/base.py", "materials")
 
 
-def _sources_digest(root=Path(__file__).resolve().parent):
+_SOLVER_DIR = Path(__file__).resolve().parent
+
+
+def _sources_digest(root=_SOLVER_DIR):
     """SHA-1 of the `_DEPENDS` sources (their bytes, in a fixed order)."""
     h = hashlib.sha1()
     for name in _DEPENDS:

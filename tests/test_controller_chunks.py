@@ -31,6 +31,6 @@ def test_chunked_workbench_steps_are_the_single_steps(monkeypatch):
     assert fast.step_count == slow.step_count and fast.t == slow.t
     assert np.array_equal(fast.U, slow.U)
     assert len(f1) == len(f0) >= 5
-    for a, b in zip(f1, f0):
+    for a, b in zip(f1, f0, strict=True):
         assert a["time"] == b["time"] and a["step"] == b["step"]
         assert np.array_equal(a["x"], b["x"]) and np.array_equal(a["sigma"], b["sigma"])

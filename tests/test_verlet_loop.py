@@ -88,7 +88,7 @@ def test_bit_for_bit_with_the_python_path(name):
     assert a.step_count >= 50
     assert_same(a, b)
     assert len(seen["a"]) == len(seen["b"]) and len(seen["a"]) > 10
-    for ea, eb in zip(seen["a"], seen["b"]):
+    for ea, eb in zip(seen["a"], seen["b"], strict=True):
         assert ea[:3] == eb[:3]
         if ea[0] == "frame":
             assert np.array_equal(ea[3], eb[3])
