@@ -211,6 +211,23 @@ def bisect_cfl(preset, overrides, t_end, lo=0.05, hi=2.0, iters=6):
 
 
 
+def _bisect(trial, lo, hi, iters):
+    """Bisection of a stability edge: ``trial(x) -> (stable, record)`` at both ends, then
+    ``iters`` halvings (midpoints rounded to 6 digits). Returns ``(lo, hi, runs)``, or
+    ``(None, None, runs)`` when ``lo`` is not stable or ``hi`` not unstable."""
+    runs = []
+    for x in (lo, hi):
+        runs.append(trial(x)[1])
+    if not (runs[0]["stable"] and not runs[1]["stable"]):
+        return None, None, runs
+    for _ in range(iters):
+        m = round(0.5 * (lo + hi), 6)
+        ok, r = trial(m)
+        runs.append(r)
+        lo, hi = (m, hi) if ok else (lo, m)
+    return lo, hi, runs
+
+
 def plate_cfl_edge(resolution, lo, hi, t_end, iters=4, dt_scale=None, overrides=None):
     """Energy-stability edge of the oscillating plate in ``c_p Δt / (h λ_min)`` by bisection.
 
@@ -240,17 +257,8 @@ def plate_cfl_edge(resolution, lo, hi, t_end, iters=4, dt_scale=None, overrides=
                             steps=rec["steps"], max_energy_excess=rec["max_energy_excess"],
                             B_end_over_B0=rec["B_end_over_B0"], ok=rec["ok"], stable=stable)
 
-    runs = []
-    for x in (lo, hi):
-        runs.append(trial(x)[1])
-    if not (runs[0]["stable"] and not runs[1]["stable"]):
-        return None, None, runs
-    for _ in range(iters):
-        m = round(0.5 * (lo + hi), 6)
-        ok, r = trial(m)
-        runs.append(r)
-        lo, hi = (m, hi) if ok else (lo, m)
-    return lo, hi, runs
+    return _bisect(trial, lo, hi, iters)
+
 
 def theta_edge(preset, lo, hi, t_end, iters=5, overrides=None, noise=0.0, seed=0):
     """Energy-stability edge in ``θ = c_p Δt / (h λ_min)`` (the step with ``dt_scale`` folded
@@ -298,17 +306,7 @@ def theta_edge(preset, lo, hi, t_end, iters=5, overrides=None, noise=0.0, seed=0
                             steps=rec["steps"], max_energy_excess=rec["max_energy_excess"],
                             B_end_over_B0=rec["B_end_over_B0"], ok=rec["ok"], stable=stable)
 
-    runs = []
-    for x in (lo, hi):
-        runs.append(trial(x)[1])
-    if not (runs[0]["stable"] and not runs[1]["stable"]):
-        return None, None, runs
-    for _ in range(iters):
-        m = round(0.5 * (lo + hi), 6)
-        ok, r = trial(m)
-        runs.append(r)
-        lo, hi = (m, hi) if ok else (lo, m)
-    return lo, hi, runs
+    return _bisect(trial, lo, hi, iters)
 
 
 HELP = "stability stress tests: near incompressibility, jitter, long runs, fast spin, tension"
