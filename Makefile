@@ -6,12 +6,15 @@ STAMP := $(VENV)/.installed
 
 .PHONY: serve test test-slow lint clean warm
 
-# installing also compiles every preset's kernels into numba's cache (solver/warm.py, 1-4 min
+# installing also byte-compiles the sources and compiles every preset's kernels into numba's cache (solver/warm.py, 1-4 min
 # once), so that the first `solidsph run` or Run press starts stepping in seconds
 $(STAMP): pyproject.toml
 	test -x $(PY) || $(PYTHON) -m venv $(VENV)
 	$(PY) -m pip install --quiet --upgrade pip
 	$(PY) -m pip install --quiet -e '.[test]'
+	# byte-compiled sources: an editable install writes none, and where PYTHONDONTWRITEBYTECODE
+	# is set (this machine) every process would compile ~46 modules again (0.13-0.18 s a run)
+	$(PY) -m compileall -q solver presets app
 	$(PY) -m solver.warm || echo "warning: warming the numba cache failed (see above); the first run compiles instead"
 	touch $(STAMP)
 
