@@ -109,6 +109,88 @@ def scan_parallel(F, J, carry_J, dim):
     return jv[k], k, sv.min()
 
 
+@njit(inline="always")
+def _jmin_det3(F):
+    """``(min_a det F_a, the first minimising particle)``, a NaN winning as in ``np.argmin``
+    (`det3` of each (3,3) ``F_a``; ``F`` (N,3,3))."""
+    jmin = np.inf
+    k = 0
+    for a in range(F.shape[0]):
+        j = det3(F[a])
+        if j < jmin or (j != j and jmin == jmin):
+            jmin = j
+            k = a
+    return jmin, k
+
+
+#: the plane-strain scan's margin on the skipped square roots (`_scan2`): far above the
+#: rounding of ``d²`` and of the square root (a few 1e-16), far below any stretch change
+_SKIP_MARGIN = 1.0 - 1e-12
+
+
+@njit(inline="always")
+def _scan2(F, J, carry_J):
+    """The plane-strain half of `scan`: ``(min J, its particle, min λ_min)`` of ``F``
+    (N,3,3) in one sweep, bit for bit the 3-D sweep's ``J`` and `_stretch2`'s stretch.
+
+    ``J_a = F00 F11 − F01 F10`` (2 products instead of `det3`'s 9): for a plane ``F_a``
+    (``F_a2 = F_2a = 0`` off the diagonal, ``F22 = 1``, exactly) with a finite, non-zero
+    ``J_a`` it is `det3`'s value exactly (det3 adds products with the exact zeros, which
+    leave a non-zero finite sum as it is). Where any ``F_a`` is not plane, a ``J_a`` is not
+    finite or the minimum is not positive (zero: det3's signed zero may differ; a failure
+    anyway), the ``J`` part is done again with `det3` (`_jmin_det3`), so the result is the
+    3-D sweep's for every input.
+
+    The stretch: ``y_a = m_a − sqrt(r_a)`` (`_eig2_min`, ``m = ½ tr C``,
+    ``r = ¼ (C00 − C11)² + C01²``); its square root is skipped where ``y_a`` cannot be below
+    the smallest ``y`` so far: ``d = m_a − y_min > 0`` and ``d² · (1 − 1e-12) > r_a``
+    (``d`` within 1e-150..1e150: no overflow or subnormal rounding of ``d²``) give
+    ``sqrt(r_a) · (1 + 2^-53) < m_a − y_min``, hence the rounded ``y_a >= y_min``: the
+    minimum is the one of every ``y_a`` bit for bit, and such a ``y_a`` is finite (counted
+    as seen). Measured on the plate (1300 particles, one core, 2026-12-24, load ~4.7):
+    this sweep 3.9 µs against 6.7 µs for the two sweeps of `det3` and `_eig2_min`.
+    """
+    jmin = np.inf
+    k = 0
+    ymin = np.inf
+    seen = 0
+    plane = True
+    odd = False  # a non-finite J_a
+    for a in range(F.shape[0]):
+        f00 = F[a, 0, 0]
+        f01 = F[a, 0, 1]
+        f10 = F[a, 1, 0]
+        f11 = F[a, 1, 1]
+        if carry_J:
+            j = J[a]
+        else:
+            j = f00 * f11 - f01 * f10
+            odd |= (j - j) != 0.0
+            plane &= ((F[a, 0, 2] == 0.0) & (F[a, 1, 2] == 0.0) & (F[a, 2, 0] == 0.0)
+                      & (F[a, 2, 1] == 0.0) & (F[a, 2, 2] == 1.0))
+        if j < jmin or (j != j and jmin == jmin):
+            jmin = j
+            k = a
+        # `_eig2_min`'s expressions on the same values (the same roundings)
+        c00 = f00 ** 2 + f10 ** 2
+        c11 = f01 ** 2 + f11 ** 2
+        c01 = f00 * f01 + f10 * f11
+        m = 0.5 * (c00 + c11)
+        r = 0.25 * (c00 - c11) ** 2 + c01 * c01
+        d = m - ymin
+        if 1e-150 < d < 1e150 and d * d * _SKIP_MARGIN > r:
+            seen += 1
+            continue
+        y = m - np.sqrt(r)
+        if y < ymin:
+            ymin = y
+        seen += y == y
+    if not carry_J and (odd or not plane or not jmin > 0.0):
+        jmin, k = _jmin_det3(F)
+    smin = _stretch_of(ymin) if seen else np.inf
+    return jmin, k, smin
+
+
 @njit(nogil=True, cache=True)
 def scan(U, F, J, carry_J, dim):
     """Per-step scan of a small scene: ``(all U finite, min J, its particle, min stretch)``.
@@ -118,7 +200,8 @@ def scan(U, F, J, carry_J, dim):
     state (size,), ``F`` (N,3,3), ``J`` (N,) or a one-entry dummy. One serial sweep without
     temporaries: the parallel `scan_parallel` costs about 9 µs per call on the 2-D plate
     (1300 particles, one thread: the parallel region's start and two allocations), and the
-    finiteness test here replaces ``np.all(np.isfinite(U))`` (4 µs and a temporary).
+    finiteness test here replaces ``np.all(np.isfinite(U))`` (4 µs and a temporary). In
+    2-D the ``J`` and stretch sweeps are one (`_scan2`: 2.8 µs less a step on the plate).
 
     The results are `scan_parallel`'s bit for bit: a minimum does not depend on the order;
     the first minimising particle, as ``np.argmin``, and a NaN ``J`` wins there as in
@@ -130,29 +213,24 @@ def scan(U, F, J, carry_J, dim):
     bad = False
     for i in range(U.shape[0]):
         bad |= (U[i] - U[i]) != 0.0  # NaN for NaN and ±inf (no fast-math here)
-    jmin = np.inf
-    k = 0
-    for a in range(F.shape[0]):
-        j = J[a] if carry_J else det3(F[a])
-        if j < jmin or (j != j and jmin == jmin):
-            jmin = j
-            k = a
-    smin = np.inf
     if dim == 2:
-        ymin = np.inf
-        seen = 0
+        jmin, k, smin = _scan2(F, J, carry_J)
+        return not bad, jmin, k, smin
+    if carry_J:
+        jmin = np.inf
+        k = 0
         for a in range(F.shape[0]):
-            y = _eig2_min(F[a])
-            if y < ymin:
-                ymin = y
-            seen += y == y
-        if seen:
-            smin = _stretch_of(ymin)
+            j = J[a]
+            if j < jmin or (j != j and jmin == jmin):
+                jmin = j
+                k = a
     else:
-        for a in range(F.shape[0]):
-            s = min_stretch(F[a])
-            if s < smin:
-                smin = s
+        jmin, k = _jmin_det3(F)
+    smin = np.inf
+    for a in range(F.shape[0]):
+        s = min_stretch(F[a])
+        if s < smin:
+            smin = s
     return not bad, jmin, k, smin
 
 
