@@ -126,6 +126,9 @@ def _jmin_det3(F):
 #: the plane-strain scan's margin on the skipped square roots (`_scan2`): far above the
 #: rounding of ``d²`` and of the square root (a few 1e-16), far below any stretch change
 _SKIP_MARGIN = 1.0 - 1e-12
+#: the bits of 1.0 and the mask of a float64's bits without its sign (`_scan2`)
+_ONE_BITS = np.float64(1.0).view(np.uint64)
+_MAGNITUDE = np.uint64(0x7FFFFFFFFFFFFFFF)
 
 
 @njit(inline="always")
@@ -135,8 +138,8 @@ def _scan2(F, J, carry_J):
 
     ``J_a = F00 F11 − F01 F10`` (2 products instead of `det3`'s 9): for a plane ``F_a``
     (``F_a2 = F_2a = 0`` off the diagonal, ``F22 = 1``, exactly) with a finite, non-zero
-    ``J_a`` it is `det3`'s value exactly (det3 adds products with the exact zeros, which
-    leave a non-zero finite sum as it is). Where any ``F_a`` is not plane, a ``J_a`` is not
+    ``J_a`` it is `det3`'s value exactly (det3 adds products with the exact zeros, of
+    either sign, which leave a non-zero finite sum as it is). Where any ``F_a`` is not plane, a ``J_a`` is not
     finite or the minimum is not positive (zero: det3's signed zero may differ; a failure
     anyway), the ``J`` part is done again with `det3` (`_jmin_det3`), so the result is the
     3-D sweep's for every input.
@@ -147,14 +150,19 @@ def _scan2(F, J, carry_J):
     (``d`` within 1e-150..1e150: no overflow or subnormal rounding of ``d²``) give
     ``sqrt(r_a) · (1 + 2^-53) < m_a − y_min``, hence the rounded ``y_a >= y_min``: the
     minimum is the one of every ``y_a`` bit for bit, and such a ``y_a`` is finite (counted
-    as seen). Measured on the plate (1300 particles, one core, 2026-12-24, load ~4.7):
-    this sweep 3.9 µs against 6.7 µs for the two sweeps of `det3` and `_eig2_min`.
+    as seen). Measured on the plate (1300 particles, one core, 2026-12-24, load ~7):
+    the whole `scan` 5.38 µs against 6.13 µs with the two sweeps of `det3` and `_eig2_min`
+    (medians of 7 alternating rounds in one process, ratio 0.79–0.89 round by round).
     """
     jmin = np.inf
     k = 0
     ymin = np.inf
     seen = 0
-    plane = True
+    # F plane: the out-of-plane entries' bits (sign aside: a signed zero is a zero there)
+    # and F22's bits xor those of 1.0 OR to 0; integer ORs, 1.1 µs cheaper a sweep on the
+    # plate than five float comparisons
+    off = np.uint64(0)
+    Fb = F.view(np.uint64)
     odd = False  # a non-finite J_a
     for a in range(F.shape[0]):
         f00 = F[a, 0, 0]
@@ -166,8 +174,8 @@ def _scan2(F, J, carry_J):
         else:
             j = f00 * f11 - f01 * f10
             odd |= (j - j) != 0.0
-            plane &= ((F[a, 0, 2] == 0.0) & (F[a, 1, 2] == 0.0) & (F[a, 2, 0] == 0.0)
-                      & (F[a, 2, 1] == 0.0) & (F[a, 2, 2] == 1.0))
+            off |= (((Fb[a, 0, 2] | Fb[a, 1, 2] | Fb[a, 2, 0] | Fb[a, 2, 1]) & _MAGNITUDE)
+                    | (Fb[a, 2, 2] ^ _ONE_BITS))
         if j < jmin or (j != j and jmin == jmin):
             jmin = j
             k = a
@@ -185,7 +193,7 @@ def _scan2(F, J, carry_J):
         if y < ymin:
             ymin = y
         seen += y == y
-    if not carry_J and (odd or not plane or not jmin > 0.0):
+    if not carry_J and (odd or off != 0 or not jmin > 0.0):
         jmin, k = _jmin_det3(F)
     smin = _stretch_of(ymin) if seen else np.inf
     return jmin, k, smin
@@ -201,7 +209,7 @@ def scan(U, F, J, carry_J, dim):
     temporaries: the parallel `scan_parallel` costs about 9 µs per call on the 2-D plate
     (1300 particles, one thread: the parallel region's start and two allocations), and the
     finiteness test here replaces ``np.all(np.isfinite(U))`` (4 µs and a temporary). In
-    2-D the ``J`` and stretch sweeps are one (`_scan2`: 2.8 µs less a step on the plate).
+    2-D the ``J`` and stretch sweeps are one (`_scan2`: 0.75 µs less a step on the plate).
 
     The results are `scan_parallel`'s bit for bit: a minimum does not depend on the order;
     the first minimising particle, as ``np.argmin``, and a NaN ``J`` wins there as in

@@ -80,6 +80,19 @@ def test_plane_scan_edge_cases():
     G = F.copy()
     G[:] = np.nan
     _check(G)
+    # signed zeros out of the plane are zeros (the fast path), with zeros inside it too
+    G = F.copy()
+    G[::3, 0, 2] = G[1::3, 2, 1] = G[2::5, 2, 0] = -0.0
+    G[4, 1, 1] = G[6, 0, 0] = -0.0
+    G[7, 1, 0] = 0.0
+    _check(G)
+    G[11, 2, 2] = -1.0  # not plane
+    _check(G)
+    # a strided F (a view every other particle)
+    H = _plane(rng, 600, spread=0.1)
+    _check(H[::2])
+    H[::2][40, 2, 0] = 0.5
+    _check(H[::2])
 
 
 def test_plane_scan_sees_a_non_finite_state():
