@@ -720,11 +720,13 @@ class EnergyCertificate:
 
 # ----------------------------------------------------------------------------- outputs
 class NetCDFOutput:
-    """The result set (`solver.export.netcdf.ResultWriter`) as an output callback."""
+    """The result set (`solver.export.netcdf.ResultWriter`) as an output callback, its
+    frames written in slabs (``RUN_FLUSH_FRAMES`` frames or ``RUN_FLUSH_SECONDS`` s of
+    `solver.export.netcdf`; `fail` and `close` write the rest)."""
 
     def __init__(self, path, preset, P, sim, *, overwrite=False, complevel=1):
         import solver
-        from solver.export.netcdf import ResultWriter
+        from solver.export.netcdf import RUN_FLUSH_FRAMES, RUN_FLUSH_SECONDS, ResultWriter
         from solver.presets import expected_attributes, probe_units
 
         static = {"X": sim.X, "volume": sim.volume, "mass": sim.mass, "body": sim.body}
@@ -735,7 +737,9 @@ class NetCDFOutput:
                                        complevel=complevel, solver_version=solver.__version__,
                                        title=f"solidsph {preset.name}: {preset.description}",
                                        probe_units=probe_units(sim.scene.probes),
-                                       probe_attributes=expected_attributes(preset, P))
+                                       probe_attributes=expected_attributes(preset, P),
+                                       flush_frames=RUN_FLUSH_FRAMES,
+                                       flush_seconds=RUN_FLUSH_SECONDS)
         except (FileExistsError, OSError) as e:
             raise InputError(f"parameter '--out': value {str(self.path)!r} cannot be written "
                              f"({e}); allowed: a new, writable path ending in .nc, or add "

@@ -1,8 +1,12 @@
 """Incremental netCDF-4 result-set writer (the result-set contract of interfaces.md).
 
 The file is written in place as the run goes: static arrays when the writer opens, one
-frame per :meth:`ResultWriter.append`, with ``sync()`` after each frame, so that a run
-that dies leaves a readable file holding the frames so far. The global attribute
+frame per :meth:`ResultWriter.append`, with ``sync()`` after each frame (or, with
+``flush_frames`` > 1, after each slab of frames buffered in memory: ``solidsph run`` writes
+slabs of up to `RUN_FLUSH_FRAMES` frames or `RUN_FLUSH_SECONDS` s, and every exit path the
+writer sees — close, fail, the context manager — writes the buffer first), so that a run
+that dies leaves a readable file holding the frames so far (a ``kill -9`` loses at most
+the frames not flushed yet). The global attribute
 ``status`` is ``"running"`` while the writer is open, then ``"complete"``, ``"partial"``
 (a workbench export of an unfinished run) or ``"failed: <diagnosis>"``.
 
@@ -46,7 +50,9 @@ from __future__ import annotations
 import contextlib
 import datetime as _dt
 import json
+import math
 import os
+import time
 from collections.abc import Iterable, Mapping
 from typing import Any
 
@@ -151,6 +157,11 @@ CLOSE_RESERVE = 256 * 1024
 FRAME_METADATA, VARIABLE_METADATA = 16 * 1024, 4 * 1024
 #: Frames per chunk of the small per-frame records (scalars, momenta).
 SMALL_CHUNK = 512
+#: ``solidsph run``'s buffer (`ResultWriter` ``flush_frames``, ``flush_seconds``): a slab
+#: of 16 plate frames costs 1.95 ms a frame against 3.45 ms one by one (measured
+#: 2026-12-24, docs/benchmarks.md), and a reader of the live file (or a ``kill -9``) is at
+#: most half a second behind
+RUN_FLUSH_FRAMES, RUN_FLUSH_SECONDS = 16, 0.5
 
 
 def room_for(path: str, nbytes: int, size: int | None = None) -> str | None:
@@ -233,6 +244,20 @@ class ResultWriter:
         zlib level, 0 (no compression) to 9.
     solver_version : str
         Global attribute ``solver_version``.
+    flush_frames : int
+        Frames kept in memory before they are written and synced (default 1: every frame
+        on its own, as it comes). With more, :meth:`append` buffers the frames and
+        :meth:`flush` writes them as one slab per variable with one ``sync()``: the same
+        values, chunks and compression; measured on the plate (1300 particles, 17
+        variables, 2026-12-24, load 6) 3.45 ms a frame one by one against 1.95 ms in slabs of
+        16 (1.85 ms in 32), the ``sync()`` (1.1 ms) and netCDF4's per-write overhead (about 45 µs a
+        variable) being paid once per slab. :meth:`close`, :meth:`fail` and the context
+        manager write what is buffered first, so that an exception, a numerical failure
+        or a signal handled by the caller keeps every frame accepted; a ``kill -9`` loses
+        the frames not yet flushed (at most ``flush_frames`` frames or ``flush_seconds``).
+    flush_seconds : float
+        Also flush once this many seconds (wall clock) have passed since the last flush
+        (a reader of the live file sees frames at least this often).
 
     Raises
     ------
@@ -252,8 +277,18 @@ class ResultWriter:
                  static: Mapping[str, Any], dim: int, fields: Iterable[str] | None = None,
                  overwrite: bool = False, title: str | None = None, complevel: int = 1,
                  solver_version: str = "0.1.0", probe_units: Mapping[str, str] | None = None,
-                 probe_attributes: Mapping[str, Mapping[str, Any]] | None = None):
+                 probe_attributes: Mapping[str, Mapping[str, Any]] | None = None,
+                 flush_frames: int = 1, flush_seconds: float = math.inf):
         self.path = os.fspath(path)
+        if int(flush_frames) < 1 or not float(flush_seconds) > 0.0:
+            raise ValueError(f"flush_frames must be >= 1 and flush_seconds > 0, got "
+                             f"{flush_frames!r}, {flush_seconds!r}")
+        self.flush_frames, self.flush_seconds = int(flush_frames), float(flush_seconds)
+        self._pending: list[dict[str, np.ndarray]] = []  # frames accepted, not yet written
+        self._pending_bytes = 0  # their `_frame_bytes`, kept free for them by `room_for`
+        self._pending_names: set[str] = set()  # variables they will create
+        self._written = 0  # frames in the file
+        self._last_flush = time.monotonic()
         self.probe_units = dict(probe_units or {})  # probe name -> unit ("1" if absent)
         # probe name -> further attributes of its variable (the expected range, its source)
         self.probe_attributes = {k: dict(v) for k, v in (probe_attributes or {}).items()}
@@ -451,20 +486,27 @@ class ResultWriter:
         variables and :data:`FRAME_METADATA`."""
         total = FRAME_METADATA
         for name, a in values.items():
+            new = name not in self._vars and name not in self._pending_names
             small = field_spec(name)[0] in ("scalar", "component", "axis")
             if small:
                 total += a.nbytes * SMALL_CHUNK if self._frames % SMALL_CHUNK == 0 \
-                    or name not in self._vars else 0
+                    or new else 0
             else:
                 total += a.nbytes + a.nbytes // 100 + 64
-            total += VARIABLE_METADATA if name not in self._vars else 0
+            total += VARIABLE_METADATA if new else 0
         return total
 
     # ------------------------------------------------------------------ public API
     @property
     def frames(self) -> int:
-        """Number of frames written so far."""
+        """Number of frames accepted so far (written, or buffered until the next
+        :meth:`flush`: `pending` of them)."""
         return self._frames
+
+    @property
+    def pending(self) -> int:
+        """Number of frames accepted but not yet written (see ``flush_frames``)."""
+        return len(self._pending)
 
     @property
     def broken(self) -> bool:
@@ -511,24 +553,62 @@ class ResultWriter:
             raise ValueError(f"unknown frame fields {unknown}; known: {sorted(FIELDS)}")
         keys = [k for k in frame if self.fields is None or k in self.fields]
         values = {k: self._shape_value(k, frame[k]) for k in keys}  # validate all first
-        # the room for the whole frame, before any of it is written (see the module notes)
-        cause = room_for(self.path, self._frame_bytes(values))
+        # the room for the whole frame (and the frames buffered before it), before any of
+        # it is written (see the module notes)
+        nbytes = self._frame_bytes(values)
+        cause = room_for(self.path, self._pending_bytes + nbytes)
         if cause is not None:
             raise OutputError(self.path, cause)
         k = self._frames
+        # time first: it defines the length of the unlimited dimension.
+        self._pending.append({n: values[n] for n in ["time"] + [n for n in keys if n != "time"]})
+        self._pending_bytes += nbytes
+        self._pending_names.update(keys)
+        self._frames += 1
+        if len(self._pending) >= self.flush_frames or \
+                time.monotonic() - self._last_flush >= self.flush_seconds:
+            self.flush()
+        return k
+
+    def flush(self) -> None:
+        """Write the buffered frames (one slab per variable where every one of them carries
+        it, frame by frame otherwise) and ``sync()`` the file.
+
+        Raises
+        ------
+        OutputError
+            If HDF5 fails to write (the file may then not open: `broken`).
+        """
+        frames = self._pending
+        if not frames or self._closed:
+            return
+        k0, m = self._written, len(frames)
         try:
-            # time first: it defines the length of the unlimited dimension.
-            for name in ["time"] + [n for n in keys if n != "time"]:
+            order = list(dict.fromkeys(n for fr in frames for n in fr))  # time first
+            for name in order:
                 var = self._vars.get(name)
                 if var is None:
                     var = self._create_field(name)
-                var[k] = values[name]
+                rows = [fr.get(name) for fr in frames]
+                if m == 1:
+                    var[k0] = rows[0]
+                elif all(r is not None for r in rows):
+                    var[k0:k0 + m] = np.stack(rows)
+                else:  # a field some frames lack: those read as the fill value
+                    for i, r in enumerate(rows):
+                        if r is not None:
+                            var[k0 + i] = r
             self._ds.sync()
         except (RuntimeError, OSError) as e:  # what the room check could not foresee
             self._broken = True
+            self._frames = self._written  # the buffered frames did not reach the file
             raise OutputError(self.path, f"{type(e).__name__}: {e}") from e
-        self._frames += 1
-        return k
+        finally:
+            self._pending = []
+            self._pending_bytes = 0
+            self._pending_names = set()
+            self._last_flush = time.monotonic()
+        self._written += m
 
     def set_attribute(self, name: str, value: Any) -> None:
         """Set an extra global attribute (e.g. a diagnostic summary).
@@ -543,7 +623,9 @@ class ResultWriter:
         self._ds.setncattr(name, value)
 
     def close(self, status: str = "complete") -> None:
-        """Set ``status`` and close the file. Does nothing if already closed.
+        """Write the buffered frames (`flush`), set ``status`` and close the file. Does
+        nothing if already closed. A failed flush makes the status ``failed: <why>`` and
+        raises its `OutputError` (unless ``status`` is a failure already: it is kept).
 
         Parameters
         ----------
@@ -553,6 +635,14 @@ class ResultWriter:
         """
         if self._closed:
             return
+        if self._pending and not self._broken:
+            try:
+                self.flush()  # the frames accepted go into the file before its status
+            except OutputError as e:
+                if not status.startswith("failed: "):
+                    status = f"failed: {' '.join(str(e).split())}"
+                    self.close(status)
+                    raise
         try:
             self._ds.setncattr("status", status)
         except (RuntimeError, OSError):
