@@ -116,3 +116,19 @@ def test_a_refused_frame_keeps_the_ones_buffered(tmp_path, monkeypatch):
     w.fail("cannot write")
     status, a = _read(tmp_path / "full.nc")
     assert status == "failed: cannot write" and a["time"].tolist() == [0.0, 0.1]
+
+
+def test_the_buffer_keeps_the_values_of_the_call(tmp_path):
+    """A frame's arrays are copied when buffered: a caller that reuses them in place (a
+    live view's scratch arrays) does not change what is written."""
+    frames = _frames(3)
+    x = frames[0]["x"].copy()
+    w = _writer(tmp_path / "reuse.nc", flush_frames=10)
+    for fr in frames:
+        w.append(fr)
+        fr["x"][:] = -1.0
+        fr["F"] *= 2.0
+    w.close()
+    _, a = _read(tmp_path / "reuse.nc")
+    assert a["x"][0].tobytes() == np.ascontiguousarray(x[:, :2]).tobytes()
+    assert not (a["x"] == -1.0).any()

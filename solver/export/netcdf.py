@@ -560,6 +560,8 @@ class ResultWriter:
         if cause is not None:
             raise OutputError(self.path, cause)
         k = self._frames
+        if self.flush_frames > 1:  # kept past the call: the caller may change its arrays
+            values = {n: a.copy() if a.ndim else a for n, a in values.items()}
         # time first: it defines the length of the unlimited dimension.
         self._pending.append({n: values[n] for n in ["time"] + [n for n in keys if n != "time"]})
         self._pending_bytes += nbytes
