@@ -25,10 +25,15 @@ from solver.scene import Stabilisation
 
 PRESET_DIR = Path(__file__).resolve().parent.parent / "presets"
 
+#: ``stabilisation.normal`` -> `solver.scene.Stabilisation.spatial_normal` (None: chosen by the
+#: material, `solver.materials.is_small_strain`)
+NORMALS = {"auto": None, "spatial": True, "reference": False}
+
 
 def standard_parameters(*, resolution, resolution_help, t_end, frames=21, cfl=0.3,
                         resolution_lo=4, resolution_hi=512, angular_projection=True,
-                        reconstruction=True, limiter=False, j_dissipation=False, integrator="rk2"):
+                        reconstruction=True, limiter=False, j_dissipation=False, integrator="rk2",
+                        normal="auto"):
     """The parameters every preset accepts (``interfaces.md``), with this preset's defaults."""
     return [
         Param("resolution", resolution, "int", "", resolution_help, lo=resolution_lo, hi=resolution_hi),
@@ -48,6 +53,14 @@ def standard_parameters(*, resolution, resolution_help, t_end, frames=21, cfl=0.
               "J / pressure dissipation for near incompressibility (materials that carry J)"),
         Param("stabilisation.scale", 1.0, "float", "", "multiplier of the upwind dissipation",
               lo=0.0, hi=10.0),
+        Param("stabilisation.normal", normal, "choice", "",
+              "the upwind's pair normal: spatial (n ~ H_ab N_ab, the current cofactor's image "
+              "of the reference normal, method.md 'Upwind': follows large rotations and "
+              "stretches, costs a cofactor per particle and its carriage per pair), reference "
+              "(N_ab, fixed: cheaper, the dissipation S_ab = c_p n n + c_s (I - n n) stays "
+              "positive semi-definite; for small strain, or where measured, e.g. the plate) or "
+              "auto (spatial for finite-strain materials, reference for small-strain ones)",
+              choices=tuple(NORMALS)),
         Param("angular_projection", angular_projection, "bool", "",
               "global angular-momentum projection at every stage"),
         Param("free_face_closure", True, "bool", "",
@@ -273,7 +286,9 @@ def scene_options(P):
         stabilisation=Stabilisation(
             kind=P["stabilisation.kind"], reconstruction=P["stabilisation.reconstruction"],
             limiter=P["stabilisation.limiter"], j_dissipation=P["stabilisation.j_dissipation"],
-            scale=P["stabilisation.scale"]),
+            scale=P["stabilisation.scale"],
+            # presets built before the parameter existed (or by hand) keep the automatic choice
+            spatial_normal=NORMALS[P.get("stabilisation.normal", "auto")]),
         angular_projection=P["angular_projection"],
         integrator=P["integrator"],
         close_faces=P["free_face_closure"],
