@@ -15,18 +15,29 @@ Material: Saint Venant-Kirchhoff by default, geometrically nonlinear like SPHinX
 `test_2d_oscillating_beam` (the linear model is exactly linear in the p-F form: no geometric
 nonlinearity at any amplitude).
 Expected: measured at dx = H/10, sphinxsys clamp, 1 s, Saint Venant-Kirchhoff, Verlet
-(`auto`), upwind scale 0.25, CFL 0.91 (2026-12-24): period 0.2637 s from the zero crossings
-(+3.8 % on the thin-plate small-amplitude 0.254 s; SPHinXsys 0.278 s, whose clamp holds only
-a frame around its insert), first tip peak 0.1088 m (SPHinXsys 0.1130 m), amplitude kept
-0.9983 over 3.5 periods, 34 853 steps. The former defaults (scale 1, CFL 0.69) gave a period
-7.4e-6 s shorter (0.2637249 s against 0.2637323 s) and amplitude kept 0.9962 in 45 937
-steps: 0.759 of the steps, the time step's error still far below the spatial one.
+(`auto`), upwind scale 0.25 with the reference normal, CFL 0.91 (2026-12-24): period 0.2637 s
+from the zero crossings (+3.8 % on the thin-plate small-amplitude 0.254 s; SPHinXsys 0.278 s,
+whose clamp holds only a frame around its insert), first tip peak 0.1088 m (SPHinXsys
+0.1130 m), amplitude kept 0.9982 over 3.5 periods, 34 853 steps (the spatial normal: period
+1.0e-7 s shorter, amplitude kept 0.9983, the same steps). The former defaults (scale 1, CFL
+0.69, spatial normal) gave a period 7.4e-6 s shorter (0.2637249 s against 0.2637323 s) and
+amplitude kept 0.9962 in 45 937 steps: 0.759 of the steps, the time step's error still far
+below the spatial one.
 Stabilisation: upwind scale 0.25 (`stabilisation.scale`). The upwind term lowers Verlet's
 energy-stability edge (`(beta sigma/2)^2 + alpha sigma/2 < 1`, alpha the upwind's rate):
 a quarter of it raises the edge by 24-42 % (the most at H/4), keeps the interior stress
 field's particle-to-neighbour oscillation at 1 s within 7 % of scale 1's in RMS and 14 % in
 the maximum (scale 0 doubles the RMS) and loses 0.17 % of the amplitude over 3.5 periods
 instead of 0.38 % (docs/benchmarks.md, "Fewer steps on the plate").
+Upwind normal: the reference N_ab (`stabilisation.normal=reference`), not the method's spatial
+n ~ H_ab N_ab (`spatial`, what `auto` picks for this finite-strain material): the plate bends
+by rotation at small strain, and the two give the same energy-stability edges (H/4-H/40 to
+the bisection step), the period to 7 digits (2.4e-7 s apart at most, H/4-H/20; its observed
+order under refinement the same to 4 digits), the amplitude kept within 3.6e-4 (the reference
+normal loses slightly more), the same interior stress oscillation to 2-3 digits at 1 s and
+3 s and B - W never above B(0), at 0.83-0.87 of the stepping's CPU time (no cofactor per
+particle, no carriage per pair). RK2 keeps the spatial normal (below). docs/benchmarks.md,
+"The plate's upwind normal"; docs/method-decisions.md.
 CFL: default 0.91, 7.8 % below the lowest energy-stability edge measured with Verlet at
 scale 0.25 (bisection, B - W checked after every step; unstable = B above B(0) by more than
 1e-5 within 0.1 s at H/4-H/10, 0.05 s at H/20, 0.03 s at H/40;
@@ -36,12 +47,17 @@ scale 0.25 (bisection, B - W checked after every step; unstable = B above B(0) b
 H/6-H/20, 9.1-11.7 % at H/40. H/4 and H/6 stay stable over 1 s at 0.91. H/80 is not measured
 at these settings. The edge is set by the free faces, not the clamp or the interior: a free
 plate without the clamp has the same edge, a mirror-bounded patch of the same material a
-20-34 % higher one.
+20-34 % higher one. These edges were measured with the spatial normal; the reference normal
+(the default) gives the same brackets at H/4, H/6, H/10, H/20 and H/40 (docs/benchmarks.md,
+"The plate's upwind normal").
 RK2 (`--set integrator=rk2`, and the fallback below) needs the full upwind: at scale 0.25
 it is energy-unstable even at CFL 0.48-0.54 (theta 0.4, H/10 and H/4), at scale 0.75 or 2
 at CFL 0.69 (H/4); it is run only with `stabilisation.scale=1` and `cfl <= 0.69` (measured
 stable over H/4-H/40; its edges 0.74-0.79 at H/4, 0.79-0.84 at H/6 and H/10, "Plate time
-step" and "Plate CFL under Verlet"), and other values are refused with that advice.
+step" and "Plate CFL under Verlet"), and other values are refused with that advice; it takes
+the spatial normal where `stabilisation.normal` is not given (with the reference normal its
+edges are 3-6 % lower, theta 0.5375-0.55625 against 0.55625-0.575 at H/4, 0.63125-0.65
+against 0.66875-0.6875 at H/10).
 Integrator: `auto`, i.e. Stormer-Verlet with this elastic material (one gradient and one
 momentum pass per step against RK2's two of each: 0.52-0.56 of RK2's CPU time at H/10, the
 same period to 8 digits and amplitude kept to 5 at CFL 0.6; second order in time in the
@@ -69,11 +85,18 @@ KL = 1.875
 
 #: the upwind's strength under Verlet (the default integrator): the edge rises 24-42 % from scale 1
 UPWIND_SCALE = 0.25
+#: the upwind's pair normal: the reference N_ab, not the method's spatial H_ab N_ab (the same
+#: energy edges (H/4-H/40), period and amplitude to 4-7 digits (H/4-H/20), 0.83 of the step's CPU:
+#: docs/benchmarks.md, "The plate's upwind normal")
+UPWIND_NORMAL = "reference"
 #: 7.8 % below Verlet's lowest measured edge at that scale (CFL 0.987-0.988, H/6-H/20)
 CFL = 0.91
 #: the only RK2 settings measured energy-stable over H/4-H/40 (RK2 needs the full upwind)
 RK2_SCALE = 1.0
 RK2_CFL = 0.69
+#: RK2 keeps the method's spatial normal: with the reference one its edges are 3-6 % lower
+#: (H/4 theta 0.5375-0.55625 against 0.55625-0.575), leaving CFL 0.69 a 4.4 % margin at H/4
+RK2_NORMAL = "spatial"
 
 
 def _with_default(params, name, value):
@@ -84,7 +107,7 @@ def _with_default(params, name, value):
 PARAMETERS = _with_default(standard_parameters(
     resolution=10, resolution_help="particles across the plate thickness H = 0.02 m (H / dx)",
     t_end=1.0, frames=201, cfl=CFL, resolution_lo=4, resolution_hi=80, angular_projection=False,
-    integrator="auto",
+    integrator="auto", normal=UPWIND_NORMAL,
 ), "stabilisation.scale", UPWIND_SCALE) + material_parameters(
     model="saint_venant_kirchhoff", density=1000.0, youngs_modulus=2e6, poisson_ratio=0.3975) + [
     Param("clamp", "pysph", "choice", "", "held region: L/4 behind x = 0 (pysph) or 0.06 m (sphinxsys)",
@@ -142,7 +165,8 @@ def _check_rk2_settings(P, mat):
 
 def adjust_defaults(P, given):
     """The RK2 settings where the plate steps with RK2 (asked for, or `auto` falling back
-    for a material that carries H or J), for the two of them not given: the defaults are
+    for a material that carries H or J), for those of them not given (scale, CFL, and the
+    spatial upwind normal): the defaults are
     Verlet's and RK2 is energy-unstable with them (`Preset.resolve`; values given are kept
     and checked by `_check_rk2_settings`)."""
     if P["stabilisation.kind"] != "upwind" or not rk2_reason(P, material_from(P)):
@@ -151,6 +175,8 @@ def adjust_defaults(P, given):
         P["stabilisation.scale"] = RK2_SCALE
     if "cfl" not in given:
         P["cfl"] = min(P["cfl"], RK2_CFL)
+    if "stabilisation.normal" not in given:
+        P["stabilisation.normal"] = RK2_NORMAL
 
 
 def build(P):

@@ -28,6 +28,28 @@ def test_default_material_is_geometrically_nonlinear():
     assert abs(tips[0] / tips[1] - 10.0) > 1e-3, tips
 
 
+def test_default_runs_the_reference_upwind_normal():
+    # the plate departs from the method's spatial normal (docs/method-decisions.md, "The
+    # plate's upwind normal"): same edges, period and amplitude, 0.83 of the step's CPU time
+    from solver.rhs import ReferenceNormal
+
+    _, P, sim = _plate(resolution=4)
+    assert P["stabilisation.normal"] == "reference"
+    assert sim.scene.stabilisation.spatial_normal is False
+    assert type(sim.disc.normal) is ReferenceNormal
+
+
+def test_spatial_normal_still_runs_energy_stable_at_the_default_cfl():
+    # the method's normal stays a choice: at H/4 its edge is the reference normal's (theta
+    # 0.80-0.8125, CFL 1.074-1.090), so the default CFL 0.91 keeps B - W below B(0)
+    from solver.rhs import SpatialNormal
+
+    _, P, sim = _plate(resolution=4, **{"stabilisation.normal": "spatial"})
+    assert type(sim.disc.normal) is SpatialNormal and P["cfl"] == 0.91
+    excess, steps = _energy_excess(sim, 0.05)
+    assert steps > 400 and excess <= 1e-5, excess
+
+
 def _energy_excess(sim, t_end):
     """The largest ``B(t) / B(0) - 1`` after any step up to ``t_end`` (the clamp holds its
     particles at rest: it does no work, so ``B`` may not rise above its start)."""
@@ -85,13 +107,18 @@ def test_rk2_takes_its_own_defaults_and_given_verlet_settings_are_refused():
     # are refused, naming the parameter and the fix
     pr = presets.load("oscillating_plate")
     verlet = pr.resolve({"resolution": 4})
-    assert (verlet["stabilisation.scale"], verlet["cfl"]) == (0.25, 0.91)
+    assert (verlet["stabilisation.scale"], verlet["cfl"], verlet["stabilisation.normal"]) == \
+        (0.25, 0.91, "reference")
     for over in ({"integrator": "rk2"}, {"material.model": "neo_hookean"}):
         P = pr.resolve(dict(over, resolution=4))
-        assert (P["stabilisation.scale"], P["cfl"]) == (1.0, 0.69), over
+        # and the spatial normal: with the reference one RK2's H/4 edge is a bisection step lower
+        assert (P["stabilisation.scale"], P["cfl"], P["stabilisation.normal"]) == \
+            (1.0, 0.69, "spatial"), over
         assert Simulation(pr.build(P)).integrator == "rk2"
     P = pr.resolve({"integrator": "rk2", "cfl": 0.5, "resolution": 4})
     assert (P["stabilisation.scale"], P["cfl"]) == (1.0, 0.5)  # a given cfl is kept
+    P = pr.resolve({"integrator": "rk2", "stabilisation.normal": "reference", "resolution": 4})
+    assert P["stabilisation.normal"] == "reference"  # and a given normal (stable at CFL 0.69)
     for over, name in (({"integrator": "rk2", "stabilisation.scale": 0.25}, "stabilisation.scale"),
                        ({"material.model": "neo_hookean", "stabilisation.scale": 0.5}, "stabilisation.scale"),
                        ({"integrator": "rk2", "cfl": 0.91}, "cfl")):

@@ -24,10 +24,14 @@ PLATE = load("oscillating_plate")
 
 
 def plate(integrator="verlet", res=4, cfl=0.6, t_end=0.01, stabilisation=None, scale=1.0, **more):
-    # upwind scale 1 (the plate's default is 0.25 since session 9): the measurements quoted
-    # here, and RK2, which the plate runs only at scale 1
+    # upwind scale 1 (the plate's default is 0.25 since session 9) and the spatial normal (its
+    # default is the reference normal since session 10): the measurements quoted here, and
+    # RK2, which the plate runs only at scale 1. (At scale 1, H/4, the reference normal blows
+    # up more slowly: CFL 0.85 is a recorded violation within 0.05 s, not yet a failure;
+    # measured 0.9 ends the run.)
     P = PLATE.resolve({"integrator": integrator, "resolution": res, "cfl": cfl, "t_end": t_end,
-                       "clamp": "sphinxsys", "stabilisation.scale": scale, **more})
+                       "clamp": "sphinxsys", "stabilisation.scale": scale,
+                       "stabilisation.normal": "spatial", **more})
     scene = PLATE.build(P)
     if stabilisation is not None:
         scene.stabilisation = dataclasses.replace(scene.stabilisation, kind=stabilisation)
