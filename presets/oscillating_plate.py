@@ -35,7 +35,7 @@ by rotation at small strain, and the two give the same energy-stability edges (H
 the bisection step), the period to 7 digits (2.4e-7 s apart at most, H/4-H/20; its observed
 order under refinement the same to 4 digits), the amplitude kept within 3.6e-4 (the reference
 normal loses slightly more), the same interior stress oscillation to 2-3 digits at 1 s and
-3 s and B - W never above B(0), at 0.83-0.87 of the stepping's CPU time (no cofactor per
+3 s and B - W never above B(0), at 0.81-0.87 of the stepping's CPU time (no cofactor per
 particle, no carriage per pair). RK2 keeps the spatial normal (below). docs/benchmarks.md,
 "The plate's upwind normal"; docs/method-decisions.md.
 CFL: default 0.91, 7.8 % below the lowest energy-stability edge measured with Verlet at
