@@ -21,6 +21,7 @@ LABELS = {
     "angular_projection": "angular-momentum projection", "stabilisation.kind": "stabilisation",
     "stabilisation.reconstruction": "linear reconstruction", "stabilisation.limiter": "limiter",
     "stabilisation.j_dissipation": "J dissipation", "stabilisation.scale": "upwind scale",
+    "stabilisation.normal": "upwind normal",
     "ramp_time": "ramp time t₀", "free_face_closure": "free-face closure (SBP)",
 }
 
