@@ -44,6 +44,7 @@ from solver.rhs import (
     limiter_pass,
     momentum_pass,
     owned_slots,
+    owned_suffixes,
     pair_sums,
     particle_pass,
     reverse_slots,
@@ -410,7 +411,12 @@ class Discretisation:
             if reverse_slots(p.indptr, p.nbr, p.Cn, rev) > 0:
                 Xh = np.empty((rev.shape[0], 3))
                 half_offsets(p.indptr, p.nbr, p.Xall, Xh)
-                self.pairs = p._replace(rev=rev, own=owned_slots(p.indptr, p.nbr, rev), Xh=Xh)
+                own = owned_slots(p.indptr, p.nbr, rev)
+                # each row's owned slots its last ones (sorted rows): a plain slot loop
+                suffix = owned_suffixes(p.indptr, own)
+                if suffix.shape[0] > 0:
+                    own = suffix
+                self.pairs = p._replace(rev=rev, own=own, Xh=Xh)
                 self.fields = self.fields._replace(D=np.zeros((rev.shape[0], 3)))
                 self.paired = True
         return self.paired

@@ -55,7 +55,8 @@ class Pairs(NamedTuple):
     ``Xall`` (N+G,3) reference positions of particles and ghosts, ``vol`` (N,) volumes;
     ``rev`` (M,) the reverse slots (`reverse_slots`) to form each real pair's upwind term once
     (`upwind_pass`), or the one-entry default: every slot forms its own; ``own`` the slots
-    each particle owns in `upwind_pass` (`owned_slots` of ``rev``, (N+1) + M_owned), or the
+    each particle owns in `upwind_pass` (`owned_slots` of ``rev``, (N+1) + M_owned; or, where
+    they are each row's last slots, the (N+1,) row suffixes of `owned_suffixes`), or the
     one-entry default: `upwind_pass` tests every slot; ``Xh`` (M,3) the half offsets
     ``(X_b − X_a)/2`` the reconstruction reads (`half_offsets`, constant in time), or the
     one-row default: formed per pair and stage from ``Xall``; ``Xsum`` (N,3) ``A_a = Σ_b X_ab``
@@ -513,9 +514,12 @@ def _upwind_term(stab, recon, normal, D3, k4, bu, b3, b9, cnf, xf, vf, Gf, Hf, p
     ha00, ha01, ha02, ha10, ha11, ha12, ha20, ha21, ha22 = ha
     va0, va1, va2 = va
     Xa0, Xa1, Xa2 = Xa
+    # ½ s ρ0 c_s and ½ s ρ0 (c_p − c_s): constant per call, hoisted out of the pair loop by
+    # LLVM; each pair then needs |C_ab| times each (two products) instead of ½ s ρ0 |C_ab|
+    # and the bracket's product by it per component (one flop fewer per pair)
     half_rs = 0.5 * stab.scale * stab.rho
-    cs = stab.cs
-    dcp = stab.cp - stab.cs
+    rcs = half_rs * stab.cs
+    rdc = half_rs * (stab.cp - stab.cs)
     cn = cnf[k4 + _U3]
     n0 = cnf[k4]
     n1 = cnf[k4 + _U1]
@@ -580,14 +584,17 @@ def _upwind_term(stab, recon, normal, D3, k4, bu, b3, b9, cnf, xf, vf, Gf, Hf, p
     jn = j0 * n0 + j1 * n1
     if D3:
         jn += j2 * n2
-    jn *= dcp
+    # D_ab = (½ s ρ0 c_s |C|) j + (½ s ρ0 (c_p − c_s) |C| (j·n)) n: 2 + 3 per component flops
+    # after j·n (was 2 + 4 per component: ½ s ρ0 |C| (c_s j + (c_p − c_s)(j·n) n)); exactly
+    # antisymmetric as before (j, n negate; j·n, m·m and the coefficients do not)
+    a_s = rcs * cn
+    jn *= rdc * cn
     if is_spatial(normal):
         jn /= mm  # n = m unnormalised above: (j·m)(c_p − c_s)/(m·m)
-    s = half_rs * cn
     t2 = 0.0
     if D3:
-        t2 = s * (cs * j2 + jn * n2)
-    return s * (cs * j0 + jn * n0), s * (cs * j1 + jn * n1), t2
+        t2 = a_s * j2 + jn * n2
+    return a_s * j0 + jn * n0, a_s * j1 + jn * n1, t2
 
 
 @njit(inline="always")
@@ -641,7 +648,18 @@ def upwind_pass(stab, recon, normal, space, pairs, fields):
         pa = 1.0
         if is_limited(recon):
             pa = phi[a]
-        if own.shape[0] > n:
+        if own.shape[0] == n + 1 and own[n] < 0:
+            # each row's owned slots are its slots from own[a] on (`owned_suffixes`): a
+            # plain slot loop, no list entry loaded per slot, no index re-formed from it
+            if halves:
+                for k in range(own[a], indptr[a + 1]):
+                    _upwind_store(stab, recon, normal, D3, np.uint64(k), nbr, cnf, xf, vf, Gf, Hf,
+                                  Df, phi, va, Xa, pa, ga, ha, hf, True)
+            else:
+                for k in range(own[a], indptr[a + 1]):
+                    _upwind_store(stab, recon, normal, D3, np.uint64(k), nbr, cnf, xf, vf, Gf, Hf,
+                                  Df, phi, va, Xa, pa, ga, ha, hf, False)
+        elif own.shape[0] > n:
             # the owned slots listed (`owned_slots`): no per-slot ownership test, no
             # data-dependent branch between a row's two halves; ``halves`` as a literal in
             # each loop (LLVM kept testing the run-time flag per pair: 3 instructions)
@@ -719,6 +737,29 @@ def owned_slots(indptr, nbr, rev):
                 j += 1
     own[n] = j
     return own
+
+
+@njit(nogil=True, cache=True)
+def owned_suffixes(indptr, own):
+    """The owned-slot list ``own`` of `owned_slots` as row suffixes where it is one: ``(N+1,)``
+    with ``s[a]`` the first slot ``a`` owns (its owned slots are then ``s[a] .. indptr[a+1]-1``;
+    ``indptr[a+1]`` when it owns none) and ``s[N] = −1`` (what tells `upwind_pass` the two
+    forms apart: a list's ``own[N]`` is its length); a zero-length array when some row's owned
+    slots are not all its last ones (rows not sorted by neighbour, or a pair without an exact
+    reverse among the lower neighbours). With rows sorted by neighbour, as
+    `solver.reference.neighbour_search` makes them, and every real pair reversed, the owned
+    slots (``b > a`` or a ghost) are each row's last ones."""
+    n = indptr.shape[0] - 1
+    s = np.empty(n + 1, np.int64)
+    for a in range(n):
+        m = own[a + 1] - own[a]
+        start = indptr[a + 1] - m
+        for j in range(m):
+            if own[own[a] + j] != start + j:
+                return np.empty(0, np.int64)
+        s[a] = start
+    s[n] = -1
+    return s
 
 
 @njit(nogil=True, cache=True)

@@ -37,7 +37,7 @@ def test_owned_slots_list_each_real_pair_once():
     sim = _sim()
     p = sim.disc.pairs
     n = sim.n
-    own = p.own
+    own = R.owned_slots(p.indptr, p.nbr, p.rev)
     assert own.shape[0] > n + 1 and own[0] == n + 1 and own[n] == own.shape[0]
     assert (np.diff(own[: n + 1]) >= 0).all()
     owner = np.repeat(np.arange(n), np.diff(p.indptr))
@@ -72,10 +72,17 @@ def test_listed_and_stored_constants_are_bit_for_bit(model, stab):
     sim = _sim(model, **stab)
     d = sim.disc
     n = sim.n
-    assert d.paired and d.pairs.own.shape[0] > n and d.pairs.Xh.shape[0] == d.pairs.nbr.shape[0]
+    p = d.pairs
+    # the scene runs the row suffixes (sorted rows); the list they come from is checked too
+    assert d.paired and p.own.shape[0] == n + 1 and p.own[n] == -1
+    assert p.Xh.shape[0] == p.nbr.shape[0]
+    lst = R.owned_slots(p.indptr, p.nbr, p.rev)
     M = d.pairs.nbr.shape[0]
     fresh = d.fields._replace(D=np.full((M, 3), np.nan))  # unwritten slots must not be read
-    f_list, e_list, D_list = _momentum(d, d.pairs, fresh, n)
+    f_list, e_list, D_list = _momentum(d, p._replace(own=lst), fresh, n)
+    f_suf, e_suf, D_suf = _momentum(d, p, d.fields._replace(D=np.full((M, 3), np.nan)), n)
+    assert np.array_equal(f_suf, f_list) and np.array_equal(e_suf, e_list)
+    assert np.array_equal(D_suf, D_list, equal_nan=True)
     plain = d.pairs._replace(own=R.NO_OWNED, Xh=R.NO_HALVES)
     f_test, e_test, D_test = _momentum(d, plain, d.fields._replace(D=np.full((M, 3), np.nan)), n)
     perslot = d.pairs._replace(rev=R.NO_REVERSE, own=R.NO_OWNED, Xh=R.NO_HALVES)
@@ -88,7 +95,7 @@ def test_listed_and_stored_constants_are_bit_for_bit(model, stab):
     assert np.abs(e_slot).max() > 0
     # the stored offsets are read: one wrong entry changes the force
     Xh = d.pairs.Xh.copy()
-    k = d.pairs.own[d.pairs.own[0]]
+    k = lst[lst[0]]
     Xh[k] *= 2.0
     f_bad, _, _ = _momentum(d, d.pairs._replace(Xh=Xh), d.fields._replace(D=np.zeros((M, 3))), n)
     assert not np.array_equal(f_bad, f_slot)
@@ -140,8 +147,39 @@ def test_profile_counts_the_paired_passes_apart():
     M = sim.ref.n_pairs
     up, m_up = pair_counts(sim, "upwind_pass")
     mo, m_mo = pair_counts(sim, "momentum_pass")
-    assert m_mo == M and m_up == sim.disc.pairs.own.shape[0] - (sim.n + 1) < M
+    p = sim.disc.pairs
+    owned = R.owned_slots(p.indptr, p.nbr, p.rev).shape[0] - (sim.n + 1)
+    assert m_mo == M and m_up == owned < M
+    # the same count from the list form of the owned slots
+    sim.disc.pairs = p._replace(own=R.owned_slots(p.indptr, p.nbr, p.rev))
+    assert pair_counts(sim, "upwind_pass")[1] == owned
+    sim.disc.pairs = p
     assert mo["flops"] < up["flops"] and mo["flops"] + up["flops"] / 2 < PAIR_COUNTS[(2, "momentum_pass")]["flops"]
     sim.disc.set_paired(False)
     assert pair_counts(sim, "momentum_pass") == (PAIR_COUNTS[(2, "momentum_pass")], M)
     assert pair_counts(sim, "upwind_pass") == (None, M)
+
+
+def test_owned_suffixes_are_the_list_and_can_fail():
+    """`owned_suffixes`: each row's owned slots as its last ones, the same slots as the list;
+    a row whose owned slots are not its last gives no suffixes; a wrong start is seen."""
+    sim = _sim()
+    p = sim.disc.pairs
+    n = sim.n
+    lst = R.owned_slots(p.indptr, p.nbr, p.rev)
+    suf = R.owned_suffixes(p.indptr, lst)
+    assert suf.shape[0] == n + 1 and suf[n] == -1 and np.array_equal(suf, p.own)
+    for a in range(n):
+        assert np.array_equal(np.arange(suf[a], p.indptr[a + 1]), lst[lst[a]: lst[a + 1]])
+    # a row listing a lower neighbour's slot (no exact reverse there): not a suffix
+    rev = p.rev.copy()
+    a = next(a for a in range(n) if suf[a] - p.indptr[a] >= 2)  # two lower neighbours at least
+    rev[p.indptr[a]] = -1
+    assert R.owned_suffixes(p.indptr, R.owned_slots(p.indptr, p.nbr, rev)).shape[0] == 0
+    # the suffixes are read: a start one slot late leaves that slot's term unwritten
+    d = sim.disc
+    M = p.nbr.shape[0]
+    late = suf.copy()
+    late[a] += 1
+    _, _, D_late = _momentum(d, p._replace(own=late), d.fields._replace(D=np.full((M, 3), np.nan)), n)
+    assert np.isnan(D_late[suf[a]]).all() and not np.isnan(D_late[suf[a] + 1]).any()

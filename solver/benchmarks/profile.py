@@ -63,24 +63,29 @@ PAIR_KERNELS = ("gradient_pass", "momentum_pass", "limiter_pass")
 # once, `solver.rhs.pair_sums`): per slot P_b X_ba and its subtraction, 18 flops instead of 36,
 # and Xab is not streamed (the block's case; P_a A_a, 18 flops per particle, not counted). The
 # 2-D per-slot pass runs only in scenes that neither pair the upwind nor have the sums
-# (fracture): P_a X_ab − P_b X_ba per slot there.
+# (fracture): P_a X_ab − P_b X_ba per slot there. The upwind term's coefficients as
+# (½sρ0 c_s)|C| and (½sρ0 (c_p − c_s))|C| (two products, the per-call factors hoisted) times
+# j and (j·n) n: 2 + 2 per component after j·n instead of 2 + 3 per component (3-D 2 flops
+# fewer, 2-D 1).
 PAIR_COUNTS = {
     (3, "gradient_pass"): dict(flops=21, stream=32, gather=24),
-    (3, "momentum_pass"): dict(flops=104, stream=64, gather=264),
+    (3, "momentum_pass"): dict(flops=102, stream=64, gather=264),
     (2, "gradient_pass"): dict(flops=10, stream=32, gather=16),
-    (2, "momentum_pass"): dict(flops=66, stream=88, gather=128),
+    (2, "momentum_pass"): dict(flops=65, stream=88, gather=128),
 }
 # 2-D with each real pair's upwind term formed once (`Discretisation.paired`, the plate):
-# upwind_pass per *owned pair* (its row's rate is owned pairs/s): s = ½ρ|C| 1, m = (H_a+H_b)N
-# 10, m·m 3, j = v_b − v_a 2, the reconstruction (G_b+G_a)·Xh 12, (j·m)(c_p−c_s)/(m·m) 5,
-# the term 8 = 41 flops (one division, no sqrt); streamed: the owned slot 8, nbr 8, Cn 32,
-# the stored half offsets Xh 24, the term D written 24 = 96 bytes; gathered: v 16, G 32,
-# Hn 32 = 80 bytes.
+# upwind_pass per *owned pair* (its row's rate is owned pairs/s): the two coefficients
+# (½sρ0 c_s)|C|, (½sρ0 (c_p−c_s))|C| 2, m = (H_a+H_b)N 10, m·m 3, j = v_b − v_a 2, the
+# reconstruction (G_b+G_a)·Xh 12, (j·m) times its coefficient /(m·m) 5, the term 6 = 40 flops
+# (one division, no sqrt; the reference normal: 40 − 10 − 3 − 1 = 26); streamed: nbr 8, Cn 32,
+# the stored half offsets Xh 24, the term D written 24 = 88 bytes (rows whose owned slots are
+# their last ones, `solver.rhs.owned_suffixes`, the plate's: no owned-slot list; a list adds
+# 8); gathered: v 16, G 32, Hn 32 = 80 bytes.
 # momentum_pass per slot (with the sums A_a, as the plate runs): − P_b X_ba 8, the term ± D 2
 # = 10 flops (P_a A_a, 8 flops per particle, not counted); streamed: nbr 8, Xba 24, rev 8,
 # D 24 = 64 bytes (neither Cn nor Xab is read); gathered: P_b 32 bytes.
 PAIRED_COUNTS = {
-    (2, "upwind_pass"): dict(flops=41, stream=96, gather=80),
+    (2, "upwind_pass"): dict(flops=40, stream=88, gather=80),
     (2, "momentum_pass"): dict(flops=10, stream=64, gather=32),
 }
 
@@ -94,7 +99,9 @@ def pair_counts(sim, name):
         pairs = sim.ref.n_pairs
         if name == "upwind_pass":
             own = getattr(disc.pairs, "own", None)
-            if own is not None and own.shape[0] > sim.n:
+            if own is not None and own.shape[0] == sim.n + 1 and own[sim.n] < 0:  # suffixes
+                pairs = int((disc.pairs.indptr[1:] - own[: sim.n]).sum())
+            elif own is not None and own.shape[0] > sim.n:
                 pairs = own.shape[0] - (sim.n + 1)
             else:  # each slot tested: the owned ones are those without a reverse or with b > a
                 p = disc.pairs
