@@ -411,11 +411,11 @@ class Discretisation:
             if reverse_slots(p.indptr, p.nbr, p.Cn, rev) > 0:
                 Xh = np.empty((rev.shape[0], 3))
                 half_offsets(p.indptr, p.nbr, p.Xall, Xh)
-                own = owned_slots(p.indptr, p.nbr, rev)
-                # each row's owned slots its last ones (sorted rows): a plain slot loop
-                suffix = owned_suffixes(p.indptr, own)
-                if suffix.shape[0] > 0:
-                    own = suffix
+                # each row's owned slots its last ones (sorted rows): a plain slot loop;
+                # else upwind_pass tests each slot
+                own = owned_suffixes(p.indptr, owned_slots(p.indptr, p.nbr, rev))
+                if own.shape[0] == 0:
+                    own = NO_OWNED
                 self.pairs = p._replace(rev=rev, own=own, Xh=Xh)
                 self.fields = self.fields._replace(D=np.zeros((rev.shape[0], 3)))
                 self.paired = True

@@ -55,9 +55,9 @@ class Pairs(NamedTuple):
     ``Xall`` (N+G,3) reference positions of particles and ghosts, ``vol`` (N,) volumes;
     ``rev`` (M,) the reverse slots (`reverse_slots`) to form each real pair's upwind term once
     (`upwind_pass`), or the one-entry default: every slot forms its own; ``own`` the slots
-    each particle owns in `upwind_pass` (`owned_slots` of ``rev``, (N+1) + M_owned; or, where
-    they are each row's last slots, the (N+1,) row suffixes of `owned_suffixes`), or the
-    one-entry default: `upwind_pass` tests every slot; ``Xh`` (M,3) the half offsets
+    each particle owns in `upwind_pass` as the (N+1,) row suffixes of `owned_suffixes`
+    (where they are each row's last slots), or the one-entry default (or any other array,
+    `owned_slots`' list included): `upwind_pass` tests every slot; ``Xh`` (M,3) the half offsets
     ``(X_b − X_a)/2`` the reconstruction reads (`half_offsets`, constant in time), or the
     one-row default: formed per pair and stage from ``Xall``; ``Xsum`` (N,3) ``A_a = Σ_b X_ab``
     (`pair_sums`, constant in time) for `momentum_pass` to form ``P_a A_a`` once per particle,
@@ -651,6 +651,9 @@ def upwind_pass(stab, recon, normal, space, pairs, fields):
         if own.shape[0] == n + 1 and own[n] < 0:
             # each row's owned slots are its slots from own[a] on (`owned_suffixes`): a
             # plain slot loop, no list entry loaded per slot, no index re-formed from it
+            # (it replaced the loop over `owned_slots`' list: two loop bodies, not four, to
+            # compile); ``halves`` as a literal in each loop (LLVM kept testing the run-time
+            # flag per pair: 3 instructions)
             if halves:
                 for k in range(own[a], indptr[a + 1]):
                     _upwind_store(stab, recon, normal, D3, np.uint64(k), nbr, cnf, xf, vf, Gf, Hf,
@@ -659,18 +662,6 @@ def upwind_pass(stab, recon, normal, space, pairs, fields):
                 for k in range(own[a], indptr[a + 1]):
                     _upwind_store(stab, recon, normal, D3, np.uint64(k), nbr, cnf, xf, vf, Gf, Hf,
                                   Df, phi, va, Xa, pa, ga, ha, hf, False)
-        elif own.shape[0] > n:
-            # the owned slots listed (`owned_slots`): no per-slot ownership test, no
-            # data-dependent branch between a row's two halves; ``halves`` as a literal in
-            # each loop (LLVM kept testing the run-time flag per pair: 3 instructions)
-            if halves:
-                for j in range(own[a], own[a + 1]):
-                    _upwind_store(stab, recon, normal, D3, np.uint64(own[np.uint64(j)]), nbr, cnf,
-                                  xf, vf, Gf, Hf, Df, phi, va, Xa, pa, ga, ha, hf, True)
-            else:
-                for j in range(own[a], own[a + 1]):
-                    _upwind_store(stab, recon, normal, D3, np.uint64(own[np.uint64(j)]), nbr, cnf,
-                                  xf, vf, Gf, Hf, Df, phi, va, Xa, pa, ga, ha, hf, False)
         else:
             # the prange index is unsigned: ``b < a`` with int64 ``b`` would compare as
             # float64 (two conversions per slot); compare two int64s
