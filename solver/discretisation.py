@@ -354,9 +354,9 @@ class Discretisation:
         included (shared by `rhs`, `momentum_rates` and `verlet_shadow_terms`)."""
         N = sim.n
         ref = sim.ref
-        particle_pass(sim.material, self.normal, S["p"], S["F"], S.get("H", sim._dummy3x3),
-                      S.get("J", sim._dummy1), sim.Cp_inv, sim.eps_p, self.v_ext, self.P_ext,
-                      self.Hn_ext)
+        particle_pass(sim.material, self.normal, self.space, S["p"], S["F"],
+                      S.get("H", sim._dummy3x3), S.get("J", sim._dummy1), sim.Cp_inv, sim.eps_p,
+                      self.v_ext, self.P_ext, self.Hn_ext)
         src, Sg, Tg = ref.ghost_src, ref.ghost_S, ref.ghost_T
         if src.shape[0] > 0:
             ghost_vectors(N, src, Sg, self.v_ext)
@@ -453,7 +453,7 @@ class Discretisation:
         """``P_a`` per particle (N,3,3) (Pa)."""
         P = np.empty((sim.n, 3, 3))
         v = np.empty((sim.n, 3))
-        particle_pass(sim.material, ReferenceNormal(0.0), sim.p, sim.F,
+        particle_pass(sim.material, ReferenceNormal(0.0), self.space, sim.p, sim.F,
                       sim._views.get("H", sim._dummy3x3), sim._views.get("J", sim._dummy1),
                       sim.Cp_inv, sim.eps_p, v, P, sim._dummy3x3)
         return P

@@ -25,27 +25,30 @@ from __future__ import annotations
 from typing import NamedTuple
 
 import numpy as np
-from numba import njit, prange
+from numba import njit, prange, types
 from numba.extending import overload
 
-from solver.materials import carries_H, stress_with_state, volumetric_stress
-from solver.materials.pointwise import has_plane_piola, is_plane, plane_piola
+from solver.materials import carries_H, first_piola, stress_with_state, volumetric_stress
+from solver.materials.pointwise import PLANE_MODELS, plane_piola
+from solver.materials.registry import model_of_type
 from solver.tensor import cofactor3
 
 # ----------------------------------------------------------------------------- records
 
 
 #: defaults of `Pairs.rev` and `StageFields.D`: one-row dummies that leave `momentum_pass`
-#: forming every upwind term itself (never written)
-NO_REVERSE = np.full(1, -1, np.int64)
+#: forming every upwind term itself (never written); ``NO_REVERSE`` is int32, a type of its
+#: own (the reverse slots are int64), so that `momentum_pass` compiles only the path it takes
+#: (`has_reverse`)
+NO_REVERSE = np.full(1, -1, np.int32)
 #: default of `Pairs.own`: `upwind_pass` tests each slot's ownership itself
 NO_OWNED = np.zeros(1, np.int64)
 #: default of `Pairs.Xh`: the upwind term forms the half offsets from ``Xall`` itself
 NO_HALVES = np.zeros((1, 3))
 NO_TERMS = np.zeros((1, 3))
-#: default of `Pairs.Xsum`: no rows (a one-row dummy would read as a one-particle scene's
-#: sums): `momentum_pass` forms ``P_a X_ab`` per slot
-NO_SUMS = np.zeros((0, 3))
+#: default of `Pairs.Xsum`: an empty 1-D array, a type of its own (the sums are (N,3)), so
+#: that `momentum_pass` compiles only the per-slot ``P_a X_ab`` form for it (`has_sums`)
+NO_SUMS = np.zeros(0)
 
 
 class Pairs(NamedTuple):
@@ -60,7 +63,8 @@ class Pairs(NamedTuple):
     ``(X_b − X_a)/2`` the reconstruction reads (`half_offsets`, constant in time), or the
     one-row default: formed per pair and stage from ``Xall``; ``Xsum`` (N,3) ``A_a = Σ_b X_ab``
     (`pair_sums`, constant in time) for `momentum_pass` to form ``P_a A_a`` once per particle,
-    or the zero-row default: ``P_a X_ab`` formed per slot."""
+    or the empty 1-D default `NO_SUMS`: ``P_a X_ab`` formed per slot (the choice is by type,
+    `has_sums`: a 2-D ``Xsum`` must have N rows)."""
 
     indptr: np.ndarray
     nbr: np.ndarray
@@ -192,16 +196,51 @@ is_3d = _flag(Space3)
 is_fused = _flag(Rates)
 
 
+def has_sums(Xsum):
+    """Compile-time: whether ``Xsum`` (`Pairs.Xsum`) holds the sums ``A_a`` ((N,3), 2-D) rather
+    than the 1-D `NO_SUMS`."""
+    return np.ndim(Xsum) == 2
+
+
+@overload(has_sums, inline="always")
+def _ov_has_sums(Xsum):
+    if getattr(Xsum, "ndim", None) == 2:
+        return lambda Xsum: True
+    return lambda Xsum: False
+
+
+def has_reverse(rev):
+    """Compile-time: whether ``rev`` (`Pairs.rev`) holds the reverse slots (int64, (M,),
+    `reverse_slots`) rather than the int32 `NO_REVERSE`."""
+    return rev.dtype == np.int64
+
+
+@overload(has_reverse, inline="always")
+def _ov_has_reverse(rev):
+    if getattr(rev, "dtype", None) == types.int64:
+        return lambda rev: True
+    return lambda rev: False
+
+
 # ----------------------------------------------------------------------------- kernels
 
 
 @njit(parallel=True, nogil=True, cache=True)
-def particle_pass(mat, normal, p, F, H, J, Cp_inv, eps_p, v_ext, P_ext, Hn_ext):
-    """Per particle: ``v = p/ρ0``, ``P(F, H, J[, C_p^-1, ε̄_p])`` and the normal operator.
+def particle_pass(mat, normal, space, p, F, H, J, Cp_inv, eps_p, v_ext, P_ext, Hn_ext):
+    """Per particle ``a < N``: ``v_a = p_a/ρ0``, ``P_a = P(F_a, H_a, J_a[, C_p^-1, ε̄_p])`` and,
+    with the spatial normal, its factor ``cof F_a`` (or the carried ``H_a``).
 
-    ``H``, ``J`` and the internal variables ``Cp_inv``, ``eps_p`` may be one-row dummies
-    when the material does not read them; ``Hn_ext`` is a one-row dummy unless ``normal``
-    is `SpatialNormal`.
+    ``p`` (N,3) momenta (kg m-2 s-1 per unit volume), ``F``, ``H`` (N,3,3), ``J`` (N,); ``H``,
+    ``J`` and the internal variables ``Cp_inv``, ``eps_p`` may be one-row dummies when the
+    material does not read them; ``Hn_ext`` is a one-row dummy unless ``normal`` is
+    `SpatialNormal`. Writes ``v_ext[:N]`` (m/s), ``P_ext[:N]`` (Pa), ``Hn_ext[:N]``.
+
+    ``space`` selects the stress at compile time (`particle_stress`): in `Plane2` every ``F``
+    is a plane-strain gradient (``F_i3 = F_3i = 0``, ``F_33 = 1``: the 2-D rates have no
+    out-of-plane part, tests/test_compile_dispatch.py), so a model of
+    `solver.materials.pointwise.PLANE_MODELS` takes its 2x2 `plane_piola` (the same numbers
+    as the 3x3 `first_piola`, a third of the arithmetic) and the cofactor its plane form;
+    `Space3` and the other models compile only the 3x3 `stress_with_state` and `cofactor3`.
     """
     n = p.shape[0]
     rinv = 1.0 / mat.rho
@@ -212,23 +251,59 @@ def particle_pass(mat, normal, p, F, H, J, Cp_inv, eps_p, v_ext, P_ext, Hn_ext):
         for i in range(3):
             v_ext[a, i] = p[a, i] * rinv
         Fa = F[a]
-        # a plane-strain F (every 2-D scene's) takes the in-plane 2x2 products alone: the same
-        # numbers (`plane_piola`), a third of the 3x3 arithmetic; tested per particle, so
-        # that nothing is assumed of the scene
-        plane = has_plane_piola(mat) and is_plane(Fa)
-        if plane:
-            plane_piola(mat, Fa, H[a * hs], J[a * js], P_ext[a])
-        else:
-            stress_with_state(mat, Fa, H[a * hs], J[a * js], Cp_inv[a * ps], eps_p[a * ps], P_ext[a])
+        particle_stress(mat, space, Fa, H[a * hs], J[a * js], Cp_inv[a * ps], eps_p[a * ps],
+                        P_ext[a])
         if is_spatial(normal):
             if carries_H(mat):
                 for i in range(3):
                     for j in range(3):
                         Hn_ext[a, i, j] = H[a, i, j]
-            elif plane:
-                _cofactor_plane(Fa, Hn_ext[a])
             else:
-                cofactor3(Fa, Hn_ext[a])
+                particle_cofactor(mat, space, Fa, Hn_ext[a])
+
+
+def _plane_stress(mat, space):
+    """Typing-time (numba types): whether `particle_pass` takes the plane-strain forms for the
+    record types ``mat`` and ``space`` (a `Plane2` scene of a model with `plane_piola`)."""
+    return (getattr(space, "instance_class", None) is Plane2
+            and getattr(mat, "instance_class", None) in PLANE_MODELS)
+
+
+def particle_stress(mat, space, F, H, J, Cp_inv, eps_p, out):
+    """``P(F, H, J[, C_p^-1, ε̄_p])`` (Pa) into ``out`` (3x3): `plane_piola` for a `Plane2`
+    scene of a model of `PLANE_MODELS` (``F`` plane strain), else `stress_with_state`.
+
+    Chosen at the type level (the ``@overload`` returns only one implementation): a constant
+    ``if`` would have numba type and lower both (``_flag``'s pruning happens in LLVM only
+    afterwards), and the 3x3 stress was a third of `particle_pass`'s compile time in 2-D."""
+    raise NotImplementedError
+
+
+@overload(particle_stress, inline="always")
+def _ov_particle_stress(mat, space, F, H, J, Cp_inv, eps_p, out):
+    # numba compiles every ``@overload`` implementation on its own as well as inlining it, so
+    # each layer costs a compile of what it inlines: an elastic model's stress goes to its
+    # `first_piola` directly (what its `stress_with_state` does), not through that layer
+    if _plane_stress(mat, space):
+        return lambda mat, space, F, H, J, Cp_inv, eps_p, out: plane_piola(mat, F, H, J, out)
+    m = model_of_type(mat)
+    if m is not None and not m.plastic:
+        return lambda mat, space, F, H, J, Cp_inv, eps_p, out: first_piola(mat, F, H, J, out)
+    return lambda mat, space, F, H, J, Cp_inv, eps_p, out: stress_with_state(
+        mat, F, H, J, Cp_inv, eps_p, out)
+
+
+def particle_cofactor(mat, space, F, out):
+    """``cof F`` into ``out`` (3x3): `_cofactor_plane` where `particle_stress` takes the plane
+    form (the same numbers for a plane-strain ``F``), else `cofactor3`; type-level as there."""
+    raise NotImplementedError
+
+
+@overload(particle_cofactor, inline="always")
+def _ov_particle_cofactor(mat, space, F, out):
+    if _plane_stress(mat, space):
+        return lambda mat, space, F, out: _cofactor_plane(F, out)
+    return lambda mat, space, F, out: cofactor3(F, out)
 
 
 @njit(inline="always")
@@ -760,12 +835,12 @@ def momentum_pass(stab, recon, normal, space, pairs, fields, fext, force, fdiss,
     ``space`` is `Space3` or `Plane2`: in plane strain every out-of-plane term is zero and
     is compiled out. ``fdiss`` receives the upwind part alone when it has N rows (for the
     angular-momentum projection); it is a one-row dummy otherwise. ``phi`` (the limiter) is
-    read only when ``recon`` is `ReconstructLimited`. When ``pairs.rev`` has M entries (the
-    reverse slots, `reverse_slots`) the upwind terms are read from ``fields.D`` as
+    read only when ``recon`` is `ReconstructLimited`. When ``pairs.rev`` holds the (M,) int64
+    reverse slots (`reverse_slots`; not the int32 `NO_REVERSE`) the upwind terms are read from ``fields.D`` as
     `upwind_pass` left them (``D[k]``, or ``−D[k']`` for a pair its neighbour owns), the same
     numbers added in the same order; otherwise each slot forms its own (`_upwind_term`).
 
-    When ``pairs.Xsum`` has N rows (`pair_sums`: ``A_a = Σ_b X_ab`` (N,3) m², constant while
+    When ``pairs.Xsum`` is 2-D, (N,3) (`pair_sums`: ``A_a = Σ_b X_ab`` m², constant while
     the pair graph is) the stress term is formed as ``P_a A_a − Σ_b P_b X_ba`` (the same sum
     in exact arithmetic, reordered): one matrix-vector product per particle instead of one per
     slot, and ``Xab`` is not streamed (unless the fused gradient reads it).
@@ -791,12 +866,14 @@ def momentum_pass(stab, recon, normal, space, pairs, fields, fext, force, fdiss,
     D3 = is_3d(space)
     # the upwind terms from `upwind_pass` when the reverse slots are given (not with the
     # limiter in 3-D, whose jump is not exactly antisymmetric, see `upwind_pass`)
-    sym = rev.shape[0] == nbr.shape[0] and not (D3 and is_limited(recon))
+    # (by type, `has_reverse`: the path not taken, reading ``D`` or forming the term with
+    # `_upwind_term`, is not compiled in)
+    sym = has_reverse(rev) and not (D3 and is_limited(recon))
     fuse = is_fused(geo)
     dF = geo.dF
     vol = pairs.vol
-    Xs = pairs.Xsum
-    sums = Xs.shape[0] == n
+    xs = _flat(pairs.Xsum)
+    sums = has_sums(pairs.Xsum)
     # a's values are hoisted into scalars and b's read element-wise: taking array views
     # (P_ext[b], G_ext[a]) inside the pair loop cost a third of the pass (plate: 247 -> 160 µs)
     for a in prange(n):
@@ -818,12 +895,14 @@ def momentum_pass(stab, recon, normal, space, pairs, fields, fext, force, fdiss,
             fa = phi[a]
         ai = np.int64(a)  # int64 against int64 ``b`` (see `upwind_pass`)
         if sums:
-            # P_a A_a first, then − P_b X_ba per slot (`_momentum_slot`)
+            # P_a A_a first, then − P_b X_ba per slot (`_momentum_slot`); read through the flat
+            # view so that the 1-D `NO_SUMS` types too (this branch is compiled out there)
             pa00, pa01, pa02, pa10, pa11, pa12, pa20, pa21, pa22 = pa
-            A0 = Xs[a, 0]
-            A1 = Xs[a, 1]
+            a3 = np.uint64(a) * _U3
+            A0 = xs[a3]
+            A1 = xs[a3 + _U1]
             if D3:
-                A2 = Xs[a, 2]
+                A2 = xs[a3 + _U2]
                 f0 += pa00 * A0 + pa01 * A1 + pa02 * A2
                 f1 += pa10 * A0 + pa11 * A1 + pa12 * A2
                 f2 += pa20 * A0 + pa21 * A1 + pa22 * A2
@@ -832,18 +911,14 @@ def momentum_pass(stab, recon, normal, space, pairs, fields, fext, force, fdiss,
                 f1 += pa10 * A0 + pa11 * A1
         # the six sums (stress part f, upwind part e) and the fused gradient's nine
         acc = (f0, f1, f2, e0, e1, e2, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0)
-        # ``sums`` as a literal in each loop (a run-time flag is tested per pair, see
-        # `upwind_pass`)
-        if sums:
-            for k in range(indptr[a], indptr[a + 1]):
-                acc = _momentum_slot(stab, recon, normal, D3, fuse, sym, True, np.uint64(k), ai,
-                                     nbr, rev, xab, xba, cnf, xf, vf, Pf, Gf, Hf, Df, hf,
-                                     halves, phi, va, Xa, fa, pa, ga, ha, acc)
-        else:
-            for k in range(indptr[a], indptr[a + 1]):
-                acc = _momentum_slot(stab, recon, normal, D3, fuse, sym, False, np.uint64(k), ai,
-                                     nbr, rev, xab, xba, cnf, xf, vf, Pf, Gf, Hf, Df, hf,
-                                     halves, phi, va, Xa, fa, pa, ga, ha, acc)
+        # one loop: ``sums`` is a compile-time constant (`has_sums` of the type of
+        # ``pairs.Xsum``), so LLVM folds its branches in `_momentum_slot` before optimising
+        # the loop; a run-time flag would be tested per pair (see `upwind_pass`), and the
+        # two literal copies this replaces compiled the whole slot twice
+        for k in range(indptr[a], indptr[a + 1]):
+            acc = _momentum_slot(stab, recon, normal, D3, fuse, sym, sums, np.uint64(k), ai,
+                                 nbr, rev, xab, xba, cnf, xf, vf, Pf, Gf, Hf, Df, hf,
+                                 halves, phi, va, Xa, fa, pa, ga, ha, acc)
         f0, f1, f2, e0, e1, e2, g00, g01, g02, g10, g11, g12, g20, g21, g22 = acc
         force[a, 0] = f0 + e0
         force[a, 1] = f1 + e1

@@ -157,6 +157,18 @@ def _as_field(value, X, shape, name):
     return arr.copy()
 
 
+def _check_plane(F):
+    """Refuse a 2-D ``initial_F`` that is not plane strain: the 2-D kernels keep ``F`` plane
+    and take the plane-strain stress (`solver.rhs.particle_pass`), which reads only the
+    in-plane block."""
+    bad = ((F[:, :2, 2] != 0.0).any(axis=1) | (F[:, 2, :2] != 0.0).any(axis=1)
+           | (F[:, 2, 2] != 1.0))
+    if bad.any():
+        a = int(np.argmax(bad))
+        raise SceneError(f"initial_F: a 2-D scene is plane strain (F_13 = F_23 = F_31 = F_32 = 0 "
+                         f"and F_33 = 1 exactly); particle {a} has F = {F[a].tolist()}")
+
+
 #: attributes of the crack state that a simulation shows as its own (observers, tests)
 _CRACK_ATTRS = {"crack": "crack", "crack_normal": "crack_normal", "crack_time": "crack_time",
                 "cut": "cut", "fracture_energies": "energies", "crack_debt": "debt",
@@ -287,6 +299,8 @@ class Simulation:
         self.p[:] = mat.rho * v0
         if scene.initial_F is not None:
             self.F[:] = _as_field(scene.initial_F, X, (3, 3), "initial_F")
+            if self.dim == 2:
+                _check_plane(self.F)
         else:
             u_ext = np.zeros((ref.Xall.shape[0], 3))
             u_ext[:N] = u0

@@ -128,7 +128,7 @@ def verlet_chunk(U, dU, p, F, dp, dx, dF, mat, stab, recon, normal, space, pairs
         h = 0.5 * dt
         _drift(U, dU, h, ox, op, oF, n, rinv)
         # Discretisation.momentum_rates (no ghosts, loads, faces or other reactors)
-        particle_pass(mat, normal, p, F, Hd, Jd, Cp_inv, eps_p, fields.v, fields.P,
+        particle_pass(mat, normal, space, p, F, Hd, Jd, Cp_inv, eps_p, fields.v, fields.P,
                       fields.Hn)
         if paired:
             upwind_pass(stab, recon, normal, space, pairs, fields)

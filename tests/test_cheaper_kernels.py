@@ -109,9 +109,9 @@ def test_set_pair_sums_off_and_with_fracture():
 @pytest.mark.parametrize("model", ["saint_venant_kirchhoff", "linear_elastic", "neo_hookean",
                                    "mooney_rivlin"])
 def test_particle_pass_plane_strain_is_the_3x3_stress_bit_for_bit(model):
-    """`particle_pass` on plane-strain ``F`` (the 2x2 path where the model has one) and on
-    general ``F`` (the 3x3 path) gives `first_piola` of each row exactly, and the cofactor
-    (spatial normal) of `cofactor3`."""
+    """`particle_pass` in `Plane2` on plane-strain ``F`` (the 2x2 path where the model has
+    one) and in `Space3` on general ``F`` (the 3x3 path) gives `first_piola` of each row
+    exactly, and the cofactor (spatial normal) of `cofactor3`."""
     rng = np.random.default_rng(3)
     mat = make_material(model, 1100.0, 17e6, 0.45)
     n = 64
@@ -125,11 +125,19 @@ def test_particle_pass_plane_strain_is_the_3x3_stress_bit_for_bit(model):
     p = rng.standard_normal((n, 3))
     v, P, Hn = np.zeros((n, 3)), np.zeros((n, 3, 3)), np.zeros((n, 3, 3))
     one = np.zeros((1, 3, 3))
-    R.particle_pass(mat, R.SpatialNormal(0.0), p, F, H, J, one, np.zeros(1), v, P, Hn)
+    h = n // 2  # the plane-strain rows
+    R.particle_pass(mat, R.SpatialNormal(0.0), R.Space3(0.0), p, F, H, J, one, np.zeros(1), v,
+                    P, Hn)
+    v2, P2, Hn2 = np.zeros((h, 3)), np.zeros((h, 3, 3)), np.zeros((h, 3, 3))
+    R.particle_pass(mat, R.SpatialNormal(0.0), R.Plane2(0.0), p[:h], F[:h], H[:h], J[:h], one,
+                    np.zeros(1), v2, P2, Hn2)
     for a in range(n):
         want = first_piola_py(mat, F[a], H=H[a], J=J[a])
         assert np.array_equal(P[a], want), (a, P[a] - want)
+        if a < h:
+            assert np.array_equal(P2[a], want), (a, P2[a] - want)
     assert np.array_equal(v, p * (1.0 / mat.rho))  # as the kernel forms it
+    assert np.array_equal(v2, v[:h]) and np.array_equal(Hn2, Hn[:h])
     # the cofactor: cof F = det(F) F^-T, to round-off (the kernel's is exact products)
     assert np.allclose(Hn, H, rtol=0, atol=1e-14)
     from solver.materials.pointwise import PLANE_MODELS

@@ -72,43 +72,17 @@ def cauchy_stress(mat, F, P, J, out):
 
 def plane_piola(mat, F, H, J, out):
     """``P(F, H, J)`` (Pa) for a plane-strain ``F`` (``F_13 = F_23 = F_31 = F_32 = 0``,
-    ``F_33 = 1``, tested by the caller, `is_plane`) from its in-plane 2x2 block: the terms that
-    are products with those zeros dropped, the same operations otherwise in the same order,
-    so the same numbers as `first_piola` (up to the sign of zero entries). Registered by the
-    models of `PLANE_MODELS` (the elastic ones the 2-D presets use)."""
+    ``F_33 = 1``) from its in-plane 2x2 block: the terms that are products with those zeros
+    dropped, the same operations otherwise in the same order, so the same numbers as
+    `first_piola` (up to the sign of zero entries). Registered by the models of
+    `PLANE_MODELS` (the elastic ones the 2-D presets use); `solver.rhs.particle_pass` calls it
+    in 2-D scenes (whose ``F`` stays plane strain), chosen by type (`solver.rhs.particle_stress`),
+    so no other model or 3-D kernel types it."""
     raise NotImplementedError
 
 
 #: record types with a `plane_piola` (each model file adds its own)
 PLANE_MODELS = set()
-
-
-def has_plane_piola(mat):
-    """Compile-time: whether ``mat``'s model registers `plane_piola`."""
-    return type(mat) in PLANE_MODELS
-
-
-@overload(has_plane_piola, inline="always")
-def _ov_has_plane_piola(mat):
-    if getattr(mat, "instance_class", None) in PLANE_MODELS:
-        return lambda mat: True
-    return lambda mat: False
-
-
-@overload(plane_piola, inline="always")
-def _ov_plane_piola_default(mat, F, H, J, out):
-    # models without a plane version (never called for them: `has_plane_piola` is False; this
-    # keeps the untaken branch typed)
-    if getattr(mat, "instance_class", None) in PLANE_MODELS or registry.model_of_type(mat) is None:
-        return None
-    return lambda mat, F, H, J, out: first_piola(mat, F, H, J, out)
-
-
-@njit(inline="always", nogil=True, cache=True)
-def is_plane(F):
-    """Whether the 3x3 ``F`` is a plane-strain gradient: ``F_13 = F_23 = F_31 = F_32 = 0`` and
-    ``F_33 = 1`` exactly (as the 2-D scenes keep it: their rates have no out-of-plane part)."""
-    return F[0, 2] == 0.0 and F[1, 2] == 0.0 and F[2, 0] == 0.0 and F[2, 1] == 0.0 and F[2, 2] == 1.0
 
 
 def carries_H(mat):
