@@ -469,6 +469,20 @@ def run(sim, t_end, callbacks: Sequence[Callback] = ()):
     return sim.t
 
 
+def landing_dt(dt, remaining, tol):
+    """The step to take with CFL step ``dt`` (s) when ``remaining`` (s) is left to the
+    landing time: all of it when ``dt`` reaches it (within ``tol``), else ``dt`` unless fewer
+    than five steps remain, which are then evened out (``remaining / n``) so that the last
+    one is not a sliver. Plain Python, shared by `step_towards` and, compiled,
+    `solver.verlet_loop.verlet_chunk`, so that both land alike bit for bit."""
+    if dt >= remaining - tol:
+        return remaining
+    nsteps = math.ceil(remaining / dt - 1e-9)
+    if nsteps <= 4:
+        return remaining / nsteps
+    return dt
+
+
 def step_towards(sim, target, tol=None):
     """One step of ``sim`` towards the time ``target``, shortened to land on it exactly.
 
@@ -481,14 +495,7 @@ def step_towards(sim, target, tol=None):
     compiled = getattr(sim, "steps_towards", None)
     if compiled is not None and compiled(target, tol) is not None:
         return sim.dt  # one compiled step, taken and landed as below
-    dt = sim.stable_dt()
-    remaining = target - sim.t
-    if dt >= remaining - tol:
-        dt = remaining
-    else:
-        nsteps = math.ceil(remaining / dt - 1e-9)
-        if nsteps <= 4:
-            dt = remaining / nsteps
+    dt = landing_dt(sim.stable_dt(), target - sim.t, tol)
     sim.step(dt)
     if abs(sim.t - target) < tol:
         sim.t = target

@@ -27,7 +27,6 @@ in time (the plate's clamp) — every other scene steps through the Python path.
 from __future__ import annotations
 
 import hashlib
-import math
 from pathlib import Path
 
 import numpy as np
@@ -35,8 +34,11 @@ from numba import njit
 
 from solver.boundary.velocity import imposed_work
 from solver.discretisation import assemble_rates, velocities_into
-from solver.integrator import _drift, _end_power, _kick, scan
+from solver.integrator import _drift, _end_power, _kick, landing_dt, scan
 from solver.rhs import gradient_pass, momentum_pass, particle_pass, upwind_pass
+
+#: `solver.integrator.landing_dt` compiled into `verlet_chunk` (one rule for both paths)
+_landing_dt = njit(inline="always")(landing_dt)
 
 #: `verlet_chunk`'s float state: t, external work, last dt, smallest stretch, FSAL time
 T, WORK, DT, SMIN, FSAL_T = range(5)
@@ -111,14 +113,7 @@ def verlet_chunk(U, dU, p, F, dp, dx, dF, mat, stab, recon, normal, space, pairs
         if dt_fixed > 0.0:
             dt = dt_fixed
         else:  # step_towards: shorten to land on target, even out the last few steps
-            dt = cfl * hsml * smin / cp * dt_scale
-            remaining = target - t
-            if dt >= remaining - tol:
-                dt = remaining
-            else:
-                nsteps = math.ceil(remaining / dt - 1e-9)
-                if nsteps <= 4:
-                    dt = remaining / nsteps
+            dt = _landing_dt(cfl * hsml * smin / cp * dt_scale, target - t, tol)
         # verlet_step: G(v^n) kept by the last step unless the clock or count moved
         m = abs(t)
         if dt > m:
