@@ -12,25 +12,13 @@ import pytest
 from solver import rhs as R
 from solver.materials import first_piola_py, make_material
 from solver.reference import box_particles
-from solver.scene import Fracture, Scene, Stabilisation, Velocity
+from solver.scene import Fracture, Scene
 from solver.simulation import Simulation
+from tests.test_upwind_pairs import stepped_box
 
 
 def _sim(dim, model="saint_venant_kirchhoff", held=True, **stab):
-    lo, hi = ([0, 0, 0], [1, 1, 1]) if dim == 3 else ([0, 0], [1, 0.5])
-    dx = 0.25 if dim == 3 else 0.1
-    X, vol = box_particles(lo, hi, dx, dim)
-    if dim == 3:
-        v0 = 0.5 * np.sin(np.pi * X[:, [1, 2, 0]])
-    else:
-        v0 = np.c_[np.sin(np.pi * X[:, 1]), np.cos(np.pi * X[:, 0]), 0 * X[:, 0]]
-    bcs = [Velocity(region=lambda X: X[:, 0] < 0.1, name="clamp")] if held else []
-    sim = Simulation(Scene(X, vol, dx, dim, make_material(model, 1100.0, 17e6, 0.45), bcs,
-                           initial_velocity=v0, stabilisation=Stabilisation(**stab)))
-    for _ in range(5):
-        sim.step()
-    sim.rates()  # the work arrays now hold a stage's v, P, G, Hn
-    return sim
+    return stepped_box(dim, model, held, 5, **stab)
 
 
 def _momentum(sim, pairs, fields=None):

@@ -11,7 +11,10 @@ from solver.scene import Scene, Stabilisation, Velocity
 from solver.simulation import Simulation
 
 
-def _args(dim, model, held, **stab):
+def stepped_box(dim, model, held, steps, **stab):
+    """A small box (2-D 10x5 or 3-D 4x4x4 particles) with a smooth initial velocity, clamped at
+    ``x < 0.1`` when ``held``, after ``steps`` steps and one `rates` call: the work arrays hold
+    a stage's v, P, G, Hn (also used by tests/test_cheaper_kernels.py)."""
     lo, hi = ([0, 0, 0], [1, 1, 1]) if dim == 3 else ([0, 0], [1, 0.5])
     dx = 0.25 if dim == 3 else 0.1
     X, vol = box_particles(lo, hi, dx, dim)
@@ -20,9 +23,14 @@ def _args(dim, model, held, **stab):
     bcs = [Velocity(region=lambda X: X[:, 0] < 0.1, name="clamp")] if held else []
     sim = Simulation(Scene(X, vol, dx, dim, make_material(model, 1100.0, 17e6, 0.45), bcs,
                            initial_velocity=v0, stabilisation=Stabilisation(**stab)))
-    for _ in range(3):
+    for _ in range(steps):
         sim.step()
-    sim.rates()  # the work arrays now hold a stage's v, P, G, Hn
+    sim.rates()
+    return sim
+
+
+def _args(dim, model, held, **stab):
+    sim = stepped_box(dim, model, held, 3, **stab)
     d = sim.disc
     geo = R.Rates(np.zeros((sim.n, 3, 3))) if d.fused else d._no_rates
     fdiss = np.zeros((sim.n, 3))  # the upwind part alone, kept
