@@ -71,13 +71,21 @@ class Callback:
 
 
 @njit(inline="always")
+def _eig2_parts(f00, f01, f10, f11):
+    """``(m, r)`` of the in-plane block of ``C = FᵀF``: ``m = ½ tr C``,
+    ``r = ¼ (C00 − C11)² + C01²``, its eigenvalues ``m ± sqrt(r)`` (`_eig2_min`, `_scan2`)."""
+    c00 = f00 ** 2 + f10 ** 2
+    c11 = f01 ** 2 + f11 ** 2
+    c01 = f00 * f01 + f10 * f11
+    return 0.5 * (c00 + c11), 0.25 * (c00 - c11) ** 2 + c01 * c01
+
+
+@njit(inline="always")
 def _eig2_min(Fa):
     """Smaller eigenvalue of the in-plane 2x2 block of ``C = FᵀF`` (plane strain,
     ``F33 = 1``; closed form, no trigonometry)."""
-    c00 = Fa[0, 0] ** 2 + Fa[1, 0] ** 2
-    c11 = Fa[0, 1] ** 2 + Fa[1, 1] ** 2
-    c01 = Fa[0, 0] * Fa[0, 1] + Fa[1, 0] * Fa[1, 1]
-    return 0.5 * (c00 + c11) - np.sqrt(0.25 * (c00 - c11) ** 2 + c01 * c01)
+    m, r = _eig2_parts(Fa[0, 0], Fa[0, 1], Fa[1, 0], Fa[1, 1])
+    return m - np.sqrt(r)
 
 
 @njit(inline="always")
@@ -179,12 +187,8 @@ def _scan2(F, J, carry_J):
         if j < jmin or (j != j and jmin == jmin):
             jmin = j
             k = a
-        # `_eig2_min`'s expressions on the same values (the same roundings)
-        c00 = f00 ** 2 + f10 ** 2
-        c11 = f01 ** 2 + f11 ** 2
-        c01 = f00 * f01 + f10 * f11
-        m = 0.5 * (c00 + c11)
-        r = 0.25 * (c00 - c11) ** 2 + c01 * c01
+        # `_eig2_min`'s parts of the same values (the same roundings)
+        m, r = _eig2_parts(f00, f01, f10, f11)
         d = m - ymin
         if 1e-150 < d < 1e150 and d * d * _SKIP_MARGIN > r:
             seen += 1
